@@ -1,0 +1,1 @@
+"""The ``walkintent`` command line (installed as the package ``walkintent_cli``)."""

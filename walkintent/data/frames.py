@@ -1,0 +1,178 @@
+"""Frame files: MP4 video, PNG folders and NumPy archives, read and written.
+
+Kept apart from the metadata reader so that every codec detail (OpenCV's BGR order, 16-bit PNG
+flags, deterministic zip entries) lives in one place.
+"""
+
+from __future__ import annotations
+
+import io
+import zipfile
+from collections.abc import Iterable
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from walkintent.data.schema import CameraInfo
+from walkintent.errors import RecordingFormatError
+
+#: A fixed timestamp for zip entries, so the same arrays always give the same bytes.
+_ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
+MP4_FOURCC = "mp4v"
+
+
+def _frame_name(index: int) -> str:
+    from walkintent.data.format import frame_file_name
+
+    return frame_file_name(index)
+
+
+# --------------------------------------------------------------------------- checks
+
+
+def check_stack(
+    array: np.ndarray, path: Path, n_frames: int, camera: CameraInfo, channels: int | None
+) -> None:
+    """Refuse a frame stack whose count or size disagrees with the metadata."""
+    if array.shape[0] != n_frames:
+        raise RecordingFormatError(
+            path, f"holds {array.shape[0]} frames but trial.json says n_frames = {n_frames}"
+        )
+    expected = (camera.height, camera.width) + ((channels,) if channels else ())
+    if array.shape[1:] != expected:
+        raise RecordingFormatError(path, f"frames are {array.shape[1:]}, expected {expected}")
+
+
+# --------------------------------------------------------------------------- MP4
+
+
+def read_video(path: Path, indices: np.ndarray, n_frames: int, camera: CameraInfo) -> np.ndarray:
+    """Decode the requested frames of an MP4 (sequentially: seeking in MP4 is not exact)."""
+    capture = cv2.VideoCapture(str(path))
+    if not capture.isOpened():
+        raise RecordingFormatError(path, "cannot be opened as a video (corrupt or not an MP4)")
+    try:
+        reported = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+        if reported > 0 and reported != n_frames:
+            raise RecordingFormatError(
+                path, f"video has {reported} frames but trial.json says n_frames = {n_frames}"
+            )
+        out = np.empty((len(indices), camera.height, camera.width, 3), dtype=np.uint8)
+        if len(indices) == 0:
+            return out
+        wanted: dict[int, list[int]] = {}
+        for slot, frame in enumerate(indices.tolist()):
+            wanted.setdefault(frame, []).append(slot)
+        last = max(wanted)
+        for frame in range(last + 1):
+            if frame not in wanted:
+                if not capture.grab():
+                    raise RecordingFormatError(path, f"video stops decoding at frame {frame}")
+                continue
+            ok, bgr = capture.read()
+            if not ok or bgr is None:
+                raise RecordingFormatError(path, f"video stops decoding at frame {frame}")
+            if bgr.shape[:2] != (camera.height, camera.width):
+                raise RecordingFormatError(
+                    path, f"frames are {bgr.shape[1]}x{bgr.shape[0]}, expected "
+                    f"{camera.width}x{camera.height}"
+                )
+            rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            for slot in wanted[frame]:
+                out[slot] = rgb
+        if last == n_frames - 1 and capture.grab():
+            raise RecordingFormatError(path, f"video has more than n_frames = {n_frames} frames")
+        return out
+    finally:
+        capture.release()
+
+
+def write_video(path: Path, frames: Iterable[np.ndarray], fps: float, size: tuple[int, int]) -> int:
+    """Write RGB uint8 frames as MP4 (``mp4v``); returns the number of frames written."""
+    width, height = size
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*MP4_FOURCC), fps, (width, height))
+    if not writer.isOpened():
+        raise RecordingFormatError(path, "OpenCV cannot write MP4 video here")
+    count = 0
+    try:
+        for frame in frames:
+            writer.write(cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2BGR))
+            count += 1
+    finally:
+        writer.release()
+    return count
+
+
+# --------------------------------------------------------------------------- PNG folders
+
+
+def read_png_folder(
+    folder: Path, indices: np.ndarray, n_frames: int, camera: CameraInfo, *, depth: bool
+) -> np.ndarray:
+    """Read frames ``indices`` from a folder of PNGs named ``000000.png`` …"""
+    names = sorted(p.name for p in folder.glob("*.png"))
+    if len(names) != n_frames:
+        raise RecordingFormatError(
+            folder, f"holds {len(names)} PNG frames but trial.json says n_frames = {n_frames}"
+        )
+    if names and (names[0] != _frame_name(0) or names[-1] != _frame_name(n_frames - 1)):
+        raise RecordingFormatError(folder, f"PNG frames must be named {_frame_name(0)} … without gaps")
+    shape = (camera.height, camera.width) if depth else (camera.height, camera.width, 3)
+    out = np.empty((len(indices),) + shape, dtype=np.uint16 if depth else np.uint8)
+    for slot, frame in enumerate(indices.tolist()):
+        file = folder / _frame_name(frame)
+        image = cv2.imread(str(file), cv2.IMREAD_UNCHANGED)
+        if image is None:
+            raise RecordingFormatError(file, "cannot be read as a PNG image (missing or corrupt)")
+        if depth and image.dtype != np.uint16:
+            raise RecordingFormatError(file, f"depth PNG must be 16-bit, got {image.dtype}")
+        if not depth and (image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3):
+            raise RecordingFormatError(file, "RGB PNG must be 8-bit with 3 colour channels")
+        if image.shape != shape:
+            raise RecordingFormatError(file, f"frame is {image.shape}, expected {shape}")
+        out[slot] = image if depth else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return out
+
+
+def write_png_folder(folder: Path, frames: np.ndarray, *, depth: bool) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    for index, frame in enumerate(frames):
+        image = frame if depth else cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2BGR)
+        if not cv2.imwrite(str(folder / _frame_name(index)), image, [cv2.IMWRITE_PNG_COMPRESSION, 3]):
+            raise RecordingFormatError(folder / _frame_name(index), "could not be written")
+
+
+# --------------------------------------------------------------------------- NumPy archives
+
+
+def read_npz_array(path: Path, key: str, dtype: type) -> np.ndarray:
+    """Load array ``key`` of an ``.npz`` (no pickles), checking its dtype."""
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            if key not in archive.files:
+                raise RecordingFormatError(path, f"has no array '{key}' (found {archive.files})")
+            array = archive[key]
+    except RecordingFormatError:
+        raise
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise RecordingFormatError(path, f"cannot be read as a NumPy archive ({exc})") from None
+    if array.dtype != dtype:
+        raise RecordingFormatError(path, f"array '{key}' must be {np.dtype(dtype)}, got {array.dtype}")
+    return array
+
+
+def write_npz_array(path: Path, key: str, array: np.ndarray, compresslevel: int = 1) -> None:
+    """Write ``array`` as ``key`` of a deflate-compressed ``.npz``, byte-reproducibly.
+
+    ``numpy.savez_compressed`` stamps the current time into the zip entry and always uses level
+    6; a fixed timestamp keeps same-seed datasets byte-identical, and level 1 is several times
+    faster for noisy depth at nearly the same size.
+    """
+    buffer = io.BytesIO()
+    np.lib.format.write_array(buffer, np.ascontiguousarray(array), allow_pickle=False)
+    entry = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_EPOCH)
+    entry.compress_type = zipfile.ZIP_DEFLATED
+    entry.external_attr = 0o644 << 16
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=compresslevel) as archive:
+        archive.writestr(entry, buffer.getvalue(), compresslevel=compresslevel)
