@@ -1,0 +1,32 @@
+"""Metrics of the paper's tables, as torchmetrics objects with functional cores.
+
+Classification (from one confusion matrix): :class:`IntentMetrics` gives ``acc, precision,
+recall, f1`` (the paper's F1 = harmonic mean of macro P and R), ``macro_f1, wrong_pct,
+confusion``. Segmentation: :class:`BinaryIoU`, :class:`BinaryDice`, :class:`SegmentationMetrics`.
+"""
+
+from walkintent.metrics import functional
+from walkintent.metrics.classification import (
+    IntentAccuracy,
+    IntentConfusionMatrix,
+    IntentMetrics,
+    MacroF1,
+    MacroPrecision,
+    MacroRecall,
+    PaperF1,
+)
+from walkintent.metrics.segmentation import BinaryDice, BinaryIoU, SegmentationMetrics
+
+__all__ = [
+    "BinaryDice",
+    "BinaryIoU",
+    "IntentAccuracy",
+    "IntentConfusionMatrix",
+    "IntentMetrics",
+    "MacroF1",
+    "MacroPrecision",
+    "MacroRecall",
+    "PaperF1",
+    "SegmentationMetrics",
+    "functional",
+]

@@ -1,0 +1,54 @@
+"""Networks for the walking-intention approaches, built by name through a registry.
+
+>>> from walkintent.models import get_model, list_models
+>>> model = get_model("resnet50_ca", num_classes=4, weights="none")
+
+Importing this package registers every builder (``backbones`` and ``unet``).
+"""
+
+from walkintent.models import backbones, unet  # noqa: F401  (registers the builders)
+from walkintent.models.attention import ChannelAttention
+from walkintent.models.backbones import (
+    mobilenet_v3_small,
+    mobilenet_v3_small_ca,
+    resnet18,
+    resnet18_ca,
+    resnet50,
+    resnet50_ca,
+    vgg16_bn,
+)
+from walkintent.models.classifier import IntentClassifier
+from walkintent.models.registry import get_model, get_model_builder, list_models, register_model
+from walkintent.models.unet import (
+    UNet,
+    UNetClassifier,
+    UNetEncoder,
+    load_encoder_from_unet,
+    unet_classifier,
+)
+from walkintent.models.unet import unet as unet_model
+from walkintent.models.weights import adapt_input_conv, imagenet_cache_file
+
+__all__ = [
+    "ChannelAttention",
+    "IntentClassifier",
+    "UNet",
+    "UNetClassifier",
+    "UNetEncoder",
+    "adapt_input_conv",
+    "get_model",
+    "get_model_builder",
+    "imagenet_cache_file",
+    "list_models",
+    "load_encoder_from_unet",
+    "mobilenet_v3_small",
+    "mobilenet_v3_small_ca",
+    "register_model",
+    "resnet18",
+    "resnet18_ca",
+    "resnet50",
+    "resnet50_ca",
+    "unet_classifier",
+    "unet_model",
+    "vgg16_bn",
+]

@@ -1,0 +1,29 @@
+"""Functional forms of the metrics (plain functions of tensors; the classes accumulate)."""
+
+from walkintent.metrics.functional.classification import (
+    accuracy,
+    confusion_matrix,
+    macro_f1,
+    macro_precision,
+    macro_recall,
+    paper_f1,
+)
+from walkintent.metrics.functional.segmentation import (
+    binarize,
+    dice_score,
+    iou_score,
+    per_image_stats,
+)
+
+__all__ = [
+    "accuracy",
+    "binarize",
+    "confusion_matrix",
+    "dice_score",
+    "iou_score",
+    "macro_f1",
+    "macro_precision",
+    "macro_recall",
+    "paper_f1",
+    "per_image_stats",
+]
