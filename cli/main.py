@@ -1,5 +1,43 @@
-"""The Typer app behind the ``walkintent`` console script (filled in below)."""
+"""The ``walkintent`` command line: a thin Typer layer over library functions.
+
+Each command parses its options and calls one function of the ``walkintent`` package; heavy
+imports (torch, OpenCV) happen inside the commands so that ``--help`` stays fast.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
 
 import typer
 
-app = typer.Typer(no_args_is_help=True)
+from walkintent_cli import data, synth
+
+app = typer.Typer(
+    name="walkintent",
+    help="Decode a smart-walker user's walking intention early from lower-body RGB-D video.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.command("synth")(synth.synth)
+app.add_typer(data.app, name="data")
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        from walkintent import __version__
+
+        typer.echo(f"walkintent {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_print_version, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
+) -> None:
+    """Decode a smart-walker user's walking intention early from lower-body RGB-D video."""

@@ -14,7 +14,7 @@ from torchvision import models as tvm
 from walkintent.errors import ConfigError
 from walkintent.models import (
     ChannelAttention,
-    IntentClassifier,
+    BackboneClassifier,
     UNet,
     UNetClassifier,
     adapt_input_conv,
@@ -385,7 +385,7 @@ def test_torchscript_trace_and_script(name: str) -> None:
 def test_intent_classifier_is_shared() -> None:
     for name in CLASSIFIERS:
         if name != "unet_classifier":
-            assert isinstance(build(name), IntentClassifier)
+            assert isinstance(build(name), BackboneClassifier)
     assert isinstance(build("unet_classifier"), UNetClassifier)
 
 

@@ -17,7 +17,7 @@ from walkintent.models.backbones import (
     resnet50_ca,
     vgg16_bn,
 )
-from walkintent.models.classifier import IntentClassifier
+from walkintent.models.classifier import BackboneClassifier
 from walkintent.models.registry import get_model, get_model_builder, list_models, register_model
 from walkintent.models.unet import (
     UNet,
@@ -31,7 +31,7 @@ from walkintent.models.weights import adapt_input_conv, imagenet_cache_file
 
 __all__ = [
     "ChannelAttention",
-    "IntentClassifier",
+    "BackboneClassifier",
     "UNet",
     "UNetClassifier",
     "UNetEncoder",

@@ -15,7 +15,7 @@ from pathlib import Path
 from torch import nn
 from torchvision import models as tvm
 
-from walkintent.models.classifier import IntentClassifier
+from walkintent.models.classifier import BackboneClassifier
 from walkintent.models.registry import register_model
 from walkintent.models.weights import (
     Weights,
@@ -47,7 +47,7 @@ class _Backbone:
     first_conv: str  # dotted path of the first convolution in the torchvision model
     trunk: Callable[[nn.Module], nn.Module]
     num_features: int
-    cam_layer: str  # dotted path inside ``IntentClassifier`` (used when attention is off)
+    cam_layer: str  # dotted path inside ``BackboneClassifier`` (used when attention is off)
 
 
 def _resnet_trunk(net: nn.Module) -> nn.Module:
@@ -91,7 +91,7 @@ def _build(
     weights: Weights,
     attention: bool,
     reduction: int,
-) -> IntentClassifier:
+) -> BackboneClassifier:
     spec = _BACKBONES[backbone]
     choice = parse_weights(weights)
     net = spec.build(weights=None)  # never let torchvision fetch anything
@@ -101,7 +101,7 @@ def _build(
     if in_channels != 3:
         net.set_submodule(spec.first_conv,
                           replace_input_conv(net.get_submodule(spec.first_conv), in_channels))
-    model = IntentClassifier(
+    model = BackboneClassifier(
         spec.trunk(net),
         spec.num_features,
         num_classes,
@@ -122,7 +122,7 @@ def vgg16_bn(
     *,
     attention: bool = False,
     reduction: int = 16,
-) -> IntentClassifier:
+) -> BackboneClassifier:
     """Approach 1: VGG16-BN convolutional part (no FC layers, last max-pool kept as Keras'
     ``include_top=False``), tanh instead of ReLU after the last conv, GAP, linear.
 
@@ -141,7 +141,7 @@ def resnet50(
     *,
     attention: bool = False,
     reduction: int = 16,
-) -> IntentClassifier:
+) -> BackboneClassifier:
     """Approach 1: ResNet-50 (He et al.) up to ``layer4``, GAP, linear. Grad-CAM: ``layer4``.
     ImageNet: torchvision's IMAGENET1K_V1 (``resnet50-0676ba61.pth``)."""
     return _build("resnet50", num_classes, in_channels, weights, attention, reduction)
@@ -155,7 +155,7 @@ def resnet50_ca(
     *,
     attention: bool = True,
     reduction: int = 16,
-) -> IntentClassifier:
+) -> BackboneClassifier:
     """Approach 2: :func:`resnet50` with channel-wise attention after ``layer4``.
     Grad-CAM: the attention block's output."""
     return _build("resnet50", num_classes, in_channels, weights, attention, reduction)
@@ -169,7 +169,7 @@ def resnet18(
     *,
     attention: bool = False,
     reduction: int = 16,
-) -> IntentClassifier:
+) -> BackboneClassifier:
     """A lighter approach 1 for the walker's computer (ImageNet: ``resnet18-f37072fd.pth``)."""
     return _build("resnet18", num_classes, in_channels, weights, attention, reduction)
 
@@ -182,7 +182,7 @@ def resnet18_ca(
     *,
     attention: bool = True,
     reduction: int = 16,
-) -> IntentClassifier:
+) -> BackboneClassifier:
     """:func:`resnet18` with channel-wise attention after ``layer4``."""
     return _build("resnet18", num_classes, in_channels, weights, attention, reduction)
 
@@ -195,7 +195,7 @@ def mobilenet_v3_small(
     *,
     attention: bool = False,
     reduction: int = 16,
-) -> IntentClassifier:
+) -> BackboneClassifier:
     """MobileNetV3-Small features (576 channels), GAP, linear; torchvision's 1024-wide hidden
     FC layer is dropped so the head is the same as the other approaches'.
     Grad-CAM: the last conv block (``features.12``).
@@ -211,6 +211,6 @@ def mobilenet_v3_small_ca(
     *,
     attention: bool = True,
     reduction: int = 16,
-) -> IntentClassifier:
+) -> BackboneClassifier:
     """:func:`mobilenet_v3_small` with channel-wise attention after the last conv block."""
     return _build("mobilenet_v3_small", num_classes, in_channels, weights, attention, reduction)

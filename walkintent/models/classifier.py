@@ -6,10 +6,10 @@ from torch import Tensor, nn
 
 from walkintent.models.attention import ChannelAttention
 
-__all__ = ["IntentClassifier"]
+__all__ = ["BackboneClassifier"]
 
 
-class IntentClassifier(nn.Module):
+class BackboneClassifier(nn.Module):
     """A backbone's feature maps, an optional attention block, global average pooling and a new
     linear layer giving logits ``[B, num_classes]`` (softmax belongs to the loss / the caller).
 
