@@ -69,7 +69,9 @@ def _require(data: dict[str, Any], key: str, path: Path, kind: type | tuple[type
 
 def _choice(value: Any, allowed: Sequence[str], what: str, path: Path) -> str:
     if value not in allowed:
-        raise RecordingFormatError(path, f"unknown {what} {value!r} (expected one of {list(allowed)})")
+        raise RecordingFormatError(
+            path, f"unknown {what} {value!r} (expected one of {list(allowed)})"
+        )
     return value
 
 
@@ -79,7 +81,9 @@ def _optional_float(text: str, path: Path, line: int, column: str) -> float | No
     try:
         return float(text)
     except ValueError:
-        raise RecordingFormatError(path, f"line {line}: '{column}' is not a number: {text!r}") from None
+        raise RecordingFormatError(
+            path, f"line {line}: '{column}' is not a number: {text!r}"
+        ) from None
 
 
 def _read_csv_rows(path: Path, columns: Sequence[str]) -> list[dict[str, str]]:
@@ -104,7 +108,8 @@ def read_dataset_info(root: Path) -> DatasetInfo:
     version = _require(data, "format_version", path, int)
     if version != FORMAT_VERSION:
         raise RecordingFormatError(
-            path, f"format_version {version} is not supported (this walkintent reads {FORMAT_VERSION})"
+            path,
+            f"format_version {version} is not supported (this walkintent reads {FORMAT_VERSION})",
         )
     labels = _require(data, "labels", path, list)
     if tuple(labels) != CLASSES:
@@ -130,7 +135,9 @@ def read_dataset_info(root: Path) -> DatasetInfo:
         raise RecordingFormatError(path, "camera fps, width and height must be positive")
     roi = _require(data, "crop_roi", path, list)
     if len(roi) != 4 or not all(isinstance(v, int) and not isinstance(v, bool) for v in roi):
-        raise RecordingFormatError(path, f"'crop_roi' must be [x, y, width, height] integers: {roi}")
+        raise RecordingFormatError(
+            path, f"'crop_roi' must be [x, y, width, height] integers: {roi}"
+        )
     x, y, w, h = roi
     if w <= 0 or h <= 0 or x < 0 or y < 0 or x + w > camera.width or y + h > camera.height:
         raise RecordingFormatError(
@@ -154,9 +161,13 @@ def read_participants(path: Path) -> tuple[Participant, ...]:
         try:
             pid = int(row["id"])
         except ValueError:
-            raise RecordingFormatError(path, f"line {line}: id {row['id']!r} is not an integer") from None
+            raise RecordingFormatError(
+                path, f"line {line}: id {row['id']!r} is not an integer"
+            ) from None
         if pid <= 0 or pid in seen:
-            raise RecordingFormatError(path, f"line {line}: id {pid} is not positive or is repeated")
+            raise RecordingFormatError(
+                path, f"line {line}: id {pid} is not positive or is repeated"
+            )
         seen.add(pid)
         sex = row["sex"].strip() or None
         if sex not in (None, "M", "F"):
@@ -229,12 +240,16 @@ def _read_labels(path: Path, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
     for i, row in enumerate(rows):
         line = i + 2
         if row["frame"].strip() != str(i):
-            raise RecordingFormatError(path, f"line {line}: expected frame {i}, got {row['frame']!r}")
+            raise RecordingFormatError(
+                path, f"line {line}: expected frame {i}, got {row['frame']!r}"
+            )
         for column, out in (("joy", joy), ("vel", vel)):
             name = (row[column] or "").strip()
             if name not in CLASS_INDEX:
                 raise RecordingFormatError(
-                    path, f"line {line}: unknown {column} label {name!r} (expected one of {list(CLASSES)})"
+                    path,
+                    f"line {line}: unknown {column} label {name!r} "
+                    f"(expected one of {list(CLASSES)})",
                 )
             out[i] = CLASS_INDEX[name]
     return joy, vel
@@ -248,7 +263,9 @@ def _read_contacts(path: Path) -> list[FootContact]:
         try:
             t = float(row["time_s"])
         except ValueError:
-            raise RecordingFormatError(path, f"line {line}: time_s {row['time_s']!r} is not a number") from None
+            raise RecordingFormatError(
+                path, f"line {line}: time_s {row['time_s']!r} is not a number"
+            ) from None
         if t < last:
             raise RecordingFormatError(path, f"line {line}: contacts are not in time order")
         last = t
@@ -304,7 +321,9 @@ class TrialRecording:
         idx = self._indices(frames)
         if self.rgb_source.suffix.lower() == ".mp4":
             return frame_io.read_video(self.rgb_source, idx, self.meta.n_frames, self.camera)
-        return frame_io.read_png_folder(self.rgb_source, idx, self.meta.n_frames, self.camera, depth=False)
+        return frame_io.read_png_folder(
+            self.rgb_source, idx, self.meta.n_frames, self.camera, depth=False
+        )
 
     def read_depth(self, frames: Sequence[int] | None = None) -> np.ndarray:
         """Depth frames as uint16 ``[N, H, W]`` in camera units (``depth_scale_mm`` mm each)."""
@@ -313,9 +332,13 @@ class TrialRecording:
         idx = self._indices(frames)
         if self.depth_source.suffix.lower() == ".npz":
             array = frame_io.read_npz_array(self.depth_source, "depth", np.uint16)
-            frame_io.check_stack(array, self.depth_source, self.meta.n_frames, self.camera, channels=None)
+            frame_io.check_stack(
+                array, self.depth_source, self.meta.n_frames, self.camera, channels=None
+            )
             return array[idx]
-        return frame_io.read_png_folder(self.depth_source, idx, self.meta.n_frames, self.camera, depth=True)
+        return frame_io.read_png_folder(
+            self.depth_source, idx, self.meta.n_frames, self.camera, depth=True
+        )
 
     def read_silhouette(self, frames: Sequence[int] | None = None) -> np.ndarray | None:
         """Rendered leg silhouettes (synthetic data only) as bool ``[N, H, W]``, else None."""

@@ -75,8 +75,9 @@ def read_video(path: Path, indices: np.ndarray, n_frames: int, camera: CameraInf
                 raise RecordingFormatError(path, f"video stops decoding at frame {frame}")
             if bgr.shape[:2] != (camera.height, camera.width):
                 raise RecordingFormatError(
-                    path, f"frames are {bgr.shape[1]}x{bgr.shape[0]}, expected "
-                    f"{camera.width}x{camera.height}"
+                    path,
+                    f"frames are {bgr.shape[1]}x{bgr.shape[0]}, expected "
+                    f"{camera.width}x{camera.height}",
                 )
             rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
             for slot in wanted[frame]:
@@ -117,7 +118,9 @@ def read_png_folder(
             folder, f"holds {len(names)} PNG frames but trial.json says n_frames = {n_frames}"
         )
     if names and (names[0] != _frame_name(0) or names[-1] != _frame_name(n_frames - 1)):
-        raise RecordingFormatError(folder, f"PNG frames must be named {_frame_name(0)} … without gaps")
+        raise RecordingFormatError(
+            folder, f"PNG frames must be named {_frame_name(0)} … without gaps"
+        )
     shape = (camera.height, camera.width) if depth else (camera.height, camera.width, 3)
     out = np.empty((len(indices),) + shape, dtype=np.uint16 if depth else np.uint8)
     for slot, frame in enumerate(indices.tolist()):
@@ -139,7 +142,9 @@ def write_png_folder(folder: Path, frames: np.ndarray, *, depth: bool) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     for index, frame in enumerate(frames):
         image = frame if depth else cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2BGR)
-        if not cv2.imwrite(str(folder / _frame_name(index)), image, [cv2.IMWRITE_PNG_COMPRESSION, 3]):
+        if not cv2.imwrite(
+            str(folder / _frame_name(index)), image, [cv2.IMWRITE_PNG_COMPRESSION, 3]
+        ):
             raise RecordingFormatError(folder / _frame_name(index), "could not be written")
 
 
@@ -158,7 +163,9 @@ def read_npz_array(path: Path, key: str, dtype: type) -> np.ndarray:
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
         raise RecordingFormatError(path, f"cannot be read as a NumPy archive ({exc})") from None
     if array.dtype != dtype:
-        raise RecordingFormatError(path, f"array '{key}' must be {np.dtype(dtype)}, got {array.dtype}")
+        raise RecordingFormatError(
+            path, f"array '{key}' must be {np.dtype(dtype)}, got {array.dtype}"
+        )
     return array
 
 

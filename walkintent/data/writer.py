@@ -70,7 +70,9 @@ def _check_trial(trial: TrialData) -> None:
     meta, n = trial.meta, trial.meta.n_frames
     name = meta.trial_id
     if trial.rgb.dtype != np.uint8 or trial.rgb.ndim != 4 or trial.rgb.shape[3] != 3:
-        raise WalkIntentError(f"trial {name}: rgb must be uint8 [T, H, W, 3], got {trial.rgb.shape}")
+        raise WalkIntentError(
+            f"trial {name}: rgb must be uint8 [T, H, W, 3], got {trial.rgb.shape}"
+        )
     if trial.depth.dtype != np.uint16 or trial.depth.shape != trial.rgb.shape[:3]:
         raise WalkIntentError(f"trial {name}: depth must be uint16 [T, H, W] matching rgb")
     for label, values in (("joy", trial.joy), ("vel", trial.vel)):
@@ -108,7 +110,8 @@ def _trial_json(trial: TrialData, rgb_name: str, depth_name: str) -> dict[str, o
 
 def _labels_csv(trial: TrialData) -> str:
     lines = ["frame,joy,vel"]
-    lines += [f"{i},{CLASSES[j]},{CLASSES[v]}" for i, (j, v) in enumerate(zip(trial.joy, trial.vel))]
+    pairs = zip(trial.joy, trial.vel, strict=True)
+    lines += [f"{i},{CLASSES[j]},{CLASSES[v]}" for i, (j, v) in enumerate(pairs)]
     return "\n".join(lines) + "\n"
 
 

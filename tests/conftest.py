@@ -1,0 +1,103 @@
+"""Tiny hand-made datasets for the data-pipeline tests (32×32 PNG frames, short circuits).
+
+Every RGB pixel encodes its camera frame index (R = index % 256, G = index // 256) and the
+trial (B), so a test can tell exactly which frames the pipeline selected.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from walkintent.data.schema import (
+    STOP,
+    TURN_LEFT,
+    TURN_RIGHT,
+    WALK,
+    CameraInfo,
+    Circuit,
+    DatasetInfo,
+    FootContact,
+    Participant,
+    TrialData,
+    TrialMeta,
+)
+from walkintent.data.writer import write_dataset_info, write_trial
+
+SIZE = 32
+SEG = 90  # camera frames per circuit phase (45 at 15 Hz, enough for 40-frame sequences)
+JOY_SHIFT = (0, -3, 4, -2, 3)  # JOY transition offsets vs VEL (observer leads/lags)
+
+
+def circuit_labels(
+    turn: int, seg: Sequence[int] = (SEG,) * 5, joy_shift: Sequence[int] = JOY_SHIFT
+) -> tuple[np.ndarray, np.ndarray]:
+    """VEL and JOY camera-rate timelines of stop, walk, turn, walk, stop."""
+    classes = [STOP, WALK, turn, WALK, STOP]
+    vel = np.concatenate([np.full(n, c, dtype=np.int64) for c, n in zip(classes, seg, strict=True)])
+    joy = vel.copy()
+    bounds = np.cumsum(seg)[:-1]
+    for k, b in enumerate(bounds):
+        new = b + joy_shift[k + 1]
+        lo, hi = min(b, new), max(b, new)
+        joy[lo:hi] = classes[k + 1] if new < b else classes[k]
+    return joy, vel
+
+
+def encoded_frames(n: int, tag: int) -> np.ndarray:
+    idx = np.arange(n)
+    rgb = np.empty((n, SIZE, SIZE, 3), dtype=np.uint8)
+    rgb[..., 0] = (idx % 256)[:, None, None]
+    rgb[..., 1] = (idx // 256)[:, None, None]
+    rgb[..., 2] = tag
+    return rgb
+
+
+def make_trial(
+    trial_id: str, participant: int, turn: str, tag: int, seg: Sequence[int] = (SEG,) * 5
+) -> TrialData:
+    turn_class = TURN_RIGHT if turn == "right" else TURN_LEFT
+    joy, vel = circuit_labels(turn_class, seg)
+    n = len(vel)
+    contacts = [
+        FootContact(round(t, 3), "left" if k % 2 else "right", "heel_strike")
+        for k, t in enumerate(np.arange(0.2, n / 30.0 - 0.5, 0.5))
+    ]
+    return TrialData(
+        meta=TrialMeta(trial_id, participant, Circuit(turn, "wide"), 0.7, "indoor", n, 6),
+        rgb=encoded_frames(n, tag),
+        depth=np.full((n, SIZE, SIZE), 1000, dtype=np.uint16),
+        joy=joy,
+        vel=vel,
+        contacts=contacts,
+    )
+
+
+def make_dataset(
+    root: Path,
+    participants: Sequence[int] = (1, 2, 3, 4),
+    trials_per_participant: int = 4,
+    short: Sequence[str] = (),
+) -> Path:
+    """Write a dataset; trial ids in ``short`` get a 30-frame (15 at 15 Hz) turn."""
+    camera = CameraInfo(fps=30.0, width=SIZE, height=SIZE, fx=30.0, fy=30.0, cx=16.0, cy=16.0)
+    people = tuple(Participant(p) for p in participants)
+    write_dataset_info(root, DatasetInfo("tiny", camera, (8, 0, 16, SIZE), people))
+    tag = 0
+    for p in participants:
+        for t in range(trials_per_participant):
+            trial_id = f"P{p:02d}_T{t + 1:02d}"
+            seg = (SEG, SEG, 30, SEG, SEG) if trial_id in short else (SEG,) * 5
+            turn = "right" if t % 2 == 0 else "left"
+            write_trial(root, make_trial(trial_id, p, turn, tag, seg), rgb_format="png")
+            tag += 1
+    return root
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """4 participants × 4 trials (read-only: copy it before changing anything)."""
+    return make_dataset(tmp_path_factory.mktemp("tiny") / "data")

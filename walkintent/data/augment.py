@@ -1,0 +1,81 @@
+"""Training augmentation, the paper's: brightness/contrast, shift and zoom, Gaussian blur.
+
+This is the only module that imports albumentations.  There is no rotation and no horizontal
+flip: a flip would turn a right turn into a left one (and a rotation changes what "straight
+ahead" looks like from the walker's fixed camera).
+
+Determinism: the pipeline is reseeded before every sample with ``Compose.set_random_seed`` from
+``(seed, epoch, index)`` (mixed by :class:`numpy.random.SeedSequence`).  A sample's augmentation
+therefore depends only on those three numbers, not on which DataLoader worker draws it or in
+which order: the same seed gives the same epoch whatever ``num_workers`` is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import albumentations as A
+import numpy as np
+
+from walkintent.data.inputs import pad_value
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Ranges of the random transforms (each applied with its own probability)."""
+
+    brightness: float = 0.2  # ± fraction of the maximum value
+    contrast: float = 0.2  # ± fraction
+    p_brightness_contrast: float = 0.5
+    shift: float = 0.1  # ± fraction of the width/height
+    zoom: float = 0.1  # scale in [1 − zoom, 1 + zoom]
+    p_affine: float = 0.5
+    blur_sigma: tuple[float, float] = (0.1, 1.5)
+    p_blur: float = 0.3
+
+
+def sample_seed(seed: int, epoch: int, index: int) -> int:
+    """A 32-bit seed that depends only on (seed, epoch, index)."""
+    state = np.random.SeedSequence([seed % 2**32, max(epoch, 0), max(index, 0)])
+    return int(state.generate_state(1)[0])
+
+
+class Augmenter:
+    """Callable ``(image float32 HWC [0,1], epoch, index) -> augmented image``."""
+
+    def __init__(self, form: str, seed: int = 0, config: AugmentConfig | None = None) -> None:
+        self.form = form
+        self.seed = seed
+        self.config = config or AugmentConfig()
+        c = self.config
+        fill = pad_value(form)
+        self.compose = A.Compose(
+            [
+                A.RandomBrightnessContrast(
+                    brightness_limit=(-c.brightness, c.brightness),
+                    contrast_limit=(-c.contrast, c.contrast),
+                    p=c.p_brightness_contrast,
+                ),
+                A.Affine(
+                    translate_percent={"x": (-c.shift, c.shift), "y": (-c.shift, c.shift)},
+                    scale=(1.0 - c.zoom, 1.0 + c.zoom),
+                    rotate=0.0,
+                    shear=0.0,
+                    fill=fill,
+                    p=c.p_affine,
+                ),
+                A.GaussianBlur(blur_limit=(3, 5), sigma_limit=c.blur_sigma, p=c.p_blur),
+            ],
+            strict=True,
+            seed=seed,
+        )
+
+    def __call__(self, image: np.ndarray, epoch: int, index: int) -> np.ndarray:
+        self.compose.set_random_seed(sample_seed(self.seed, epoch, index))
+        out = self.compose(image=image)["image"]
+        return np.clip(out, 0.0, 1.0, out=out) if out.dtype == np.float32 else out
+
+
+def build_augmenter(form: str, seed: int = 0, config: AugmentConfig | None = None) -> Augmenter:
+    """The paper's training augmentation for an input form (fill follows the form)."""
+    return Augmenter(form, seed, config)

@@ -1,0 +1,255 @@
+"""The LightningDataModule: recordings → cached frames → train/val/test window datasets.
+
+``prepare_data`` (one process) decodes the selected frames into the on-disk cache; ``setup``
+only opens the cache.  Determinism: the training order comes from :class:`EpochShuffleSampler`
+(a permutation seeded by (seed, epoch)) and the augmentation of a sample from (seed, epoch,
+index), so two runs with the same seed see the same batches whatever ``num_workers`` is.
+"""
+
+from __future__ import annotations
+
+import logging
+import random
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Sampler
+
+from walkintent.data.augment import Augmenter, sample_seed
+from walkintent.data.cache import CachedSequences, FrameCache, PrepParams
+from walkintent.data.datasets import TrialWindowDataset, WindowDataset
+from walkintent.data.format import Recordings, open_dataset
+from walkintent.data.inputs import check_form
+from walkintent.data.splits import PAPER_SPLIT, SPLIT_NAMES, Split
+from walkintent.data.summary import split_trials, summarize, trial_positions
+from walkintent.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+#: Seed stream of the shuffle order (beyond any sample index, so never an augmentation seed).
+ORDER_STREAM = 2**40
+
+
+class EpochShuffleSampler(Sampler[tuple[int, int]]):
+    """Yields ``(epoch, index)`` in an order seeded by (seed, epoch).
+
+    Lightning calls :meth:`set_epoch` before each epoch; used on its own, each new iteration
+    moves to the next epoch.  Passing the epoch with the index lets persistent workers know it.
+    """
+
+    def __init__(self, n: int, seed: int = 0, shuffle: bool = True) -> None:
+        self.n = n
+        self.seed = seed
+        self.shuffle = shuffle
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __iter__(self) -> Iterator[tuple[int, int]]:
+        epoch = self.epoch
+        self.epoch += 1
+        if self.shuffle:
+            g = torch.Generator()
+            g.manual_seed(sample_seed(self.seed, epoch, ORDER_STREAM))
+            order = torch.randperm(self.n, generator=g).tolist()
+        else:
+            order = range(self.n)
+        for i in order:
+            yield epoch, i
+
+
+def worker_init(worker_id: int) -> None:
+    """One torch thread per worker (the workers are the parallelism) and seeded global RNGs.
+
+    Never call ``cv2.setNumThreads`` here: in a forked worker it tears down the thread pool
+    inherited from the parent and deadlocks (observed with opencv 5.1 after the parent had
+    decoded video).  The augmentation is reseeded per sample and does not use these RNGs.
+    """
+    torch.set_num_threads(1)
+    seed = torch.initial_seed() % 2**32
+    np.random.seed(seed)  # noqa: NPY002 - libraries that draw from the global RNG
+    random.seed(seed)
+
+
+def _coerce_split(split: Split | Mapping[str, Any] | None) -> Split:
+    if split is None:
+        return PAPER_SPLIT
+    if isinstance(split, Split):
+        return split
+    if isinstance(split, Mapping):
+        return Split.from_dict(split)
+    raise ConfigError(f"split must be a Split, a mapping or None, got {type(split).__name__}")
+
+
+class WalkIntentDataModule(L.LightningDataModule):
+    """Classification windows of the paper's preparation, split by participant.
+
+    ``data_dir`` None uses the default synthetic dataset.  ``cache_dir`` None uses
+    :func:`walkintent.data.cache.default_cache_dir`.
+    """
+
+    def __init__(
+        self,
+        data_dir: Path | str | None = None,
+        input_form: str = "dif",
+        crop: bool = False,
+        image_size: int = 224,
+        batch_size: int = 64,
+        num_workers: int = 2,
+        split: Split | Mapping[str, Any] | None = None,
+        seed: int = 0,
+        augment: bool = True,
+        cache_dir: Path | str | None = None,
+        pin_memory: bool = False,
+        target_fps: float = 15.0,
+        seq_len: int = 40,
+        window: int = 4,
+        max_snap_s: float = 0.5,
+    ) -> None:
+        super().__init__()
+        check_form(input_form)
+        if image_size < 8 or batch_size < 1 or num_workers < 0:
+            raise ConfigError("image_size must be >= 8, batch_size >= 1 and num_workers >= 0")
+        if not 1 <= window <= seq_len:
+            raise ConfigError(f"window ({window}) must be between 1 and seq_len ({seq_len})")
+        self.split = _coerce_split(split)
+        self.save_hyperparameters(ignore=["split"])
+        self.hparams["split"] = self.split.to_dict()
+        self.data_dir = None if data_dir is None else Path(data_dir)
+        self.input_form = input_form
+        self.crop = crop
+        self.image_size = image_size
+        self.batch_size = batch_size
+        self.num_workers = num_workers
+        self.seed = seed
+        self.augment = augment
+        self.pin_memory = pin_memory
+        self.max_snap_s = max_snap_s
+        self.params = PrepParams(target_fps=target_fps, seq_len=seq_len, window=window)
+        self.cache = FrameCache(cache_dir, self.params)
+        self._recordings: Recordings | None = None
+        self.datasets: dict[str, WindowDataset] = {}
+
+    # -- recordings -----------------------------------------------------------------------------
+
+    @property
+    def recordings(self) -> Recordings:
+        if self._recordings is None:
+            root = self.data_dir
+            if root is None:
+                from walkintent.data.default import default_dataset_dir
+
+                root = default_dataset_dir()
+            self._recordings = open_dataset(root)
+            self.split.check(self._recordings.participant_ids())
+        return self._recordings
+
+    @property
+    def roi(self) -> tuple[int, int, int, int] | None:
+        return self.recordings.info.crop_roi if self.crop else None
+
+    def summary(self) -> dict[str, Any]:
+        """Counts per split and class, from labels only (see :func:`summarize`)."""
+        return summarize(self.recordings, self.split, self.params)
+
+    def _entries(self, part: str) -> list[CachedSequences]:
+        recordings = self.recordings
+        positions = trial_positions(recordings)
+        trials = split_trials(recordings, self.split)[part]
+        if not trials:
+            ids = ", ".join(map(str, self.split.ids(part)))
+            raise ConfigError(f"the {part} split has no trials (participants {ids})")
+        return [self.cache.sequences(t, positions[t.meta.trial_id]) for t in trials]
+
+    # -- Lightning hooks ------------------------------------------------------------------------
+
+    def prepare_data(self) -> None:
+        """Decode every split's selected frames into the cache (single process)."""
+        skipped = sum(len(e.skipped) for part in SPLIT_NAMES for e in self._entries(part))
+        if skipped:
+            log.warning("%d selected sequences skipped (segment missing or too short)", skipped)
+
+    def setup(self, stage: str | None = None) -> None:
+        parts = {
+            "fit": ("train", "val"),
+            "validate": ("val",),
+            "test": ("test",),
+            "predict": ("test",),
+        }.get(stage or "", SPLIT_NAMES)
+        for part in parts:
+            if part in self.datasets:
+                continue
+            entries = self._entries(part)
+            augmenter = None
+            if part == "train" and self.augment:
+                augmenter = Augmenter(self.input_form, self.seed)
+            self.datasets[part] = WindowDataset(
+                entries,
+                self.input_form,
+                self.image_size,
+                self.roi,
+                augmenter,
+                self.params.window,
+            )
+            skipped = sum(len(e.skipped) for e in entries)
+            if skipped:
+                log.warning("%s split: %d selected sequences skipped (too short)", part, skipped)
+
+    def _dataset(self, part: str) -> WindowDataset:
+        if part not in self.datasets:
+            self.setup({"train": "fit", "val": "validate", "test": "test"}[part])
+        return self.datasets[part]
+
+    def _loader(self, dataset: WindowDataset, sampler: Sampler | None) -> DataLoader:
+        generator = torch.Generator()
+        generator.manual_seed(self.seed)
+        return DataLoader(
+            dataset,
+            batch_size=self.batch_size,
+            sampler=sampler,
+            shuffle=False,
+            num_workers=self.num_workers,
+            persistent_workers=self.num_workers > 0,
+            worker_init_fn=worker_init if self.num_workers > 0 else None,
+            generator=generator,
+            pin_memory=self.pin_memory,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        dataset = self._dataset("train")
+        return self._loader(dataset, EpochShuffleSampler(len(dataset), self.seed))
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader(self._dataset("val"), None)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader(self._dataset("test"), None)
+
+    # -- whole trials ---------------------------------------------------------------------------
+
+    def trial_datasets(self, part: str = "test") -> list[TrialWindowDataset]:
+        """Every window of each trial of a split (JOY snapped to contacts), for simulations."""
+        trials = split_trials(self.recordings, self.split)[part]
+        return [
+            TrialWindowDataset(
+                t,
+                self.cache.trial_frames(t),
+                self.input_form,
+                self.image_size,
+                self.roi,
+                self.params.window,
+                max_snap_s=self.max_snap_s,
+            )
+            for t in trials
+        ]
+
+    def test_trials(self) -> list[TrialWindowDataset]:
+        return self.trial_datasets("test")

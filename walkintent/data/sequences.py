@@ -1,0 +1,295 @@
+"""The paper's preparation of the label timelines, as pure functions on label arrays.
+
+Nothing here reads frames: given a trial's JOY/VEL labels (camera rate) it decides which camera
+frames become classification sequences and windows.  The frame cache, the datasets and
+:func:`walkintent.data.summary.summarize` all call the same functions, so the counts a summary
+reports are exactly what the datasets contain.
+
+The rules (the paper's, made precise):
+
+* **Down-sampling.** The 30 Hz camera stream is used at 15 Hz by keeping every 2nd frame (camera
+  frames 0, 2, 4 ...).  In general ``step = round(fps / target_fps)`` and ``fps`` must be an
+  integer multiple of ``target_fps``.
+* **Action segments.** Each label timeline (JOY, VEL) is cut into runs of one class.  A circuit
+  gives both the same run order (stop, walk, turn, walk, stop); the runs are paired in that order
+  and an action segment spans the *later* of the two starts to the *earlier* of the two ends, i.e.
+  the frames where both labels agree that the action is happening.  When the two run orders
+  differ (a label flicker), each VEL run is paired with the same-class JOY run it overlaps most
+  (runs without overlap give no segment).
+* **Sequences.** From a segment the ``seq_len`` (40) frames centred in it are taken, away from
+  both boundaries.  A segment shorter than ``seq_len`` gives no sequence and is counted in
+  :attr:`TrialPlan.skipped`.
+* **Balanced selection.** A trial contributes its turn and ONE of stop/walk, alternating over a
+  participant's trials in ``trial_id`` order: for the j-th trial (0-based) ``j % 4`` = 0 → the
+  initial stop, 1 → the walk before the turn, 2 → the final stop, 3 → the walk after the turn.
+  With 24 trials per participant (12 right, 12 left turns) each class gets 12 sequences.
+* **Windows.** A window is ``window`` (4) consecutive 15 Hz frames with stride 1, labelled with
+  its sequence's class: 37 windows per 40-frame sequence.  For whole-trial simulation every window
+  of the trial is used, labelled with the (snapped) JOY label of its last frame.
+* **Snapping JOY to foot contacts.** The joystick observer reacts late or early; when foot
+  contacts are known each JOY transition moves to the camera frame of the nearest contact
+  (``sync_frame + round(time_s * fps)``) if that is within ``max_snap_s`` (0.5 s), else it stays.
+  Transitions keep their order (a snap that would cross a neighbour is not applied).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from walkintent.data.schema import STOP, TURN_LEFT, TURN_RIGHT, WALK, FootContact
+from walkintent.errors import ConfigError
+
+#: Circuit phases a trial can contribute, in time order.
+PHASES: tuple[str, ...] = ("stop_initial", "walk_before", "turn", "walk_after", "stop_final")
+#: The stop/walk phase of the j-th trial of a participant is ``ALTERNATION[j % 4]``.
+ALTERNATION: tuple[str, ...] = ("stop_initial", "walk_before", "stop_final", "walk_after")
+
+
+@dataclass(frozen=True)
+class Run:
+    """A maximal run ``[start, end)`` of one class in a label array."""
+
+    label: int
+    start: int
+    end: int
+
+    @property
+    def length(self) -> int:
+        return self.end - self.start
+
+
+@dataclass(frozen=True)
+class SequencePlan:
+    """One selected classification sequence of a trial."""
+
+    phase: str  # one of PHASES
+    label: int  # class index
+    start: int  # first frame, in target-rate (15 Hz) frame indices
+    camera_frames: tuple[int, ...]  # the seq_len camera-rate frame indices to read
+
+
+@dataclass(frozen=True)
+class SkippedSequence:
+    """A selected phase that gave no sequence (missing, or segment shorter than seq_len)."""
+
+    phase: str
+    length: int  # segment length at the target rate (0 when the phase is missing)
+
+
+@dataclass(frozen=True)
+class TrialPlan:
+    """What one trial contributes to the classification datasets."""
+
+    sequences: tuple[SequencePlan, ...]
+    skipped: tuple[SkippedSequence, ...] = field(default=())
+
+
+def downsample_step(fps: float, target_fps: float = 15.0) -> int:
+    """Keep every ``step``-th camera frame; ``fps`` must be a multiple of ``target_fps``."""
+    if target_fps <= 0 or fps <= 0:
+        raise ConfigError(f"frame rates must be positive (fps={fps}, target_fps={target_fps})")
+    step = round(fps / target_fps)
+    if step < 1 or abs(step * target_fps - fps) > 1e-6 * fps:
+        raise ConfigError(
+            f"camera rate {fps:g} fps is not a multiple of the target rate {target_fps:g} fps"
+        )
+    return step
+
+
+def downsample_indices(n_frames: int, fps: float, target_fps: float = 15.0) -> np.ndarray:
+    """Camera frame indices kept at the target rate: 0, step, 2*step, ..."""
+    return np.arange(0, n_frames, downsample_step(fps, target_fps), dtype=np.int64)
+
+
+def label_runs(labels: np.ndarray) -> list[Run]:
+    """Maximal runs of equal labels, in order."""
+    labels = np.asarray(labels)
+    if labels.size == 0:
+        return []
+    cuts = np.flatnonzero(labels[1:] != labels[:-1]) + 1
+    starts = np.concatenate([[0], cuts])
+    ends = np.concatenate([cuts, [labels.size]])
+    return [Run(int(labels[s]), int(s), int(e)) for s, e in zip(starts, ends, strict=True)]
+
+
+def action_segments(joy: np.ndarray, vel: np.ndarray) -> list[Run]:
+    """Segments where JOY and VEL agree on the action (see the module docstring).
+
+    Returns runs in time order; a paired JOY/VEL run that does not overlap gives no segment.
+    """
+    joy_runs, vel_runs = label_runs(joy), label_runs(vel)
+    joy_cls = [r.label for r in joy_runs]
+    vel_cls = [r.label for r in vel_runs]
+    if joy_cls == vel_cls:
+        pairs = list(zip(joy_runs, vel_runs, strict=True))
+    else:  # a flicker in one timeline: pair each VEL run with the JOY run it overlaps most
+        pairs = []
+        for v in vel_runs:
+            best = max(
+                (j for j in joy_runs if j.label == v.label),
+                key=lambda j: min(j.end, v.end) - max(j.start, v.start),
+                default=None,
+            )
+            if best is not None:
+                pairs.append((best, v))
+    segments = []
+    for j, v in pairs:
+        start, end = max(j.start, v.start), min(j.end, v.end)
+        if end > start:
+            segments.append(Run(j.label, start, end))
+    return segments
+
+
+def circuit_phases(segments: Sequence[Run]) -> dict[str, Run]:
+    """Name the segments of a circuit: initial stop, walk before, turn, walk after, final stop.
+
+    The turn is the longest turn-class segment; the walks are the nearest walk segments on either
+    side of it; the stops are the first stop before and the last stop after it.  Phases that the
+    trial lacks are absent from the result.
+    """
+    turns = [i for i, s in enumerate(segments) if s.label in (TURN_RIGHT, TURN_LEFT)]
+    if not turns:
+        stops = [s for s in segments if s.label == STOP]
+        walks = [s for s in segments if s.label == WALK]
+        out: dict[str, Run] = {}
+        if stops:
+            out["stop_initial"] = stops[0]
+        if len(stops) > 1:
+            out["stop_final"] = stops[-1]
+        if walks:
+            out["walk_before"] = walks[0]
+        return out
+    t = max(turns, key=lambda i: (segments[i].length, -i))
+    before, after = segments[:t], segments[t + 1 :]
+    out = {"turn": segments[t]}
+    stops_before = [s for s in before if s.label == STOP]
+    walks_before = [s for s in before if s.label == WALK]
+    stops_after = [s for s in after if s.label == STOP]
+    walks_after = [s for s in after if s.label == WALK]
+    if stops_before:
+        out["stop_initial"] = stops_before[0]
+    if walks_before:
+        out["walk_before"] = walks_before[-1]
+    if walks_after:
+        out["walk_after"] = walks_after[0]
+    if stops_after:
+        out["stop_final"] = stops_after[-1]
+    return out
+
+
+def centred_start(segment: Run, seq_len: int) -> int | None:
+    """Start of the ``seq_len`` frames centred in ``segment``, or None when it is too short."""
+    if segment.length < seq_len:
+        return None
+    return segment.start + (segment.length - seq_len) // 2
+
+
+def selected_phases(position: int) -> tuple[str, str]:
+    """The two phases the ``position``-th trial (0-based, per participant) contributes."""
+    if position < 0:
+        raise ValueError("trial position must be >= 0")
+    return ("turn", ALTERNATION[position % 4])
+
+
+def plan_trial(
+    joy: np.ndarray,
+    vel: np.ndarray,
+    fps: float,
+    position: int,
+    *,
+    target_fps: float = 15.0,
+    seq_len: int = 40,
+) -> TrialPlan:
+    """The classification sequences of one trial, from its camera-rate labels only."""
+    idx = downsample_indices(len(joy), fps, target_fps)
+    joy_t, vel_t = np.asarray(joy)[idx], np.asarray(vel)[idx]
+    phases = circuit_phases(action_segments(joy_t, vel_t))
+    wanted = set(selected_phases(position))
+    sequences, skipped = [], []
+    for phase in PHASES:  # time order
+        if phase not in wanted:
+            continue
+        seg = phases.get(phase)
+        start = None if seg is None else centred_start(seg, seq_len)
+        if seg is None or start is None:
+            skipped.append(SkippedSequence(phase, 0 if seg is None else seg.length))
+            continue
+        cam = tuple(int(i) for i in idx[start : start + seq_len])
+        sequences.append(SequencePlan(phase, seg.label, start, cam))
+    return TrialPlan(tuple(sequences), tuple(skipped))
+
+
+def participant_positions(trials: Sequence[tuple[str, int]]) -> dict[str, int]:
+    """Map trial_id -> its 0-based position among its participant's trials (trial_id order)."""
+    by_participant: dict[int, list[str]] = {}
+    for trial_id, participant in trials:
+        by_participant.setdefault(participant, []).append(trial_id)
+    out: dict[str, int] = {}
+    for ids in by_participant.values():
+        for j, trial_id in enumerate(sorted(ids)):
+            out[trial_id] = j
+    return out
+
+
+def windows_per_sequence(seq_len: int = 40, window: int = 4) -> int:
+    """Number of stride-1 windows in a sequence (37 for the paper)."""
+    return max(0, seq_len - window + 1)
+
+
+def trial_window_ends(n_target_frames: int, window: int = 4) -> np.ndarray:
+    """Target-rate index of the last frame of every stride-1 window of a whole trial."""
+    return np.arange(window - 1, n_target_frames, dtype=np.int64)
+
+
+def contact_frames(
+    contacts: Sequence[FootContact],
+    sync_frame: int,
+    fps: float,
+    events: Sequence[str] | None = None,
+) -> np.ndarray:
+    """Camera frame of each contact event: ``sync_frame + round(time_s * fps)``."""
+    frames = [
+        sync_frame + round(c.time_s * fps)
+        for c in contacts
+        if events is None or c.event in events
+    ]
+    return np.asarray(sorted(frames), dtype=np.int64)
+
+
+def snap_labels(
+    joy: np.ndarray,
+    contacts: Sequence[FootContact] | None,
+    sync_frame: int,
+    fps: float,
+    max_snap_s: float = 0.5,
+    events: Sequence[str] | None = None,
+) -> np.ndarray:
+    """JOY labels (camera rate) with each transition moved to the nearest foot contact.
+
+    A transition moves only when a contact lies within ``max_snap_s`` and the move keeps it
+    strictly between the previous (already snapped) and next transitions; otherwise it stays.
+    """
+    joy = np.asarray(joy)
+    if not contacts or joy.size < 2:
+        return joy.copy()
+    cf = contact_frames(contacts, sync_frame, fps, events)
+    cf = cf[(cf >= 1) & (cf <= joy.size - 1)]
+    runs = label_runs(joy)
+    bounds = [r.start for r in runs[1:]]  # transition frames
+    if cf.size == 0 or not bounds:
+        return joy.copy()
+    max_d = max_snap_s * fps
+    new: list[int] = []
+    for k, b in enumerate(bounds):
+        nearest = int(cf[np.argmin(np.abs(cf - b))])
+        lo = new[-1] if new else 0
+        hi = bounds[k + 1] if k + 1 < len(bounds) else joy.size
+        new.append(nearest if abs(nearest - b) <= max_d and lo < nearest < hi else b)
+    out = np.empty_like(joy)
+    edges = [0, *new, joy.size]
+    for r, s, e in zip(runs, edges[:-1], edges[1:], strict=True):
+        out[s:e] = r.label
+    return out
