@@ -31,7 +31,10 @@ def _trial(trial_id: str = "P01_T01", participant: int = 1, seed: int = 0) -> Tr
     # Smooth frames (a moving gradient) survive MP4 compression nearly unchanged.
     ramp = np.linspace(0, 200, SIZE, dtype=np.float32)
     rgb = np.stack(
-        [np.broadcast_to((ramp[None, :, None] + 2 * t) % 255, (SIZE, SIZE, 3)) for t in range(N_FRAMES)]
+        [
+            np.broadcast_to((ramp[None, :, None] + 2 * t) % 255, (SIZE, SIZE, 3))
+            for t in range(N_FRAMES)
+        ]
     ).astype(np.uint8)
     depth = rng.integers(300, 4000, (N_FRAMES, SIZE, SIZE)).astype(np.uint16)
     joy = np.array([0] * 6 + [1] * 12 + [2] * 6)
@@ -208,7 +211,9 @@ def test_video_frame_count_disagrees(dataset: Path, tmp_path: Path) -> None:
     short.rgb, short.depth = short.rgb[:20], short.depth[:20]
     short.joy, short.vel, short.silhouette = short.joy[:20], short.vel[:20], None
     write_trial(other, short)
-    shutil.copy(other / "trials" / "P01_T01" / "rgb.mp4", dataset / "trials" / "P01_T01" / "rgb.mp4")
+    shutil.copy(
+        other / "trials" / "P01_T01" / "rgb.mp4", dataset / "trials" / "P01_T01" / "rgb.mp4"
+    )
     _expect_error(dataset, "rgb.mp4", "20 frames", "n_frames = 24")
 
 
@@ -256,12 +261,16 @@ def test_unknown_participant(dataset: Path) -> None:
 
 
 def test_unknown_turn(dataset: Path) -> None:
-    _edit_json(dataset / "trials" / "P01_T01" / "trial.json", circuit={"turn": "up", "radius": "wide"})
+    _edit_json(
+        dataset / "trials" / "P01_T01" / "trial.json", circuit={"turn": "up", "radius": "wide"}
+    )
     _expect_error(dataset, "turn 'up'")
 
 
 def test_bad_contacts(dataset: Path) -> None:
-    (dataset / "trials" / "P01_T01" / "contacts.csv").write_text("time_s,foot,event\n0.1,middle,toe_off\n")
+    (dataset / "trials" / "P01_T01" / "contacts.csv").write_text(
+        "time_s,foot,event\n0.1,middle,toe_off\n"
+    )
     _expect_error(dataset, "contacts.csv", "'middle'")
 
 

@@ -13,8 +13,8 @@ from torchvision import models as tvm
 
 from walkintent.errors import ConfigError
 from walkintent.models import (
-    ChannelAttention,
     BackboneClassifier,
+    ChannelAttention,
     UNet,
     UNetClassifier,
     adapt_input_conv,

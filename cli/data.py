@@ -1,0 +1,67 @@
+"""``walkintent data …``: look at a dataset before training on it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from walkintent_cli.errors import user_errors
+
+app = typer.Typer(help="Inspect datasets.", no_args_is_help=True)
+
+DataDir = Annotated[
+    Path | None,
+    typer.Argument(
+        help="Dataset folder (docs/data-format.md). Default: the synthetic default, generated "
+        "on first use."
+    ),
+]
+
+
+@app.command("summary")
+@user_errors
+def summary(
+    data_dir: DataDir = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead.")] = False,
+    val: Annotated[
+        str | None, typer.Option(help="Validation participants, e.g. '5' (default: the paper's).")
+    ] = None,
+    test: Annotated[
+        str | None,
+        typer.Option(help="Test participants, e.g. '8,11,15'; train is everyone else."),
+    ] = None,
+) -> None:
+    """Count images per split and class, and trials per split."""
+    from walkintent.data.api import load_recordings, resolve_split
+    from walkintent.data.summary import summarize
+
+    recordings = load_recordings(data_dir)
+    split = resolve_split(recordings, val=val, test=test)
+    result = summarize(recordings, split)
+    if as_json:
+        typer.echo(json.dumps(result, indent=2))
+        return
+    _print_table(recordings.root, result)
+
+
+def _print_table(root: Path, result: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from walkintent.data.schema import CLASSES
+
+    table = Table(title=f"Classification images — {root}")
+    table.add_column("split")
+    for name in (*CLASSES, "total"):
+        table.add_column(name, justify="right")
+    table.add_column("trials", justify="right")
+    for part, counts in result["classification"].items():
+        row = [str(counts[name]) for name in (*CLASSES, "total")]
+        table.add_row(part, *row, str(result["trials"].get(part, 0)))
+    console = Console()
+    console.print(table)
+    skipped = result.get("skipped_sequences", 0)
+    if skipped:
+        console.print(f"[yellow]{skipped} action sequence(s) too short for 40 frames were skipped")

@@ -1,0 +1,98 @@
+"""The command line: help, version, and one-line errors for bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+from walkintent_cli.main import app
+
+runner = CliRunner()
+
+
+def test_help_lists_every_command() -> None:
+    result = runner.invoke(app, ["--help"])
+    assert result.exit_code == 0
+    for command in ("synth", "data"):
+        assert command in result.output
+
+
+def test_every_option_has_help() -> None:
+    import typer.main
+
+    group = typer.main.get_command(app)
+
+    def walk(command):  # type: ignore[no-untyped-def]
+        yield command
+        for sub in getattr(command, "commands", {}).values():
+            yield from walk(sub)
+
+    for command in walk(group):
+        assert command.help, f"{command.name} has no help"
+        for param in command.params:
+            if param.param_type_name == "option":
+                assert param.help, f"{command.name} {param.name} has no help text"
+
+
+def test_version() -> None:
+    from walkintent import __version__
+
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0
+    assert __version__ in result.output
+
+
+def test_summary_of_missing_folder_is_one_line(tmp_path: Path) -> None:
+    result = runner.invoke(app, ["data", "summary", str(tmp_path / "missing")])
+    assert result.exit_code != 0
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and "missing" in lines[0]
+
+
+def test_synth_refuses_non_empty_folder(tmp_path: Path) -> None:
+    (tmp_path / "keep.txt").write_text("precious")
+    result = runner.invoke(app, ["synth", str(tmp_path), "--participants", "1", "--size", "32"])
+    assert result.exit_code != 0
+    assert result.output.strip().startswith("error:") and str(tmp_path) in result.output
+    assert (tmp_path / "keep.txt").read_text() == "precious"
+
+
+def test_synth_then_summary_json(tmp_path: Path) -> None:
+    out = tmp_path / "d"
+    args = ["synth", str(out), "--participants", "3", "--trials-per-circuit", "1", "--size", "32"]
+    result = runner.invoke(app, [*args, "--quiet"])
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(
+        app, ["data", "summary", str(out), "--json", "--val", "2", "--test", "3"]
+    )
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output)
+    # 12 trials per participant, each giving its turn and one stop/walk sequence of 37 windows.
+    for part in ("train", "val", "test"):
+        counts = summary["classification"][part]
+        assert counts["total"] == 12 * 2 * 37
+        assert counts["turn_right"] == counts["turn_left"] == 6 * 37
+        assert counts["stop"] + counts["walk"] == 12 * 37
+        assert summary["trials"][part] == 12
+
+
+def test_summary_paper_split_needs_its_participants(tmp_path: Path) -> None:
+    out = tmp_path / "d"
+    runner.invoke(
+        app,
+        [
+            "synth",
+            str(out),
+            "--participants",
+            "3",
+            "--trials-per-circuit",
+            "1",
+            "--size",
+            "32",
+            "--quiet",
+        ],
+    )
+    result = runner.invoke(app, ["data", "summary", str(out)])
+    assert result.exit_code != 0
+    assert "--val and --test" in result.output
