@@ -6,7 +6,7 @@ trial (B), so a test can tell exactly which frames the pipeline selected.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +28,17 @@ from walkintent.data.schema import (
 from walkintent.data.writer import write_dataset_info, write_trial
 
 SIZE = 32
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _private_cache_home(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """Keep every cache a test creates out of the user's real ``~/.cache/walkintent``."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("WALKINTENT_HOME", str(tmp_path_factory.mktemp("walkintent-home")))
+    mp.delenv("WALKINTENT_CACHE", raising=False)
+    yield
+    mp.undo()
+
 SEG = 90  # camera frames per circuit phase (45 at 15 Hz, enough for 40-frame sequences)
 JOY_SHIFT = (0, -3, 4, -2, 3)  # JOY transition offsets vs VEL (observer leads/lags)
 

@@ -111,5 +111,8 @@ def test_default_cache_dir(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> N
     monkeypatch.setenv("WALKINTENT_CACHE", str(tmp_path / "c"))
     assert default_cache_dir() == tmp_path / "c"
     monkeypatch.delenv("WALKINTENT_CACHE")
+    monkeypatch.setenv("WALKINTENT_HOME", str(tmp_path / "h"))
+    assert default_cache_dir() == tmp_path / "h" / "prepared"
+    monkeypatch.delenv("WALKINTENT_HOME")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "x"))
     assert default_cache_dir() == tmp_path / "x" / "walkintent" / "prepared"

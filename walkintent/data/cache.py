@@ -10,6 +10,10 @@ Layout (under the cache root, default ``$WALKINTENT_CACHE`` or
     seq-<key>.json   labels, phases, camera frame indices, skipped phases, shape, key inputs
     trial-<key>.npy  uint8 [T15, H, W, 3]              every 15 Hz frame of a trial (simulation)
     trial-<key>.json
+    seqmask-<key>.npy    uint8 [n_seq, seq_len, H, ceil(W/8)]  leg masks of those sequences' frames
+    seqmask-<key>.json
+    trialmask-<key>.npy  uint8 [T15, H, ceil(W/8)]             leg masks of every 15 Hz frame
+    trialmask-<key>.json
 
 Frames are kept at source resolution, so the input form, crop and image size are not part of
 the key: changing them reuses the same entries.  The key is the sha256 of the trial's
@@ -20,6 +24,16 @@ stale entry is never served.  Files are written under a temporary name and renam
 the ``.json`` is written last and acts as the commit marker.  An entry whose JSON is unreadable,
 whose ``.npy`` cannot be memory-mapped or whose shape/dtype disagree is rebuilt.  Entries are
 never deleted automatically; remove the folder to reclaim the space.
+
+Leg masks (segmentation targets, approach 3) are cached per frame, like the frames, bit-packed
+with :func:`numpy.packbits` along the width (1 bit per pixel), by a *mask source*: a function
+``(trial, camera_frames) -> bool [N, H, W] | None`` registered in :data:`MASK_SOURCES` under a
+name (``"silhouette"``: the synthetic datasets' rendered leg silhouettes; a depth-based source
+plugs in with :func:`register_mask_source`).  A mask key is the frame key's inputs plus the
+source's name, version and parameters, under its own format version
+(:data:`MASK_CACHE_VERSION`), so adding masks leaves every frame entry valid.  The window rule
+(union of the window's frames, crop, resize) is applied on the fly: see
+:mod:`walkintent.data.inputs`.
 """
 
 from __future__ import annotations
@@ -28,6 +42,7 @@ import hashlib
 import json
 import logging
 import os
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,10 +57,13 @@ from walkintent.data.sequences import (
     plan_trial,
     selected_phases,
 )
+from walkintent.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
 CACHE_VERSION = 1
+#: Format version of the mask entries (independent of the frame entries' CACHE_VERSION).
+MASK_CACHE_VERSION = 1
 CACHE_ENV = "WALKINTENT_CACHE"
 
 
@@ -60,12 +78,17 @@ class PrepParams:
 
 
 def default_cache_dir() -> Path:
-    """``$WALKINTENT_CACHE``, else ``$XDG_CACHE_HOME/walkintent/prepared`` (or ``~/.cache``)."""
+    """``$WALKINTENT_CACHE``, else ``prepared/`` under walkintent's cache home.
+
+    The home is ``$WALKINTENT_HOME``, else ``$XDG_CACHE_HOME/walkintent`` (or ``~/.cache``), the
+    same folder that holds the default synthetic dataset.
+    """
+    from walkintent.data.default import cache_home
+
     env = os.environ.get(CACHE_ENV)
     if env:
         return Path(env).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base).expanduser() / "walkintent" / "prepared"
+    return cache_home() / "prepared"
 
 
 class _MappedEntry:
@@ -116,6 +139,104 @@ class CachedTrialFrames(_MappedEntry):
     frames_path: Path
     shape: tuple[int, ...]  # (T15, H, W, 3)
     camera_frames: np.ndarray  # int64 [T15]
+
+
+@dataclass(eq=False)
+class CachedMasks(_MappedEntry):
+    """Bit-packed per-frame leg masks of a trial, from one mask source.
+
+    ``frames()`` is the packed uint8 map: ``[n_seq, seq_len, H, ceil(W/8)]`` for the selected
+    sequences or ``[T15, H, ceil(W/8)]`` for a whole trial; :meth:`masks` unpacks a part of it.
+    ``camera_frames`` has the shape of the frame axes (the same as the frame entry's).
+    """
+
+    trial_id: str
+    source: str
+    frames_path: Path | None  # None when the trial has no sequence
+    shape: tuple[int, ...]  # packed shape
+    width: int
+    camera_frames: np.ndarray
+
+    def masks(self, index: Any = ()) -> np.ndarray:
+        """``frames()[index]`` unpacked to bool ``[..., H, W]`` (index the frame axes only)."""
+        packed = self.frames()[index]
+        return np.unpackbits(packed, axis=-1, count=self.width).view(bool)
+
+
+#: ``(trial, camera_frames int64 [N]) -> bool [N, H, W]``, or None when the trial has none.
+MaskReader = Callable[[TrialRecording, np.ndarray], "np.ndarray | None"]
+
+
+@dataclass(frozen=True)
+class MaskSource:
+    """A named way of getting a trial's per-frame leg masks.
+
+    ``missing`` completes the error line ``<trial folder>: <missing>`` raised when ``read``
+    returns None for a trial.  ``version`` and ``params`` are part of the cache key: bump the
+    version (or change a parameter) whenever the masks a source returns change.
+    """
+
+    name: str
+    read: MaskReader
+    missing: str
+    version: int = 1
+    params: Mapping[str, Any] = field(default_factory=dict)
+
+    def key(self) -> dict[str, Any]:
+        return {"name": self.name, "version": self.version, "params": dict(self.params)}
+
+
+def _silhouette_masks(trial: TrialRecording, camera_frames: np.ndarray) -> np.ndarray | None:
+    return trial.read_silhouette(camera_frames.tolist())
+
+
+#: Registered mask sources by name (the DataModule's ``masks=`` argument).
+MASK_SOURCES: dict[str, MaskSource] = {}
+
+
+def register_mask_source(source: MaskSource) -> MaskSource:
+    """Add (or replace) a mask source under ``source.name``."""
+    MASK_SOURCES[source.name] = source
+    return source
+
+
+register_mask_source(
+    MaskSource(
+        "silhouette",
+        _silhouette_masks,
+        "the dataset has no silhouettes, which masks='silhouette' needs (real data: masks from "
+        "depth come in a later issue)",
+    )
+)
+
+
+def get_mask_source(name: str | MaskSource) -> MaskSource:
+    """The registered source of that name (ConfigError naming the known ones otherwise)."""
+    if isinstance(name, MaskSource):
+        return name
+    source = MASK_SOURCES.get(name)
+    if source is None:
+        known = ", ".join(sorted(MASK_SOURCES))
+        raise ConfigError(f"unknown mask source {name!r}; expected one of {known}")
+    return source
+
+
+def _source_masks(
+    trial: TrialRecording, source: MaskSource, camera_frames: np.ndarray
+) -> np.ndarray:
+    """bool ``[*camera_frames.shape, H, W]`` from the source, checked."""
+    flat = camera_frames.reshape(-1)
+    masks = source.read(trial, flat)
+    if masks is None:
+        raise ConfigError(f"{trial.path}: {source.missing}")
+    cam = trial.camera
+    masks = np.asarray(masks)
+    if masks.shape != (len(flat), cam.height, cam.width):
+        raise ValueError(
+            f"mask source {source.name!r} returned shape {masks.shape} for {trial.path}, "
+            f"expected {(len(flat), cam.height, cam.width)}"
+        )
+    return masks.astype(bool, copy=False).reshape(*camera_frames.shape, cam.height, cam.width)
 
 
 def _digest(data: dict[str, Any]) -> str:
@@ -169,6 +290,29 @@ class FrameCache:
             {
                 "kind": "trial",
                 "version": CACHE_VERSION,
+                "fingerprint": trial.fingerprint(),
+                "target_fps": self.params.target_fps,
+            }
+        )
+
+    def masks_key(self, trial: TrialRecording, position: int, source: MaskSource) -> str:
+        return _digest(
+            {
+                "kind": "sequence-masks",
+                "version": MASK_CACHE_VERSION,
+                "source": source.key(),
+                "fingerprint": trial.fingerprint(),
+                "params": asdict(self.params),
+                "phases": list(selected_phases(position)),
+            }
+        )
+
+    def trial_masks_key(self, trial: TrialRecording, source: MaskSource) -> str:
+        return _digest(
+            {
+                "kind": "trial-masks",
+                "version": MASK_CACHE_VERSION,
+                "source": source.key(),
                 "fingerprint": trial.fingerprint(),
                 "target_fps": self.params.target_fps,
             }
@@ -288,6 +432,105 @@ class FrameCache:
         except (KeyError, TypeError, ValueError, IndexError):
             return None
         if not _map_ok(npy, shape):
+            log.warning("cache entry %s is unreadable or has the wrong shape; rebuilding", npy)
+            return None
+        return entry
+
+    # -- leg masks ------------------------------------------------------------------------------
+
+    def masks(
+        self, trial: TrialRecording, position: int, source: str | MaskSource = "silhouette"
+    ) -> CachedMasks:
+        """Per-frame masks of the trial's selected sequences (the frames of
+        :meth:`sequences` with the same ``position``), from the cache or built now.
+
+        Raises ConfigError (naming the trial folder) when the source has no masks for the trial,
+        even if no sequence is selected in it.
+        """
+        source = get_mask_source(source)
+        key = self.masks_key(trial, position, source)
+        npy, meta = self.root / f"seqmask-{key}.npy", self.root / f"seqmask-{key}.json"
+        entry = self._read_masks(npy, meta, frame_axes=2)
+        if entry is None:
+            p = self.params
+            plan = plan_trial(
+                trial.joy,
+                trial.vel,
+                trial.fps,
+                position,
+                target_fps=p.target_fps,
+                seq_len=p.seq_len,
+            )
+            n = len(plan.sequences)
+            idx = np.array([s.camera_frames for s in plan.sequences], dtype=np.int64)
+            entry = self._build_masks(trial, source, idx.reshape(n, p.seq_len), npy, meta, 2)
+        return entry
+
+    def trial_masks(
+        self, trial: TrialRecording, source: str | MaskSource = "silhouette"
+    ) -> CachedMasks:
+        """Per-frame masks of every target-rate frame (the frames of :meth:`trial_frames`)."""
+        source = get_mask_source(source)
+        key = self.trial_masks_key(trial, source)
+        npy, meta = self.root / f"trialmask-{key}.npy", self.root / f"trialmask-{key}.json"
+        entry = self._read_masks(npy, meta, frame_axes=1)
+        if entry is None:
+            idx = downsample_indices(trial.meta.n_frames, trial.fps, self.params.target_fps)
+            entry = self._build_masks(trial, source, np.asarray(idx, np.int64), npy, meta, 1)
+        return entry
+
+    def _build_masks(
+        self,
+        trial: TrialRecording,
+        source: MaskSource,
+        camera_frames: np.ndarray,
+        npy: Path,
+        meta: Path,
+        frame_axes: int,
+    ) -> CachedMasks:
+        masks = _source_masks(trial, source, camera_frames)
+        packed = np.packbits(masks, axis=-1)
+        self.root.mkdir(parents=True, exist_ok=True)
+        if camera_frames.size:
+            _save_npy(npy, packed)
+        atomic.write_json(
+            meta,
+            {
+                "version": MASK_CACHE_VERSION,
+                "trial_id": trial.meta.trial_id,
+                "fingerprint": trial.fingerprint(),
+                "source": source.key(),
+                "shape": list(packed.shape),
+                "width": trial.camera.width,
+                "camera_frames": camera_frames.tolist(),
+            },
+        )
+        entry = self._read_masks(npy, meta, frame_axes)
+        if entry is None:  # pragma: no cover - only if the disk fails under us
+            raise OSError(f"{npy}: cache entry cannot be read back after writing it")
+        return entry
+
+    def _read_masks(self, npy: Path, meta: Path, frame_axes: int) -> CachedMasks | None:
+        data = _load_json(meta)
+        if data is None or data.get("version") != MASK_CACHE_VERSION:
+            return None
+        try:
+            shape = tuple(int(v) for v in data["shape"])
+            width = int(data["width"])
+            frames = np.asarray(data["camera_frames"], dtype=np.int64).reshape(shape[:frame_axes])
+            if len(shape) != frame_axes + 2 or shape[-1] != (width + 7) // 8:
+                return None
+            entry = CachedMasks(
+                trial_id=str(data["trial_id"]),
+                source=str(data["source"]["name"]),
+                frames_path=npy if frames.size else None,
+                shape=shape,
+                width=width,
+                camera_frames=frames,
+            )
+        except (KeyError, TypeError, ValueError, IndexError):
+            return None
+        if frames.size and not _map_ok(npy, shape):
             log.warning("cache entry %s is unreadable or has the wrong shape; rebuilding", npy)
             return None
         return entry
