@@ -8,6 +8,13 @@ Determinism: the pipeline is reseeded before every sample with ``Compose.set_ran
 ``(seed, epoch, index)`` (mixed by :class:`numpy.random.SeedSequence`).  A sample's augmentation
 therefore depends only on those three numbers, not on which DataLoader worker draws it or in
 which order: the same seed gives the same epoch whatever ``num_workers`` is.
+
+Segmentation (approach 3): :meth:`Augmenter.pair` augments an image and its leg mask together.
+The spatial transform (``A.Affine`` shift/zoom) moves both identically (the mask with
+nearest-neighbour interpolation and ``fill_mask=0`` = background where the shift uncovers the
+border); the photometric ones (brightness/contrast, blur) touch the image only.  Passing a mask
+draws no extra random numbers: for the same (seed, epoch, index) the image of :meth:`pair` is
+exactly the image of :meth:`__call__`.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import albumentations as A
+import cv2
 import numpy as np
 
 from walkintent.data.inputs import pad_value
@@ -41,7 +49,8 @@ def sample_seed(seed: int, epoch: int, index: int) -> int:
 
 
 class Augmenter:
-    """Callable ``(image float32 HWC [0,1], epoch, index) -> augmented image``."""
+    """Callable ``(image float32 HWC [0,1], epoch, index) -> augmented image``; :meth:`pair`
+    augments an image and its mask together."""
 
     def __init__(self, form: str, seed: int = 0, config: AugmentConfig | None = None) -> None:
         self.form = form
@@ -62,6 +71,8 @@ class Augmenter:
                     rotate=0.0,
                     shear=0.0,
                     fill=fill,
+                    fill_mask=0,
+                    mask_interpolation=cv2.INTER_NEAREST,
                     p=c.p_affine,
                 ),
                 A.GaussianBlur(blur_limit=(3, 5), sigma_limit=c.blur_sigma, p=c.p_blur),
@@ -74,6 +85,23 @@ class Augmenter:
         self.compose.set_random_seed(sample_seed(self.seed, epoch, index))
         out = self.compose(image=image)["image"]
         return np.clip(out, 0.0, 1.0, out=out) if out.dtype == np.float32 else out
+
+    def pair(
+        self, image: np.ndarray, mask: np.ndarray, epoch: int, index: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Augment an image (float32 HWC) and its mask (``[H, W]`` in {0, 1}) together.
+
+        Returns the augmented image (as :meth:`__call__`) and the mask as float32 ``[H, W]`` in
+        {0, 1}, moved by the same shift/zoom as the image.
+        """
+        if mask.shape != image.shape[:2]:
+            raise ValueError(f"mask shape {mask.shape} does not match image {image.shape[:2]}")
+        self.compose.set_random_seed(sample_seed(self.seed, epoch, index))
+        result = self.compose(image=image, mask=(mask > 0).astype(np.uint8))
+        out = result["image"]
+        if out.dtype == np.float32:
+            np.clip(out, 0.0, 1.0, out=out)
+        return out, (result["mask"] > 0).astype(np.float32)
 
 
 def build_augmenter(form: str, seed: int = 0, config: AugmentConfig | None = None) -> Augmenter:

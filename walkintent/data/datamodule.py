@@ -4,6 +4,13 @@
 only opens the cache.  Determinism: the training order comes from :class:`EpochShuffleSampler`
 (a permutation seeded by (seed, epoch)) and the augmentation of a sample from (seed, epoch,
 index), so two runs with the same seed see the same batches whatever ``num_workers`` is.
+
+``masks`` (approach 3): None gives ``(image, label)`` batches for classification; the name of a
+mask source of :data:`walkintent.data.cache.MASK_SOURCES` (``"silhouette"``) gives
+``(image, label, mask)`` batches, mask float32 ``[B, 1, S, S]`` in {0, 1}: the union of the
+window's per-frame masks, cropped, resized and augmented like the image (see
+:mod:`walkintent.data.inputs` and :mod:`walkintent.data.augment`).  The masks are cached next
+to the frames.  The counts (:meth:`WalkIntentDataModule.summary`) do not depend on ``masks``.
 """
 
 from __future__ import annotations
@@ -20,7 +27,13 @@ import torch
 from torch.utils.data import DataLoader, Sampler
 
 from walkintent.data.augment import Augmenter, sample_seed
-from walkintent.data.cache import CachedSequences, FrameCache, PrepParams
+from walkintent.data.cache import (
+    CachedMasks,
+    CachedSequences,
+    FrameCache,
+    PrepParams,
+    get_mask_source,
+)
 from walkintent.data.datasets import TrialWindowDataset, WindowDataset
 from walkintent.data.format import Recordings, open_dataset
 from walkintent.data.inputs import check_form
@@ -93,7 +106,8 @@ class WalkIntentDataModule(L.LightningDataModule):
     """Classification windows of the paper's preparation, split by participant.
 
     ``data_dir`` None uses the default synthetic dataset.  ``cache_dir`` None uses
-    :func:`walkintent.data.cache.default_cache_dir`.
+    :func:`walkintent.data.cache.default_cache_dir`.  ``masks`` None: items ``(image, label)``;
+    a mask source name (``"silhouette"``): items ``(image, label, mask)`` (module docstring).
     """
 
     def __init__(
@@ -113,9 +127,12 @@ class WalkIntentDataModule(L.LightningDataModule):
         seq_len: int = 40,
         window: int = 4,
         max_snap_s: float = 0.5,
+        masks: str | None = None,
     ) -> None:
         super().__init__()
         check_form(input_form)
+        if masks is not None:
+            get_mask_source(masks)  # ConfigError for an unknown source
         if image_size < 8 or batch_size < 1 or num_workers < 0:
             raise ConfigError("image_size must be >= 8, batch_size >= 1 and num_workers >= 0")
         if not 1 <= window <= seq_len:
@@ -133,6 +150,7 @@ class WalkIntentDataModule(L.LightningDataModule):
         self.augment = augment
         self.pin_memory = pin_memory
         self.max_snap_s = max_snap_s
+        self.masks = masks
         self.params = PrepParams(target_fps=target_fps, seq_len=seq_len, window=window)
         self.cache = FrameCache(cache_dir, self.params)
         self._recordings: Recordings | None = None
@@ -169,11 +187,22 @@ class WalkIntentDataModule(L.LightningDataModule):
             raise ConfigError(f"the {part} split has no trials (participants {ids})")
         return [self.cache.sequences(t, positions[t.meta.trial_id]) for t in trials]
 
+    def _mask_entries(self, part: str) -> list[CachedMasks] | None:
+        """The masks of :meth:`_entries`' trials (same order), or None without ``masks``."""
+        if self.masks is None:
+            return None
+        recordings = self.recordings
+        positions = trial_positions(recordings)
+        trials = split_trials(recordings, self.split)[part]
+        return [self.cache.masks(t, positions[t.meta.trial_id], self.masks) for t in trials]
+
     # -- Lightning hooks ------------------------------------------------------------------------
 
     def prepare_data(self) -> None:
         """Decode every split's selected frames into the cache (single process)."""
         skipped = sum(len(e.skipped) for part in SPLIT_NAMES for e in self._entries(part))
+        for part in SPLIT_NAMES:
+            self._mask_entries(part)
         if skipped:
             log.warning("%d selected sequences skipped (segment missing or too short)", skipped)
 
@@ -198,6 +227,7 @@ class WalkIntentDataModule(L.LightningDataModule):
                 self.roi,
                 augmenter,
                 self.params.window,
+                self._mask_entries(part),
             )
             skipped = sum(len(e.skipped) for e in entries)
             if skipped:
@@ -235,8 +265,15 @@ class WalkIntentDataModule(L.LightningDataModule):
 
     # -- whole trials ---------------------------------------------------------------------------
 
-    def trial_datasets(self, part: str = "test") -> list[TrialWindowDataset]:
-        """Every window of each trial of a split (JOY snapped to contacts), for simulations."""
+    def trial_datasets(
+        self, part: str = "test", with_masks: bool = False
+    ) -> list[TrialWindowDataset]:
+        """Every window of each trial of a split (JOY snapped to contacts), for simulations.
+
+        Items are ``(image, label)``; ``with_masks`` (needs ``masks``) adds the window's mask.
+        """
+        if with_masks and self.masks is None:
+            raise ConfigError("trial datasets with masks need the DataModule's masks= source")
         trials = split_trials(self.recordings, self.split)[part]
         return [
             TrialWindowDataset(
@@ -247,6 +284,7 @@ class WalkIntentDataModule(L.LightningDataModule):
                 self.roi,
                 self.params.window,
                 max_snap_s=self.max_snap_s,
+                masks=self.cache.trial_masks(t, self.masks) if with_masks and self.masks else None,
             )
             for t in trials
         ]

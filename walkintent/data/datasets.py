@@ -3,6 +3,11 @@
 Inputs are built on the fly from the memory-mapped frames (window → dif/add → crop →
 resize/pad → augmentation when training), so only the small uint8 source frames live on disk
 and every input form, crop and resolution share one cache.
+
+With leg masks (approach 3, a list of :class:`walkintent.data.cache.CachedMasks` parallel to the
+frame entries), items are ``(image, label, mask)``: the mask float32 ``[1, S, S]`` in {0, 1} is
+the union of the window's per-frame masks, cropped and resized like the image
+(:func:`walkintent.data.inputs.make_mask`), and moved by the same augmentation shift/zoom.
 """
 
 from __future__ import annotations
@@ -14,9 +19,9 @@ import torch
 from torch.utils.data import Dataset
 
 from walkintent.data.augment import Augmenter
-from walkintent.data.cache import CachedSequences, CachedTrialFrames
+from walkintent.data.cache import CachedMasks, CachedSequences, CachedTrialFrames
 from walkintent.data.format import TrialRecording
-from walkintent.data.inputs import Roi, check_form, make_input
+from walkintent.data.inputs import Roi, check_form, make_input, make_mask
 from walkintent.data.schema import CLASSES
 from walkintent.data.sequences import snap_labels, trial_window_ends, windows_per_sequence
 
@@ -29,8 +34,19 @@ def _to_tensor(image: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)))
 
 
+def _mask_tensor(mask: np.ndarray) -> torch.Tensor:
+    """float32 HW → contiguous ``[1, H, W]`` tensor."""
+    return torch.from_numpy(np.ascontiguousarray(mask, dtype=np.float32)[None])
+
+
+def _check_masks(masks: CachedMasks, camera_frames: np.ndarray, trial_id: str) -> None:
+    if masks.trial_id != trial_id or not np.array_equal(masks.camera_frames, camera_frames):
+        raise ValueError(f"trial {trial_id}: the mask entry does not cover the same frames")
+
+
 class WindowDataset(Dataset):
-    """Classification windows of a set of trials: ``(image float32 [3, S, S], label int64)``.
+    """Classification windows of a set of trials: ``(image float32 [3, S, S], label int64)``,
+    or ``(image, label, mask float32 [1, S, S])`` when ``masks`` is given (one per entry).
 
     Item ``i`` is window ``windows[i] = (entry, sequence, start)``: frames ``start ..
     start + window - 1`` of a cached sequence, labelled with the sequence's class.  The key may
@@ -46,8 +62,15 @@ class WindowDataset(Dataset):
         roi: Roi | None = None,
         augmenter: Augmenter | None = None,
         window: int = 4,
+        masks: Sequence[CachedMasks] | None = None,
     ) -> None:
         self.entries = list(entries)
+        self.masks = None if masks is None else list(masks)
+        if self.masks is not None:
+            if len(self.masks) != len(self.entries):
+                raise ValueError(f"{len(self.masks)} mask entries for {len(self.entries)} trials")
+            for entry, mask in zip(self.entries, self.masks, strict=True):
+                _check_masks(mask, entry.camera_frames, entry.trial_id)
         self.form = check_form(form)
         self.image_size = image_size
         self.roi = roi
@@ -77,25 +100,41 @@ class WindowDataset(Dataset):
         e, s, w = (int(v) for v in self.windows[index])
         return self.entries[e].frames()[s, w : w + self.window]
 
-    def __getitem__(self, key: ItemKey) -> tuple[torch.Tensor, torch.Tensor]:
+    def window_masks(self, index: int) -> np.ndarray:
+        """The per-frame bool masks ``[window, H, W]`` of item ``index`` (needs ``masks``)."""
+        if self.masks is None:
+            raise ValueError("this dataset has no masks")
+        e, s, w = (int(v) for v in self.windows[index])
+        return self.masks[e].masks((s, slice(w, w + self.window)))
+
+    def __getitem__(
+        self, key: ItemKey
+    ) -> tuple[torch.Tensor, torch.Tensor] | tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         epoch, index = key if isinstance(key, tuple) else (0, key)
         index = int(index)
         if index < 0:
             index += len(self)
         image = make_input(self.frames(index), self.form, self.image_size, self.roi)
+        label = torch.tensor(self.labels[index], dtype=torch.int64)
+        if self.masks is None:
+            if self.augmenter is not None:
+                image = self.augmenter(image, int(epoch), index)
+            return _to_tensor(image), label
+        mask = make_mask(self.window_masks(index), self.image_size, self.roi)
         if self.augmenter is not None:
-            image = self.augmenter(image, int(epoch), index)
-        return _to_tensor(image), torch.tensor(self.labels[index], dtype=torch.int64)
+            image, mask = self.augmenter.pair(image, mask, int(epoch), index)
+        return _to_tensor(image), label, _mask_tensor(mask)
 
 
 class TrialWindowDataset(Dataset):
     """Every stride-1 window of one whole trial at the target rate, in time order.
 
     Items are ``(image, label)`` with label = the JOY label of the window's last frame, snapped to
-    the nearest foot contact when the trial has contacts.  Per-window arrays for simulations:
-    ``labels`` (snapped JOY), ``joy_raw``, ``vel`` (raw VEL), ``camera_frames`` (camera-rate
-    index of the last frame) and ``times_s`` (``camera_frames / fps``, seconds from the trial's
-    first frame).
+    the nearest foot contact when the trial has contacts; ``(image, label, mask)`` when ``masks``
+    (the trial's :meth:`~walkintent.data.cache.FrameCache.trial_masks`) is given.  Per-window
+    arrays for simulations: ``labels`` (snapped JOY), ``joy_raw``, ``vel`` (raw VEL),
+    ``camera_frames`` (camera-rate index of the last frame) and ``times_s``
+    (``camera_frames / fps``, seconds from the trial's first frame).
     """
 
     def __init__(
@@ -108,7 +147,11 @@ class TrialWindowDataset(Dataset):
         window: int = 4,
         snap: bool = True,
         max_snap_s: float = 0.5,
+        masks: CachedMasks | None = None,
     ) -> None:
+        if masks is not None:
+            _check_masks(masks, frames.camera_frames, frames.trial_id)
+        self.masks = masks
         self.trial_id = trial.meta.trial_id
         self.meta = trial.meta
         self.fps = trial.fps
@@ -132,8 +175,14 @@ class TrialWindowDataset(Dataset):
     def __len__(self) -> int:
         return len(self.ends)
 
-    def __getitem__(self, index: int) -> tuple[torch.Tensor, torch.Tensor]:
+    def __getitem__(
+        self, index: int
+    ) -> tuple[torch.Tensor, torch.Tensor] | tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         end = int(self.ends[index])
         window = self.cached.frames()[end - self.window + 1 : end + 1]
         image = make_input(window, self.form, self.image_size, self.roi)
-        return _to_tensor(image), torch.tensor(self.labels[index], dtype=torch.int64)
+        label = torch.tensor(self.labels[index], dtype=torch.int64)
+        if self.masks is None:
+            return _to_tensor(image), label
+        masks = self.masks.masks(slice(end - self.window + 1, end + 1))
+        return _to_tensor(image), label, _mask_tensor(make_mask(masks, self.image_size, self.roi))

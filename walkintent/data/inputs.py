@@ -14,6 +14,15 @@ so that its larger side equals the model resolution (``cv2.INTER_AREA`` when shr
 value (0 for ``add``, 0.5 for ``dif``).  The form is computed at source resolution before the
 resize: both interpolations are linear, so this equals resizing each frame first, for a quarter
 of the work.
+
+Segmentation targets (approach 3) follow the same geometry.  The mask of a window is the UNION of
+the per-frame leg masks of its ``k`` frames (the legs wherever they were during the window, as
+``dif`` and ``add`` show the motion over the window).  It is cropped to the same ROI, then
+resized exactly like the image (same target size, ``INTER_AREA`` when shrinking,
+``INTER_LINEAR`` when enlarging, applied to the 0/1 mask as float) and thresholded at 0.5: an
+output pixel is leg when at least half of the source pixels it covers are (``>= 0.5``; a
+tie at an exact half counts as leg).  The centred padding is 0 = background.  The result is a
+float32 ``[size, size]`` of exact 0.0 / 1.0, pixel-aligned with :func:`make_input`'s image.
 """
 
 from __future__ import annotations
@@ -114,3 +123,35 @@ def make_inputs(
     for i, image in enumerate(combined):
         out[i] = resize_pad(image, size, fill)
     return out
+
+
+#: Threshold applied to the resized 0/1 mask (a pixel is leg when its coverage is >= this).
+MASK_THRESHOLD = 0.5
+
+
+def window_union(masks: np.ndarray) -> np.ndarray:
+    """The union over the window axis of bool masks ``[..., k, H, W]`` → bool ``[..., H, W]``."""
+    if masks.ndim < 3:
+        raise ValueError(f"expected masks [..., k, H, W], got shape {masks.shape}")
+    return np.any(masks, axis=-3)
+
+
+def resize_mask(mask: np.ndarray, size: int) -> np.ndarray:
+    """A bool/0-1 mask ``[H, W]`` → float32 ``[size, size]`` in {0, 1}, aligned with
+    :func:`resize_pad` of an image of the same size (threshold at :data:`MASK_THRESHOLD`)."""
+    resized = resize_pad(mask.astype(np.float32)[:, :, None], size, 0.0)[:, :, 0]
+    return (resized >= MASK_THRESHOLD).astype(np.float32)
+
+
+def make_mask(
+    masks: np.ndarray, size: int = 224, roi: Roi | Sequence[int] | None = None
+) -> np.ndarray:
+    """The target of one window: bool ``[k, H, W]`` → float32 ``[size, size]`` in {0, 1}.
+
+    Union of the ``k`` masks, crop to ``roi``, resize + threshold and centred zero padding (see
+    the module docstring), the same geometry as :func:`make_input`.
+    """
+    union = window_union(masks)
+    if roi is not None:
+        union = crop(union[:, :, None], roi)[:, :, 0]
+    return resize_mask(union, size)
