@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import Annotated
 
 import typer
-from walkintent_cli import data, synth
+from walkintent_cli import data, fit, synth
 
 app = typer.Typer(
     name="walkintent",
@@ -19,6 +19,8 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 app.command("synth")(synth.synth)
+app.command("fit")(fit.fit)
+app.command("test")(fit.test)
 app.add_typer(data.app, name="data")
 
 

@@ -96,12 +96,39 @@ def apply_overrides(
     return result
 
 
+def merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
+    """Deep merge: mappings merge key by key, anything else in ``override`` replaces."""
+    result = copy.deepcopy(dict(base))
+    for key, value in override.items():
+        if isinstance(value, Mapping) and isinstance(result.get(key), Mapping):
+            result[key] = merge(result[key], value)
+        else:
+            result[key] = copy.deepcopy(value)
+    return result
+
+
+def _load_with_parents(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """A config with its ``extends: <name>`` chain merged in (the child wins)."""
+    if path in seen:
+        raise ConfigError(f"{path}: 'extends' forms a cycle")
+    raw = load_yaml(path)
+    parent = raw.pop("extends", None)
+    if parent is None:
+        return raw
+    base = _load_with_parents(config_path(str(parent)), (*seen, path))
+    presets = merge(base.pop("presets", {}) or {}, raw.pop("presets", {}) or {})
+    merged = merge(base, raw)
+    if presets:
+        merged["presets"] = presets
+    return merged
+
+
 def load_config(
     name: str | Path, *, preset: str | None = None, overrides: Iterable[str] = ()
 ) -> dict[str, Any]:
     """Load a config, apply ``preset`` then ``overrides``; the result has no ``presets`` key."""
     path = config_path(name)
-    raw = load_yaml(path)
+    raw = _load_with_parents(path)
     presets = raw.pop("presets", {}) or {}
     if preset is not None:
         if preset not in presets:

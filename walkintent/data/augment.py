@@ -9,6 +9,13 @@ Determinism: the pipeline is reseeded before every sample with ``Compose.set_ran
 therefore depends only on those three numbers, not on which DataLoader worker draws it or in
 which order: the same seed gives the same epoch whatever ``num_workers`` is.
 
+Photometric augmentation models a change of light in the camera frames, applied as if to the
+four frames before they are combined. For ``add`` that is brightness/contrast on the sum itself.
+For ``dif`` a brightness offset cancels in the difference and a contrast factor scales it, so
+``dif`` gets only a contrast change about 0.5 (the "no motion" level): shifting that level, as a
+plain brightness change of the DIF image would, tells the network that a still scene moved
+(observed: a ResNet trained so classified every unaugmented stop window as walk in eval mode).
+
 Segmentation (approach 3): :meth:`Augmenter.pair` augments an image and its leg mask together.
 The spatial transform (``A.Affine`` shift/zoom) moves both identically (the mask with
 nearest-neighbour interpolation and ``fill_mask=0`` = background where the shift uncovers the
@@ -48,6 +55,30 @@ def sample_seed(seed: int, epoch: int, index: int) -> int:
     return int(state.generate_state(1)[0])
 
 
+class DifferenceContrast(A.ImageOnlyTransform):
+    """Scale a DIF image about its "no change" level 0.5 by a random factor in 1 ± limit.
+
+    Equivalent to a contrast change of the four frames before their difference; a brightness
+    change of the frames has no effect on a difference, so none is applied.
+    """
+
+    class InitSchema(A.ImageOnlyTransform.InitSchema):
+        limit: float
+
+    def __init__(self, limit: float = 0.2, p: float = 0.5) -> None:
+        super().__init__(p=p)
+        self.limit = limit
+
+    def get_params(self) -> dict[str, float]:
+        return {"alpha": self.py_random.uniform(1.0 - self.limit, 1.0 + self.limit)}
+
+    def apply(self, img: np.ndarray, alpha: float = 1.0, **params: object) -> np.ndarray:
+        return ((img - 0.5) * alpha + 0.5).astype(img.dtype, copy=False)
+
+    def get_transform_init_args_names(self) -> tuple[str, ...]:
+        return ("limit",)
+
+
 class Augmenter:
     """Callable ``(image float32 HWC [0,1], epoch, index) -> augmented image``; :meth:`pair`
     augments an image and its mask together."""
@@ -58,13 +89,20 @@ class Augmenter:
         self.config = config or AugmentConfig()
         c = self.config
         fill = pad_value(form)
-        self.compose = A.Compose(
-            [
+        photometric = (
+            [DifferenceContrast(c.contrast, p=c.p_brightness_contrast)]
+            if form == "dif"
+            else [
                 A.RandomBrightnessContrast(
                     brightness_limit=(-c.brightness, c.brightness),
                     contrast_limit=(-c.contrast, c.contrast),
                     p=c.p_brightness_contrast,
-                ),
+                )
+            ]
+        )
+        self.compose = A.Compose(
+            [
+                *photometric,
                 A.Affine(
                     translate_percent={"x": (-c.shift, c.shift), "y": (-c.shift, c.shift)},
                     scale=(1.0 - c.zoom, 1.0 + c.zoom),

@@ -1,0 +1,116 @@
+"""``walkintent fit`` and ``walkintent test``: train an approach, re-evaluate a run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from walkintent_cli.errors import user_errors
+
+
+@user_errors
+def fit(
+    approach: Annotated[
+        int, typer.Option(min=1, max=3, help="The paper's approach: 1, 2 or 3.")
+    ] = 2,
+    config: Annotated[
+        Path | None,
+        typer.Option(help="A config YAML to use instead of configs/approach<N>.yaml."),
+    ] = None,
+    preset: Annotated[
+        str | None,
+        typer.Option(
+            help="quick (small CPU run) or paper (the paper's settings). Default: paper when a "
+            "CUDA GPU is present, else quick."
+        ),
+    ] = None,
+    model: Annotated[
+        str | None, typer.Option(help="Registered network name, e.g. vgg16_bn, resnet18_ca.")
+    ] = None,
+    input_form: Annotated[
+        str | None, typer.Option("--input", help="Input form: dif or add.")
+    ] = None,
+    crop: Annotated[
+        bool | None, typer.Option("--crop/--no-crop", help="Crop inputs to the dataset's ROI.")
+    ] = None,
+    overrides: Annotated[
+        list[str] | None,
+        typer.Option("--set", help="Dotted config override, e.g. trainer.max_epochs=30."),
+    ] = None,
+    data: Annotated[
+        Path | None, typer.Option(help="Dataset folder (default: the synthetic default).")
+    ] = None,
+    out: Annotated[Path | None, typer.Option(help="Run folder (default: runs/<name>).")] = None,
+    name: Annotated[str | None, typer.Option(help="Run name (default: approach<N>).")] = None,
+    seed: Annotated[
+        int | None, typer.Option(help="Seed for splits, augmentation, training.")
+    ] = None,
+    val: Annotated[str | None, typer.Option(help="Validation participants, e.g. '5'.")] = None,
+    test: Annotated[str | None, typer.Option(help="Test participants, e.g. '8,11,15'.")] = None,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Continue an interrupted run from its last checkpoint.")
+    ] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing run folder.")] = False,
+    accelerator: Annotated[
+        str | None, typer.Option(help="Lightning accelerator: cpu, gpu, auto.")
+    ] = None,
+    devices: Annotated[
+        str | None, typer.Option(help="Lightning devices, e.g. 2 or auto (DDP when > 1).")
+    ] = None,
+    num_nodes: Annotated[
+        int | None, typer.Option(help="Lightning num_nodes (multi-node DDP).")
+    ] = None,
+    strategy: Annotated[
+        str | None, typer.Option(help="Lightning strategy, e.g. ddp, ddp_spawn, auto.")
+    ] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bars.")] = False,
+) -> None:
+    """Train an approach, pick its best checkpoint, test it and export it."""
+    from walkintent.experiment import FitOptions, fit_from_options
+
+    result = fit_from_options(
+        FitOptions(
+            approach=approach,
+            config=config,
+            preset=preset,
+            model=model,
+            input_form=input_form,
+            crop=crop,
+            overrides=list(overrides or []),
+            seed=seed,
+            name=name,
+            val=val,
+            test=test,
+            accelerator=accelerator,
+            devices=devices,
+            num_nodes=num_nodes,
+            strategy=strategy,
+        ),
+        data_dir=data,
+        out=out,
+        resume=resume,
+        force=force,
+        progress=not quiet,
+    )
+    metrics = result.metrics
+    test_m, val_m = metrics["test"], metrics["val"]
+    typer.echo(
+        f"{result.run_dir}: test acc {test_m['acc']:.4f}, f1 {test_m['f1']:.4f} "
+        f"(val f1 {val_m['f1']:.4f}); training {metrics['train_time_s']:.0f} s"
+    )
+
+
+@user_errors
+def test(
+    run_dir: Annotated[Path, typer.Argument(help="A run folder written by walkintent fit.")],
+    data: Annotated[
+        Path | None, typer.Option(help="Dataset folder (default: the synthetic default).")
+    ] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+) -> None:
+    """Re-evaluate a run's best checkpoint on the test participants (prints JSON)."""
+    from walkintent.training import evaluate_run
+
+    typer.echo(json.dumps(evaluate_run(run_dir, data_dir=data, progress=not quiet), indent=2))

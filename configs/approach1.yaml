@@ -1,0 +1,19 @@
+# Approach 1: single-frame classification with a classic CNN (the paper: VGG16-BN with a tanh
+# last activation, or ResNet-50). ResNet-50 on uncropped DIF was the paper's best approach-1 cell.
+# Choose VGG with --model vgg16_bn.
+extends: base
+approach: 1
+name: approach1
+model:
+  name: resnet50
+  weights: none         # none | imagenet (from torchvision's local cache) | path to a state dict
+  options: {}
+presets:
+  quick:                # a 2-core CPU: small images, a subsample of windows, a few epochs
+    data.image_size: 64
+    data.batch_size: 32
+    trainer.limit_train_batches: 150   # a fresh random 4800 windows each epoch
+    trainer.max_epochs: 4
+    optim.lr: 0.01
+  paper:                # the paper's settings (ImageNet weights must be in torchvision's cache)
+    model.weights: imagenet

@@ -1,0 +1,36 @@
+# Approach 3: a UNET learns to segment the legs (stage 1), then its encoder, followed by two
+# convolutional blocks, dropout 0.5 and GAP, classifies (stage 2) with its first 16 layers frozen.
+# Segmentation targets: the synthetic datasets' rendered leg silhouettes. Masks made from depth
+# (for real recordings, which have no silhouettes) come with the depth-mask issue.
+extends: base
+approach: 3
+name: approach3
+model:
+  name: unet_classifier
+  weights: none
+  options:
+    base_width: 64
+    depth: 4
+    frozen_layers: 16   # see walkintent.models.unet for what counts as a layer
+    dropout: 0.5
+segmentation:
+  masks: silhouette     # the rendered silhouettes (synthetic data only, for now)
+  lr: 1.0e-4            # Adam
+  batch_size: 16
+  max_epochs: 30        # the paper shortened segmentation to 30 epochs
+  options:
+    base_width: 64
+    depth: 4
+presets:
+  quick:
+    data.image_size: 64
+    data.batch_size: 32
+    trainer.limit_train_batches: 150   # a fresh random 4800 windows each epoch
+    trainer.max_epochs: 4
+    optim.lr: 0.01
+    model.options: {base_width: 16, depth: 4, frozen_layers: 16, dropout: 0.5}
+    segmentation.options: {base_width: 16, depth: 4}
+    segmentation.max_epochs: 2
+    segmentation.batch_size: 32
+    segmentation.lr: 1.0e-3
+  paper: {}

@@ -1,0 +1,40 @@
+# Settings shared by every approach (the paper's training recipe). Each approach's YAML starts
+# with `extends: base` and overrides what differs. Any key can be overridden from the command
+# line: walkintent fit --approach 2 --set trainer.max_epochs=30 --set data.batch_size=32
+seed: 0
+split:            # participant ids; all null = the paper's split (train 1-14 minus 5, 8, 11)
+  train: null
+  val: null
+  test: null
+data:
+  input_form: dif       # dif (last - first of 4 frames) or add (sum of the 4)
+  crop: false           # crop to the dataset's ROI before resizing
+  image_size: 224       # model resolution (resize preserving aspect, centred padding)
+  batch_size: 64
+  num_workers: 2
+  augment: true         # brightness/contrast, shift, zoom, Gaussian blur (no rotation or flip)
+  cache_dir: null       # prepared-frame cache; null = $WALKINTENT_HOME/prepared
+optim:                  # SGD with Nesterov momentum; LR halves on a 4-epoch train-loss plateau
+  lr: 1.0e-3
+  momentum: 0.9
+  nesterov: true
+  weight_decay: 0.0
+  lr_factor: 0.5
+  lr_patience: 4
+  min_lr: 1.0e-4
+trainer:                # passed to lightning.Trainer
+  max_epochs: 100
+  accelerator: auto
+  devices: auto
+  num_nodes: 1
+  strategy: auto
+  precision: 32-true
+  deterministic: true
+  log_every_n_steps: 10
+  limit_train_batches: 1.0   # a float is a fraction of the batches, an int a count
+  limit_val_batches: 1.0
+callbacks:
+  precise_bn_batches: 20   # re-estimate BatchNorm statistics on 20 train batches before each
+                           # validation (0 = off); see walkintent/callbacks/precise_bn.py
+export:
+  formats: [torchscript, export, onnx]   # onnx only when the onnx extra is installed

@@ -1,0 +1,12 @@
+"""LightningModules for the paper's approaches; each takes the network as an ``nn.Module``.
+
+- :class:`IntentClassifier`: approaches 1 and 2 and the light backbones (SGD, cross-entropy).
+- :class:`LegSegmenter`: approach 3, stage 1 (UNET, Adam, binary cross-entropy).
+- :class:`EncoderClassifier`: approach 3, stage 2 (the trained UNET's encoder classifies).
+"""
+
+from walkintent.tasks.classification import IntentClassifier
+from walkintent.tasks.encoder import EncoderClassifier
+from walkintent.tasks.segmentation import LegSegmenter
+
+__all__ = ["EncoderClassifier", "IntentClassifier", "LegSegmenter"]

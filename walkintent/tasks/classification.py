@@ -1,0 +1,143 @@
+"""``IntentClassifier``: the paper's classification recipe around any 4-way network.
+
+Cross-entropy; SGD with Nesterov momentum (lr 1e-3, momentum 0.9); the learning rate halves when
+the training loss has not improved for 4 epochs, down to 1e-4. The best checkpoint is chosen by
+the validation F1 (the paper's: harmonic mean of macro precision and recall), which the training
+pipeline monitors as ``val/f1``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+import torch
+from torch import Tensor, nn
+
+from walkintent.data.schema import CLASSES
+from walkintent.metrics import IntentMetrics
+
+STAGES = ("train", "val", "test")
+
+
+class IntentClassifier(L.LightningModule):
+    """Train, validate and test a network that maps images ``[B, 3, S, S]`` to 4 logits.
+
+    ``net`` is kept out of the hyperparameters (``save_hyperparameters(ignore=["net"])``): pass
+    an equal network again when loading a checkpoint. ``contract`` (the preprocessing the
+    network expects: input form, crop, resolution, classes) travels in the checkpoint so an
+    export or a simulation can rebuild the inputs exactly.
+    """
+
+    def __init__(
+        self,
+        net: nn.Module,
+        *,
+        num_classes: int = len(CLASSES),
+        lr: float = 1e-3,
+        momentum: float = 0.9,
+        nesterov: bool = True,
+        weight_decay: float = 0.0,
+        lr_factor: float = 0.5,
+        lr_patience: int = 4,
+        min_lr: float = 1e-4,
+        contract: dict[str, Any] | None = None,
+        model_spec: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__()
+        self.save_hyperparameters(ignore=["net"])
+        self.net = net
+        self.criterion = nn.CrossEntropyLoss()
+        # One metric object per stage (as lightning-hydra-template) so none mixes stages.
+        self.train_metrics = IntentMetrics(num_classes)
+        self.val_metrics = IntentMetrics(num_classes)
+        self.test_metrics = IntentMetrics(num_classes)
+        self.last_results: dict[str, dict[str, Any]] = {}
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.net(x)
+
+    def stage_metrics(self, stage: str):  # type: ignore[no-untyped-def]
+        return getattr(self, f"{stage}_metrics")
+
+    def preprocessing_contract(self) -> dict[str, Any] | None:
+        return self.hparams.get("contract")
+
+    # -- steps ----------------------------------------------------------------------------------
+
+    def model_step(self, batch: tuple[Tensor, ...]) -> tuple[Tensor, Tensor, Tensor]:
+        images, labels = batch[0], batch[1]
+        logits = self(images)
+        return self.criterion(logits, labels), logits, labels
+
+    def _step(self, batch: tuple[Tensor, ...], stage: str) -> Tensor:
+        loss, logits, labels = self.model_step(batch)
+        self.stage_metrics(stage).update(logits.detach(), labels)
+        self.log(
+            f"{stage}/loss",
+            loss,
+            on_step=False,
+            on_epoch=True,
+            prog_bar=stage != "test",
+            batch_size=labels.shape[0],
+            sync_dist=True,
+        )
+        return loss
+
+    def training_step(self, batch: tuple[Tensor, ...], batch_idx: int) -> Tensor:
+        return self._step(batch, "train")
+
+    def validation_step(self, batch: tuple[Tensor, ...], batch_idx: int) -> None:
+        self._step(batch, "val")
+
+    def test_step(self, batch: tuple[Tensor, ...], batch_idx: int) -> None:
+        self._step(batch, "test")
+
+    def predict_step(self, batch: tuple[Tensor, ...], batch_idx: int) -> Tensor:
+        return torch.softmax(self(batch[0]), dim=1)
+
+    # -- epoch ends -----------------------------------------------------------------------------
+
+    def on_train_start(self) -> None:
+        # The sanity check's validation batches must not count towards epoch 0's figures.
+        self.val_metrics.reset()
+
+    def _log_epoch(self, stage: str) -> None:
+        full = self.stage_metrics(stage).compute()
+        # Kept for the pipeline's metrics.json (the confusion matrix cannot go through log()).
+        self.last_results[stage] = {
+            k: (v.cpu().tolist() if v.ndim else float(v)) for k, v in full.items()
+        }
+        scalars = IntentMetrics.scalars(full)
+        for name, value in scalars.items():
+            self.log(f"{stage}/{name}", value, prog_bar=stage == "val" and name == "f1")
+        self.stage_metrics(stage).reset()
+
+    def on_train_epoch_end(self) -> None:
+        self._log_epoch("train")
+
+    def on_validation_epoch_end(self) -> None:
+        self._log_epoch("val")
+
+    def on_test_epoch_end(self) -> None:
+        self._log_epoch("test")
+
+    # -- optimisation ---------------------------------------------------------------------------
+
+    def configure_optimizers(self) -> dict[str, Any]:
+        hp = self.hparams
+        params = [p for p in self.parameters() if p.requires_grad]
+        optimizer = torch.optim.SGD(
+            params,
+            lr=hp.lr,
+            momentum=hp.momentum,
+            nesterov=hp.nesterov,
+            weight_decay=hp.weight_decay,
+        )
+        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            optimizer, mode="min", factor=hp.lr_factor, patience=hp.lr_patience, min_lr=hp.min_lr
+        )
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": scheduler, "monitor": "train/loss", "interval": "epoch"},
+        }
