@@ -114,3 +114,22 @@ def test(
     from walkintent.training import evaluate_run
 
     typer.echo(json.dumps(evaluate_run(run_dir, data_dir=data, progress=not quiet), indent=2))
+
+
+@user_errors
+def export(
+    run_dir: Annotated[Path, typer.Argument(help="A run folder written by walkintent fit.")],
+    formats: Annotated[
+        str,
+        typer.Option(help="Comma-separated: torchscript, export (model.pt2), onnx."),
+    ] = "torchscript,export,onnx",
+) -> None:
+    """Export a run's best network as model.ts / model.pt2 (/ model.onnx), each verified."""
+    from walkintent.training import export_run
+
+    chosen = [f.strip() for f in formats.split(",") if f.strip()]
+    for name, info in export_run(run_dir, formats=chosen).items():
+        if "skipped" in info:
+            typer.echo(f"{name}: skipped ({info['skipped']})")
+        else:
+            typer.echo(f"{name}: {info['path']} (max abs diff vs eager {info['max_abs_diff']:.2e})")

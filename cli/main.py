@@ -21,6 +21,7 @@ app = typer.Typer(
 app.command("synth")(synth.synth)
 app.command("fit")(fit.fit)
 app.command("test")(fit.test)
+app.command("export")(fit.export)
 app.add_typer(data.app, name="data")
 
 

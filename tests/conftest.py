@@ -30,6 +30,16 @@ from walkintent.data.writer import write_dataset_info, write_trial
 SIZE = 32
 
 
+@pytest.fixture(scope="session")
+def tiny_synthetic(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny synthetic dataset: 3 participants x 12 trials of 32x32 frames (val 2, test 3)."""
+    from walkintent.simulation.generator import generate_dataset
+
+    root = tmp_path_factory.mktemp("tiny-synthetic") / "data"
+    generate_dataset(root, participants=3, trials_per_circuit=1, size=32, seed=5, progress=False)
+    return root
+
+
 @pytest.fixture(autouse=True, scope="session")
 def _private_cache_home(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
     """Keep every cache a test creates out of the user's real ``~/.cache/walkintent``."""

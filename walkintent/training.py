@@ -18,6 +18,7 @@ Every checkpoint is read with ``weights_only=True``.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -146,6 +147,7 @@ def _trainer(
     max_epochs: int,
     progress: bool,
     export: dict[str, Any] | None = None,
+    extra_callbacks: Sequence[L.Callback] = (),
 ) -> L.Trainer:
     from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, RichProgressBar
     from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
@@ -172,6 +174,7 @@ def _trainer(
         from walkintent.callbacks.export import ExportCallback
 
         callbacks.append(ExportCallback(stage_dir, formats=export["formats"]))
+    callbacks.extend(extra_callbacks)
     trainer_cfg = dict(config["trainer"])
     trainer_cfg.pop("max_epochs", None)
     return L.Trainer(
@@ -208,6 +211,7 @@ def _train_stage(
     resume: bool,
     progress: bool,
     export: dict[str, Any] | None = None,
+    extra_callbacks: Sequence[L.Callback] = (),
 ) -> StageResult:
     """Fit (or resume), then evaluate the best checkpoint on validation and test."""
     stage_dir.mkdir(parents=True, exist_ok=True)
@@ -225,6 +229,7 @@ def _train_stage(
         max_epochs=max_epochs,
         progress=progress,
         export=export,
+        extra_callbacks=extra_callbacks,
     )
     start = time.perf_counter()
     trainer.fit(module, datamodule=dm, ckpt_path=ckpt_path, weights_only=True)
@@ -291,8 +296,12 @@ def fit(
     resume: bool = False,
     force: bool = False,
     progress: bool = True,
+    callbacks: Sequence[L.Callback] = (),
 ) -> RunResult:
-    """Train the approach a resolved config describes; returns the run folder and metrics."""
+    """Train the approach a resolved config describes; returns the run folder and metrics.
+
+    ``callbacks`` are added to every training stage's Trainer (e.g. for custom logging).
+    """
     run_dir = run_directory(config, out)
     if resume and (run_dir / "config.yaml").is_file():
         config = yaml.safe_load((run_dir / "config.yaml").read_text())
@@ -300,9 +309,11 @@ def fit(
     L.seed_everything(int(config["seed"]), workers=True, verbose=False)
     approach = int(config["approach"])
     if approach in CLASSIFICATION_APPROACHES:
-        metrics = _fit_classifier(config, data_dir, run_dir, resume, progress)
+        metrics = _fit_classifier(config, data_dir, run_dir, resume, progress, callbacks)
     elif approach == 3:
-        metrics = _fit_segmentation_then_classifier(config, data_dir, run_dir, resume, progress)
+        metrics = _fit_segmentation_then_classifier(
+            config, data_dir, run_dir, resume, progress, callbacks
+        )
     else:
         raise ConfigError(f"approach must be 1, 2 or 3, got {approach}")
     metrics = {"approach": approach, "model": config["model"]["name"], **metrics}
@@ -324,6 +335,7 @@ def _fit_classifier(
     run_dir: Path,
     resume: bool,
     progress: bool,
+    callbacks: Sequence[L.Callback],
 ) -> dict[str, Any]:
     dm = build_datamodule(config, data_dir)
     spec = model_spec(config)
@@ -339,6 +351,7 @@ def _fit_classifier(
         resume=resume,
         progress=progress,
         export=config.get("export"),
+        extra_callbacks=callbacks,
     )
     _plots(
         run_dir, (("train/acc", "val/acc"), ("train/loss", "val/loss")), stage.test.get("confusion")
@@ -352,6 +365,7 @@ def _fit_segmentation_then_classifier(
     run_dir: Path,
     resume: bool,
     progress: bool,
+    callbacks: Sequence[L.Callback],
 ) -> dict[str, Any]:
     from walkintent.tasks import EncoderClassifier, LegSegmenter
 
@@ -381,6 +395,7 @@ def _fit_segmentation_then_classifier(
             max_epochs=int(seg_cfg["max_epochs"]),
             resume=resume,
             progress=progress,
+            extra_callbacks=callbacks,
         )
         _plots(seg_dir, (("train/dice", "val/dice"), ("train/loss", "val/loss")), None)
         seg_summary = {
@@ -411,6 +426,7 @@ def _fit_segmentation_then_classifier(
         resume=resume,
         progress=progress,
         export=config.get("export"),
+        extra_callbacks=callbacks,
     )
     _plots(
         run_dir, (("train/acc", "val/acc"), ("train/loss", "val/loss")), stage.test.get("confusion")
@@ -467,3 +483,20 @@ def evaluate_run(
     trainer.test(module, datamodule=dm, verbose=False)
     result = dict(module.last_results["test"])
     return result
+
+
+# --------------------------------------------------------------------------- export
+
+
+def export_run(
+    run_dir: str | Path, *, formats: Sequence[str] = ("torchscript", "export", "onnx")
+) -> dict[str, Any]:
+    """Export a finished run's best network (what the ExportCallback does at the end of fit)."""
+    from walkintent.export import export_model
+
+    run_dir = Path(run_dir)
+    module = load_classifier(run_dir)
+    contract = dict(module.hparams.get("contract") or {})
+    size = int(contract.get("image_size", 224))
+    example = torch.rand(2, 3, size, size, generator=torch.Generator().manual_seed(0))
+    return export_model(module.net, example, run_dir, contract, formats=tuple(formats))

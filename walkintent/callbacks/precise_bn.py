@@ -14,8 +14,8 @@ Every rank draws the same batches (seeded by the epoch), so under DDP the statis
 from __future__ import annotations
 
 import lightning as L
-from lightning.pytorch.trainer.states import TrainerFn
 import torch
+from lightning.pytorch.trainer.states import TrainerFn
 from torch import nn
 from torch.utils.data import DataLoader, Subset
 
