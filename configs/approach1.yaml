@@ -9,7 +9,10 @@ model:
   weights: none         # none | imagenet (from torchvision's local cache) | path to a state dict
   options: {}
 presets:
-  quick:                # a 2-core CPU: small images, a subsample of windows, a few epochs
+  quick:                # a 2-core CPU in minutes (measured: see docs/training.md)
+    model.name: resnet18   # ResNet-50 trains ~2.5x slower per image on CPU
+    data.input_form: dif  # at 64 px from scratch ADD+crop learns far slower than DIF
+    data.crop: false
     data.image_size: 64
     data.batch_size: 32
     trainer.limit_train_batches: 150   # a fresh random 4800 windows each epoch

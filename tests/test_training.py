@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 from typing import Any
@@ -127,6 +128,10 @@ def test_resume_gives_the_uninterrupted_result(
         torch.testing.assert_close(resumed[key], expected[key], atol=1e-6, rtol=1e-5)
     uninterrupted = json.loads((finished_run / "metrics.json").read_text())
     assert result.metrics["test"]["confusion"] == uninterrupted["test"]["confusion"]
+    # The training log still holds the epoch before the interruption (for curves.png).
+    with (run_dir / "logs" / "metrics.csv").open() as handle:
+        epochs = {row["epoch"] for row in csv.DictReader(handle) if row.get("train/loss")}
+    assert epochs == {"0", "1"}
 
 
 @pytest.mark.slow

@@ -17,6 +17,8 @@ Every checkpoint is read with ``weights_only=True``.
 
 from __future__ import annotations
 
+import csv
+import io
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -158,8 +160,16 @@ def _trainer(
             filename="best-{epoch:03d}",
             monitor=monitor,
             mode=mode,
-            save_last=True,
             auto_insert_metric_name=False,
+        ),
+        # Lightning 2.6's save_last only refreshes last.ckpt when a best checkpoint is saved;
+        # a monitor-less checkpoint keeps the latest epoch, which --resume needs.
+        ModelCheckpoint(
+            dirpath=stage_dir / "checkpoints",
+            filename="last",
+            monitor=None,
+            save_top_k=1,
+            enable_version_counter=False,
         ),
         LearningRateMonitor(logging_interval="epoch"),
     ]
@@ -231,9 +241,14 @@ def _train_stage(
         export=export,
         extra_callbacks=extra_callbacks,
     )
+    log_csv = stage_dir / "logs" / "metrics.csv"
+    earlier_rows = _read_log_rows(log_csv) if ckpt_path else []
     start = time.perf_counter()
     trainer.fit(module, datamodule=dm, ckpt_path=ckpt_path, weights_only=True)
     train_time = previous + time.perf_counter() - start
+    if earlier_rows and trainer.is_global_zero:
+        resumed_at = int(torch.load(last, map_location="cpu", weights_only=True)["epoch"])
+        _prepend_log_rows(log_csv, earlier_rows, before_epoch=resumed_at)
     if trainer.is_global_zero:
         atomic.write_json(timing_file, {"train_time_s": train_time})
     best = trainer.checkpoint_callback.best_model_path  # type: ignore[union-attr]
@@ -244,6 +259,29 @@ def _train_stage(
     trainer.test(module, datamodule=dm, ckpt_path=best, weights_only=True, verbose=False)
     test = dict(module.last_results.get("test", {}))
     return StageResult(Path(best), train_time, val, test)
+
+
+def _read_log_rows(path: Path) -> list[dict[str, str]]:
+    if not path.is_file():
+        return []
+    with path.open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def _prepend_log_rows(path: Path, earlier: list[dict[str, str]], before_epoch: int) -> None:
+    """Put the epochs logged before an interruption back in front of the resumed run's log.
+
+    Lightning's CSVLogger starts a fresh ``metrics.csv`` on resume; without this the training
+    curves of a resumed run would begin at the epoch it resumed from.
+    """
+    kept = [r for r in earlier if r.get("epoch", "").isdigit() and int(r["epoch"]) < before_epoch]
+    rows = kept + _read_log_rows(path)
+    columns = list(dict.fromkeys(k for row in rows for k in row))
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic.write_text(path, buffer.getvalue())
 
 
 def _plots(stage_dir: Path, pairs: tuple[tuple[str, str], ...], confusion: Any | None) -> None:
