@@ -31,8 +31,8 @@ trainer:                # passed to lightning.Trainer
   precision: 32-true
   deterministic: true
   log_every_n_steps: 10
-  limit_train_batches: 1.0   # a float is a fraction of the batches, an int a count
-  limit_val_batches: 1.0
+  limit_train_batches: null  # null = all; a float is a fraction of the batches, an int a count
+  limit_val_batches: null
 callbacks:
   precise_bn_batches: 20   # re-estimate BatchNorm statistics on 20 train batches before each
                            # validation (0 = off); see walkintent/callbacks/precise_bn.py

@@ -96,3 +96,42 @@ def test_summary_paper_split_needs_its_participants(tmp_path: Path) -> None:
     result = runner.invoke(app, ["data", "summary", str(out)])
     assert result.exit_code != 0
     assert "--val and --test" in result.output
+
+
+def test_fit_test_export_from_the_command_line(tiny_synthetic: Path, tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    tiny = [
+        "--set", "data.image_size=32", "--set", "data.batch_size=16",
+        "--set", "data.num_workers=0", "--set", "trainer.max_epochs=1",
+        "--set", "trainer.limit_train_batches=2", "--set", "callbacks.precise_bn_batches=1",
+        "--set", "export.formats=[torchscript]",
+    ]  # fmt: skip
+    args = ["fit", "--approach", "1", "--model", "resnet18", "--preset", "quick"]
+    args += ["--data", str(tiny_synthetic), "--val", "2", "--test", "3", "--accelerator", "cpu"]
+    result = runner.invoke(app, [*args, *tiny, "--out", str(run_dir), "--quiet"])
+    assert result.exit_code == 0, result.output
+    assert "test acc" in result.output and (run_dir / "model.ts").is_file()
+    config = (run_dir / "config.yaml").read_text()
+    assert "resnet18" in config and "image_size: 32" in config
+
+    result = runner.invoke(app, ["test", str(run_dir), "--data", str(tiny_synthetic), "--quiet"])
+    assert result.exit_code == 0, result.output
+    saved = json.loads((run_dir / "metrics.json").read_text())["test"]
+    assert json.loads(result.output)["confusion"] == saved["confusion"]
+
+    (run_dir / "model.ts").unlink()
+    result = runner.invoke(app, ["export", str(run_dir), "--formats", "torchscript"])
+    assert result.exit_code == 0, result.output
+    assert "max abs diff" in result.output and (run_dir / "model.ts").is_file()
+
+
+def test_fit_rejects_unknown_override_in_one_line(tiny_synthetic: Path, tmp_path: Path) -> None:
+    result = runner.invoke(
+        app,
+        ["fit", "--data", str(tiny_synthetic), "--set", "trainer.max_epoch=3", "--out",
+         str(tmp_path / "r")],
+    )  # fmt: skip
+    assert result.exit_code != 0
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and "trainer.max_epoch" in lines[0]
+    assert not (tmp_path / "r").exists()

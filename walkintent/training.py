@@ -201,6 +201,21 @@ def _trainer(
     )
 
 
+TRAINING_ONLY_KEYS = ("max_epochs", "limit_train_batches", "log_every_n_steps")
+
+
+def _evaluator(config: dict[str, Any], progress: bool) -> L.Trainer:
+    """A Trainer on the same hardware as training, without loggers or checkpoints."""
+    options = {k: v for k, v in config["trainer"].items() if k not in TRAINING_ONLY_KEYS}
+    return L.Trainer(
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=progress,
+        enable_model_summary=False,
+        **options,
+    )
+
+
 @dataclass
 class StageResult:
     best_checkpoint: Path
@@ -254,9 +269,12 @@ def _train_stage(
     best = trainer.checkpoint_callback.best_model_path  # type: ignore[union-attr]
     if not best:
         raise WalkIntentError(f"{stage_dir}: training produced no checkpoint")
-    trainer.validate(module, datamodule=dm, ckpt_path=best, weights_only=True, verbose=False)
+    # A separate, log-less Trainer: the re-evaluation of the best checkpoint must not appear in
+    # the training log as one more epoch of validation.
+    evaluator = _evaluator(config, progress)
+    evaluator.validate(module, datamodule=dm, ckpt_path=best, weights_only=True, verbose=False)
     val = dict(module.last_results.get("val", {}))
-    trainer.test(module, datamodule=dm, ckpt_path=best, weights_only=True, verbose=False)
+    evaluator.test(module, datamodule=dm, ckpt_path=best, weights_only=True, verbose=False)
     test = dict(module.last_results.get("test", {}))
     return StageResult(Path(best), train_time, val, test)
 
