@@ -377,6 +377,35 @@ def fit(
     return RunResult(run_dir, metrics)
 
 
+def _train_classifier_stage(
+    config: dict[str, Any],
+    module: L.LightningModule,
+    dm: WalkIntentDataModule,
+    run_dir: Path,
+    resume: bool,
+    progress: bool,
+    callbacks: Sequence[L.Callback],
+) -> dict[str, Any]:
+    """Train a classifier (best by val F1), export it, plot it; returns the metrics summary."""
+    stage = _train_stage(
+        config,
+        module,
+        dm,
+        run_dir,
+        monitor="val/f1",
+        mode="max",
+        max_epochs=int(config["trainer"]["max_epochs"]),
+        resume=resume,
+        progress=progress,
+        export=config.get("export"),
+        extra_callbacks=callbacks,
+    )
+    _plots(
+        run_dir, (("train/acc", "val/acc"), ("train/loss", "val/loss")), stage.test.get("confusion")
+    )
+    return _classification_summary(stage)
+
+
 def _classifier_module(
     config: dict[str, Any], net: torch.nn.Module, contract: dict[str, Any], spec: dict[str, Any]
 ):  # type: ignore[no-untyped-def]
@@ -396,23 +425,7 @@ def _fit_classifier(
     dm = build_datamodule(config, data_dir)
     spec = model_spec(config)
     module = _classifier_module(config, build_net(spec), preprocessing_contract(config, dm), spec)
-    stage = _train_stage(
-        config,
-        module,
-        dm,
-        run_dir,
-        monitor="val/f1",
-        mode="max",
-        max_epochs=int(config["trainer"]["max_epochs"]),
-        resume=resume,
-        progress=progress,
-        export=config.get("export"),
-        extra_callbacks=callbacks,
-    )
-    _plots(
-        run_dir, (("train/acc", "val/acc"), ("train/loss", "val/loss")), stage.test.get("confusion")
-    )
-    return _classification_summary(stage)
+    return _train_classifier_stage(config, module, dm, run_dir, resume, progress, callbacks)
 
 
 def _fit_segmentation_then_classifier(
@@ -471,23 +484,8 @@ def _fit_segmentation_then_classifier(
         contract=preprocessing_contract(config, dm),
         **config["optim"],
     )
-    stage = _train_stage(
-        config,
-        module,
-        dm,
-        run_dir,
-        monitor="val/f1",
-        mode="max",
-        max_epochs=int(config["trainer"]["max_epochs"]),
-        resume=resume,
-        progress=progress,
-        export=config.get("export"),
-        extra_callbacks=callbacks,
-    )
-    _plots(
-        run_dir, (("train/acc", "val/acc"), ("train/loss", "val/loss")), stage.test.get("confusion")
-    )
-    return {**_classification_summary(stage), "segmentation": seg_summary}
+    summary = _train_classifier_stage(config, module, dm, run_dir, resume, progress, callbacks)
+    return {**summary, "segmentation": seg_summary}
 
 
 # --------------------------------------------------------------------------- test
