@@ -210,6 +210,31 @@ register_mask_source(
 )
 
 
+def _depth_masks(trial: TrialRecording, camera_frames: np.ndarray) -> np.ndarray | None:
+    from walkintent.masks.source import read_depth_masks
+
+    return read_depth_masks(trial, camera_frames)
+
+
+def _depth_params() -> dict[str, Any]:
+    from walkintent.masks.source import source_params
+
+    return source_params()
+
+
+#: Masks computed from the depth frames (floor and background removed, corrupted frames all
+#: False: see :mod:`walkintent.masks`); works on real and synthetic data alike.
+register_mask_source(
+    MaskSource(
+        "depth",
+        _depth_masks,
+        "the trial has no depth frames, which masks='depth' needs",
+        version=1,
+        params=_depth_params(),
+    )
+)
+
+
 def get_mask_source(name: str | MaskSource) -> MaskSource:
     """The registered source of that name (ConfigError naming the known ones otherwise)."""
     if isinstance(name, MaskSource):

@@ -2,7 +2,8 @@
 
 Classification (from one confusion matrix): :class:`IntentMetrics` gives ``acc, precision,
 recall, f1`` (the paper's F1 = harmonic mean of macro P and R), ``macro_f1, wrong_pct,
-confusion``. Segmentation: :class:`BinaryIoU`, :class:`BinaryDice`, :class:`SegmentationMetrics`.
+confusion``. Grad-CAM focus: :class:`CamMaskDice`, :class:`CamMaskIoU`, :class:`CamMaskFocus`.
+Segmentation: :class:`BinaryIoU`, :class:`BinaryDice`, :class:`SegmentationMetrics`.
 """
 
 from walkintent.metrics import functional
@@ -15,11 +16,15 @@ from walkintent.metrics.classification import (
     MacroRecall,
     PaperF1,
 )
+from walkintent.metrics.focus import CamMaskDice, CamMaskFocus, CamMaskIoU
 from walkintent.metrics.segmentation import BinaryDice, BinaryIoU, SegmentationMetrics
 
 __all__ = [
     "BinaryDice",
     "BinaryIoU",
+    "CamMaskDice",
+    "CamMaskFocus",
+    "CamMaskIoU",
     "IntentAccuracy",
     "IntentConfusionMatrix",
     "IntentMetrics",

@@ -8,6 +8,12 @@ from walkintent.metrics.functional.classification import (
     macro_recall,
     paper_f1,
 )
+from walkintent.metrics.functional.focus import (
+    cam_mask_scores,
+    motion_intensity,
+    motion_soft_dice,
+    outside_mask_share,
+)
 from walkintent.metrics.functional.segmentation import (
     binarize,
     dice_score,
@@ -18,12 +24,16 @@ from walkintent.metrics.functional.segmentation import (
 __all__ = [
     "accuracy",
     "binarize",
+    "cam_mask_scores",
     "confusion_matrix",
     "dice_score",
     "iou_score",
     "macro_f1",
     "macro_precision",
     "macro_recall",
+    "motion_intensity",
+    "motion_soft_dice",
+    "outside_mask_share",
     "paper_f1",
     "per_image_stats",
 ]
