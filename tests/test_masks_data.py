@@ -348,8 +348,8 @@ def test_no_silhouettes_is_a_config_error(plain_dataset: Path, tmp_path: Path) -
 
 
 def test_unknown_mask_source_is_a_config_error(sil_dataset: Path, tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="unknown mask source 'depth'.*silhouette"):
-        _dm(sil_dataset, tmp_path / "cache", masks="depth")
+    with pytest.raises(ConfigError, match="unknown mask source 'nope'.*silhouette"):
+        _dm(sil_dataset, tmp_path / "cache", masks="nope")
 
 
 def test_window_dataset_checks_its_mask_entries(sil_dataset: Path, tmp_path: Path) -> None:

@@ -156,6 +156,9 @@ class CachedMasks(_MappedEntry):
     shape: tuple[int, ...]  # packed shape
     width: int
     camera_frames: np.ndarray
+    #: bool, the shape of ``camera_frames``: frames whose mask the source rejected (corrupted,
+    #: all False in the map), or None when the source does not flag frames.
+    rejected: np.ndarray | None = None
 
     def masks(self, index: Any = ()) -> np.ndarray:
         """``frames()[index]`` unpacked to bool ``[..., H, W]`` (index the frame axes only)."""
@@ -165,6 +168,8 @@ class CachedMasks(_MappedEntry):
 
 #: ``(trial, camera_frames int64 [N]) -> bool [N, H, W]``, or None when the trial has none.
 MaskReader = Callable[[TrialRecording, np.ndarray], "np.ndarray | None"]
+#: ``(trial, camera_frames int64 [N]) -> (bool [N, H, W], rejected bool [N])``, or None.
+FlaggedMaskReader = Callable[[TrialRecording, np.ndarray], "tuple[np.ndarray, np.ndarray] | None"]
 
 
 @dataclass(frozen=True)
@@ -172,8 +177,12 @@ class MaskSource:
     """A named way of getting a trial's per-frame leg masks.
 
     ``missing`` completes the error line ``<trial folder>: <missing>`` raised when ``read``
-    returns None for a trial.  ``version`` and ``params`` are part of the cache key: bump the
-    version (or change a parameter) whenever the masks a source returns change.
+    returns None for a trial.  A source that can tell corrupted frames apart gives
+    ``read_flagged`` too (the masks and a per-frame ``rejected`` flag, rejected masks all False);
+    the cache then uses it instead of ``read`` and keeps the flags
+    (:attr:`CachedMasks.rejected`), so datasets leave the windows with a rejected frame out.
+    ``version`` and ``params`` are part of the cache key: bump the version (or change a
+    parameter) whenever the masks a source returns change.
     """
 
     name: str
@@ -181,6 +190,7 @@ class MaskSource:
     missing: str
     version: int = 1
     params: Mapping[str, Any] = field(default_factory=dict)
+    read_flagged: FlaggedMaskReader | None = None
 
     def key(self) -> dict[str, Any]:
         return {"name": self.name, "version": self.version, "params": dict(self.params)}
@@ -204,8 +214,8 @@ register_mask_source(
     MaskSource(
         "silhouette",
         _silhouette_masks,
-        "the dataset has no silhouettes, which masks='silhouette' needs (real data: masks from "
-        "depth come in a later issue)",
+        "the dataset has no silhouettes, which masks='silhouette' needs (real data: use "
+        "masks='depth', masks computed from the depth frames)",
     )
 )
 
@@ -214,6 +224,14 @@ def _depth_masks(trial: TrialRecording, camera_frames: np.ndarray) -> np.ndarray
     from walkintent.masks.source import read_depth_masks
 
     return read_depth_masks(trial, camera_frames)
+
+
+def _depth_masks_flagged(
+    trial: TrialRecording, camera_frames: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    from walkintent.masks.source import read_depth_masks_flagged
+
+    return read_depth_masks_flagged(trial, camera_frames)
 
 
 def _depth_params() -> dict[str, Any]:
@@ -231,6 +249,7 @@ register_mask_source(
         "the trial has no depth frames, which masks='depth' needs",
         version=1,
         params=_depth_params(),
+        read_flagged=_depth_masks_flagged,
     )
 )
 
@@ -248,10 +267,18 @@ def get_mask_source(name: str | MaskSource) -> MaskSource:
 
 def _source_masks(
     trial: TrialRecording, source: MaskSource, camera_frames: np.ndarray
-) -> np.ndarray:
-    """bool ``[*camera_frames.shape, H, W]`` from the source, checked."""
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """bool ``[*camera_frames.shape, H, W]`` from the source, checked, and the rejected flags
+    (``camera_frames.shape``) when the source has ``read_flagged``."""
     flat = camera_frames.reshape(-1)
-    masks = source.read(trial, flat)
+    rejected = None
+    if source.read_flagged is not None:
+        got = source.read_flagged(trial, flat)
+        masks = None if got is None else got[0]
+        if got is not None:
+            rejected = np.asarray(got[1], dtype=bool).reshape(camera_frames.shape)
+    else:
+        masks = source.read(trial, flat)
     if masks is None:
         raise ConfigError(f"{trial.path}: {source.missing}")
     cam = trial.camera
@@ -261,7 +288,8 @@ def _source_masks(
             f"mask source {source.name!r} returned shape {masks.shape} for {trial.path}, "
             f"expected {(len(flat), cam.height, cam.width)}"
         )
-    return masks.astype(bool, copy=False).reshape(*camera_frames.shape, cam.height, cam.width)
+    masks = masks.astype(bool, copy=False).reshape(*camera_frames.shape, cam.height, cam.width)
+    return masks, rejected
 
 
 def _digest(data: dict[str, Any]) -> str:
@@ -513,7 +541,7 @@ class FrameCache:
         meta: Path,
         frame_axes: int,
     ) -> CachedMasks:
-        masks = _source_masks(trial, source, camera_frames)
+        masks, rejected = _source_masks(trial, source, camera_frames)
         packed = np.packbits(masks, axis=-1)
         self.root.mkdir(parents=True, exist_ok=True)
         if camera_frames.size:
@@ -528,6 +556,7 @@ class FrameCache:
                 "shape": list(packed.shape),
                 "width": trial.camera.width,
                 "camera_frames": camera_frames.tolist(),
+                "rejected": None if rejected is None else rejected.tolist(),
             },
         )
         entry = self._read_masks(npy, meta, frame_axes)
@@ -545,6 +574,10 @@ class FrameCache:
             frames = np.asarray(data["camera_frames"], dtype=np.int64).reshape(shape[:frame_axes])
             if len(shape) != frame_axes + 2 or shape[-1] != (width + 7) // 8:
                 return None
+            flags = data.get("rejected")
+            rejected = None
+            if flags is not None:
+                rejected = np.asarray(flags, dtype=bool).reshape(frames.shape)
             entry = CachedMasks(
                 trial_id=str(data["trial_id"]),
                 source=str(data["source"]["name"]),
@@ -552,6 +585,7 @@ class FrameCache:
                 shape=shape,
                 width=width,
                 camera_frames=frames,
+                rejected=rejected,
             )
         except (KeyError, TypeError, ValueError, IndexError):
             return None

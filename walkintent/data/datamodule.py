@@ -233,6 +233,11 @@ class WalkIntentDataModule(L.LightningDataModule):
             if skipped:
                 log.warning("%s split: %d selected sequences skipped (too short)", part, skipped)
 
+    def rejected_windows(self) -> dict[str, int]:
+        """Per split, the windows left out because the mask source rejected one of their
+        frames (0 everywhere without ``masks`` or with a source that rejects nothing)."""
+        return {part: self._dataset(part).rejected_windows for part in SPLIT_NAMES}
+
     def _dataset(self, part: str) -> WindowDataset:
         if part not in self.datasets:
             self.setup({"train": "fit", "val": "validate", "test": "test"}[part])

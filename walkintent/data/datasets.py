@@ -8,6 +8,9 @@ With leg masks (approach 3, a list of :class:`walkintent.data.cache.CachedMasks`
 frame entries), items are ``(image, label, mask)``: the mask float32 ``[1, S, S]`` in {0, 1} is
 the union of the window's per-frame masks, cropped and resized like the image
 (:func:`walkintent.data.inputs.make_mask`), and moved by the same augmentation shift/zoom.
+When the mask source flags rejected frames (:attr:`CachedMasks.rejected`, e.g. depth masks
+corrupted by sunlight), the windows containing one are left out (never given a replacement
+mask) and counted in ``rejected_windows``.
 """
 
 from __future__ import annotations
@@ -77,13 +80,20 @@ class WindowDataset(Dataset):
         self.augmenter = augmenter
         self.window = window
         rows, labels, participants = [], [], []
+        #: Windows left out because one of their frames' masks was rejected.
+        self.rejected_windows = 0
         for e, entry in enumerate(self.entries):
             n_seq, seq_len = entry.shape[:2]
             n_win = windows_per_sequence(seq_len, window)
+            flags = None if self.masks is None else self.masks[e].rejected
             for s in range(n_seq):
-                rows.extend((e, s, w) for w in range(n_win))
-                labels.extend([int(entry.labels[s])] * n_win)
-                participants.extend([entry.participant] * n_win)
+                starts = range(n_win)
+                if flags is not None:
+                    starts = [w for w in starts if not flags[s, w : w + window].any()]
+                    self.rejected_windows += n_win - len(starts)
+                rows.extend((e, s, w) for w in starts)
+                labels.extend([int(entry.labels[s])] * len(starts))
+                participants.extend([entry.participant] * len(starts))
         self.windows = np.asarray(rows, dtype=np.int32).reshape(-1, 3)
         self.labels = np.asarray(labels, dtype=np.int64)
         self.participants = np.asarray(participants, dtype=np.int64)
@@ -134,7 +144,9 @@ class TrialWindowDataset(Dataset):
     (the trial's :meth:`~walkintent.data.cache.FrameCache.trial_masks`) is given.  Per-window
     arrays for simulations: ``labels`` (snapped JOY), ``joy_raw``, ``vel`` (raw VEL),
     ``camera_frames`` (camera-rate index of the last frame) and ``times_s``
-    (``camera_frames / fps``, seconds from the trial's first frame).
+    (``camera_frames / fps``, seconds from the trial's first frame).  With masks whose source
+    rejected frames, the windows containing one are left out (``rejected_windows`` counts them):
+    the remaining windows stay in time order but are no longer contiguous.
     """
 
     def __init__(
@@ -166,6 +178,14 @@ class TrialWindowDataset(Dataset):
                 trial.joy, trial.contacts, trial.meta.sync_frame, trial.fps, max_snap_s
             )
         self.ends = trial_window_ends(frames.shape[0], window)  # target-rate index
+        #: Windows left out because one of their frames' masks was rejected.
+        self.rejected_windows = 0
+        if masks is not None and masks.rejected is not None:
+            ok = np.array(
+                [not masks.rejected[e - window + 1 : e + 1].any() for e in self.ends], dtype=bool
+            ).reshape(len(self.ends))
+            self.rejected_windows = int((~ok).sum())
+            self.ends = self.ends[ok]
         self.camera_frames = frames.camera_frames[self.ends]
         self.labels = np.asarray(joy, dtype=np.int64)[self.camera_frames]
         self.joy_raw = np.asarray(trial.joy, dtype=np.int64)[self.camera_frames]

@@ -1,0 +1,79 @@
+"""``walkintent masks``: compute human masks from depth and report their quality."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from walkintent_cli.errors import user_errors
+
+
+@user_errors
+def masks(
+    data_dir: Annotated[
+        Path | None,
+        typer.Argument(
+            help="Dataset folder (docs/data-format.md). Default: the synthetic default, "
+            "generated on first use."
+        ),
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead.")] = False,
+    fps: Annotated[
+        float,
+        typer.Option(min=0.1, help="Frames per second to process (15: every 2nd camera frame)."),
+    ] = 15.0,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+) -> None:
+    """Masks from depth per trial: frames kept, repaired, rejected, and IoU vs silhouettes."""
+    from rich.progress import track
+
+    from walkintent.data.api import load_recordings
+    from walkintent.masks.report import mask_report
+
+    recordings = load_recordings(data_dir, progress=not quiet)
+    trials = recordings.trials
+    show = not quiet and not as_json
+    bar = track(trials, description="depth masks", transient=True) if show else None
+    result = mask_report(trials, target_fps=min(fps, recordings.info.camera.fps), progress=bar)
+    if as_json:
+        typer.echo(json.dumps(result, indent=2))
+        return
+    _print_table(recordings.root, result)
+
+
+def _fmt_iou(value: float | None) -> str:
+    return "—" if value is None else f"{value:.3f}"
+
+
+def _print_table(root: Path, result: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"Depth masks — {root}")
+    table.add_column("trial")
+    table.add_column("light")
+    for name in ("kept", "repaired", "rejected"):
+        table.add_column(name, justify="right")
+    table.add_column("IoU vs silhouette", justify="right")
+    for row in result["trials"]:
+        table.add_row(
+            row["trial_id"],
+            row["light"],
+            str(row["kept"]),
+            str(row["repaired"]),
+            str(row["rejected"]),
+            _fmt_iou(row["iou_vs_silhouette"]),
+        )
+    t = result["totals"]
+    table.add_section()
+    table.add_row(
+        "total",
+        "",
+        str(t["kept"]),
+        str(t["repaired"]),
+        str(t["rejected"]),
+        _fmt_iou(t["iou_vs_silhouette"]),
+    )
+    Console().print(table)
