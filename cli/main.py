@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import Annotated
 
 import typer
-from walkintent_cli import data, fit, synth
+from walkintent_cli import data, fit, focus, masks, synth
 
 app = typer.Typer(
     name="walkintent",
@@ -22,6 +22,8 @@ app.command("synth")(synth.synth)
 app.command("fit")(fit.fit)
 app.command("test")(fit.test)
 app.command("export")(fit.export)
+app.command("focus")(focus.focus)
+app.command("masks")(masks.masks)
 app.add_typer(data.app, name="data")
 
 
