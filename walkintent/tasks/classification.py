@@ -10,17 +10,15 @@ from __future__ import annotations
 
 from typing import Any
 
-import lightning as L
 import torch
 from torch import Tensor, nn
 
 from walkintent.data.schema import CLASSES
 from walkintent.metrics import IntentMetrics
+from walkintent.tasks.base import StagedTask
 
-STAGES = ("train", "val", "test")
 
-
-class IntentClassifier(L.LightningModule):
+class IntentClassifier(StagedTask):
     """Train, validate and test a network that maps images ``[B, 3, S, S]`` to 4 logits.
 
     ``net`` is kept out of the hyperparameters (``save_hyperparameters(ignore=["net"])``): pass
@@ -28,6 +26,8 @@ class IntentClassifier(L.LightningModule):
     network expects: input form, crop, resolution, classes) travels in the checkpoint so an
     export or a simulation can rebuild the inputs exactly.
     """
+
+    progress_metric = "f1"
 
     def __init__(
         self,
@@ -52,13 +52,9 @@ class IntentClassifier(L.LightningModule):
         self.train_metrics = IntentMetrics(num_classes)
         self.val_metrics = IntentMetrics(num_classes)
         self.test_metrics = IntentMetrics(num_classes)
-        self.last_results: dict[str, dict[str, Any]] = {}
 
     def forward(self, x: Tensor) -> Tensor:
         return self.net(x)
-
-    def stage_metrics(self, stage: str):  # type: ignore[no-untyped-def]
-        return getattr(self, f"{stage}_metrics")
 
     def preprocessing_contract(self) -> dict[str, Any] | None:
         return self.hparams.get("contract")
@@ -70,57 +66,8 @@ class IntentClassifier(L.LightningModule):
         logits = self(images)
         return self.criterion(logits, labels), logits, labels
 
-    def _step(self, batch: tuple[Tensor, ...], stage: str) -> Tensor:
-        loss, logits, labels = self.model_step(batch)
-        self.stage_metrics(stage).update(logits.detach(), labels)
-        self.log(
-            f"{stage}/loss",
-            loss,
-            on_step=False,
-            on_epoch=True,
-            prog_bar=stage != "test",
-            batch_size=labels.shape[0],
-            sync_dist=True,
-        )
-        return loss
-
-    def training_step(self, batch: tuple[Tensor, ...], batch_idx: int) -> Tensor:
-        return self._step(batch, "train")
-
-    def validation_step(self, batch: tuple[Tensor, ...], batch_idx: int) -> None:
-        self._step(batch, "val")
-
-    def test_step(self, batch: tuple[Tensor, ...], batch_idx: int) -> None:
-        self._step(batch, "test")
-
     def predict_step(self, batch: tuple[Tensor, ...], batch_idx: int) -> Tensor:
         return torch.softmax(self(batch[0]), dim=1)
-
-    # -- epoch ends -----------------------------------------------------------------------------
-
-    def on_train_start(self) -> None:
-        # The sanity check's validation batches must not count towards epoch 0's figures.
-        self.val_metrics.reset()
-
-    def _log_epoch(self, stage: str) -> None:
-        full = self.stage_metrics(stage).compute()
-        # Kept for the pipeline's metrics.json (the confusion matrix cannot go through log()).
-        self.last_results[stage] = {
-            k: (v.cpu().tolist() if v.ndim else float(v)) for k, v in full.items()
-        }
-        scalars = IntentMetrics.scalars(full)
-        for name, value in scalars.items():
-            self.log(f"{stage}/{name}", value, prog_bar=stage == "val" and name == "f1")
-        self.stage_metrics(stage).reset()
-
-    def on_train_epoch_end(self) -> None:
-        self._log_epoch("train")
-
-    def on_validation_epoch_end(self) -> None:
-        self._log_epoch("val")
-
-    def on_test_epoch_end(self) -> None:
-        self._log_epoch("test")
 
     # -- optimisation ---------------------------------------------------------------------------
 
