@@ -14,19 +14,23 @@ from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
+import torch
 
 from walkintent.data.format import TrialRecording
 from walkintent.data.sequences import downsample_indices
 from walkintent.masks.depth import DepthMaskConfig
 from walkintent.masks.quality import STATUS_NAMES, QualityConfig
 from walkintent.masks.source import DEFAULT_DEPTH, DEFAULT_QUALITY, trial_depth_masks
+from walkintent.metrics.functional.segmentation import iou_score
 
 
 def frame_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Per-frame IoU of bool ``[N, H, W]`` masks (1 where both are empty)."""
-    inter = (a & b).sum(axis=(1, 2))
-    union = (a | b).sum(axis=(1, 2))
-    return np.where(union > 0, inter / np.maximum(union, 1), 1.0)
+    """Per-frame IoU of bool ``[N, H, W]`` masks (1 where both are empty).
+
+    The segmentation metric's functional core, so the mask report and the UNET's IoU agree.
+    """
+    scores = iou_score(torch.from_numpy(a), torch.from_numpy(b), average="none")
+    return scores.double().numpy()
 
 
 def trial_row(
