@@ -24,7 +24,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from walkintent.masks.depth import central_columns
 
@@ -74,12 +73,16 @@ def repair_mask(mask: np.ndarray, config: QualityConfig = QualityConfig()) -> np
     closed = cv2.morphologyEx(
         mask.astype(np.uint8), cv2.MORPH_CLOSE, _kernel(mask.shape[1], config.close_fraction)
     ).astype(bool)
-    holes = ndimage.binary_fill_holes(closed) & ~closed
-    if holes.any():
-        labels, n = ndimage.label(holes)
-        sizes = np.bincount(labels.ravel(), minlength=n + 1)
-        small = sizes <= config.max_hole_fraction * closed.sum()
+    # holes: 4-connected background regions that do not touch the border (as
+    # scipy.ndimage.binary_fill_holes), labelled in one OpenCV pass with their sizes
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(
+        (~closed).view(np.uint8), connectivity=4
+    )
+    if n > 1:
+        border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
+        small = stats[:, cv2.CC_STAT_AREA] <= config.max_hole_fraction * closed.sum()
         small[0] = False
+        small[border] = False
         closed = closed | small[labels]
     return closed
 
