@@ -32,14 +32,32 @@ def summary(
         str | None,
         typer.Option(help="Test participants, e.g. '8,11,15'; train is everyone else."),
     ] = None,
+    masks: Annotated[
+        str,
+        typer.Option(
+            help="Mask source of the segmentation set to count: 'depth' (computed from depth, "
+            "cached; the first run takes minutes on a full dataset), 'silhouette' (synthetic "
+            "data) or 'none' (classification counts only, no frame read)."
+        ),
+    ] = "depth",
+    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
 ) -> None:
-    """Count images per split and class, and trials per split."""
+    """Count images per split and class, trials per split, and the segmentation set."""
+    from rich.progress import track
+
     from walkintent.data.api import load_recordings, resolve_split
     from walkintent.data.summary import summarize
 
-    recordings = load_recordings(data_dir)
+    recordings = load_recordings(data_dir, progress=not quiet)
     split = resolve_split(recordings, val=val, test=test)
-    result = summarize(recordings, split)
+    source = None if masks == "none" else masks
+    bar = None
+    if not quiet and not as_json and source is not None:
+
+        def bar(jobs):  # type: ignore[no-untyped-def]
+            return track(jobs, description=f"{source} masks", transient=True)
+
+    result = summarize(recordings, split, masks=source, progress=bar)
     if as_json:
         typer.echo(json.dumps(result, indent=2))
         return
@@ -62,6 +80,15 @@ def _print_table(root: Path, result: dict) -> None:
         table.add_row(part, *row, str(result["trials"].get(part, 0)))
     console = Console()
     console.print(table)
+    if "segmentation" in result:
+        seg = Table(title=f"Segmentation images ({result['mask_source']} masks)")
+        seg.add_column("split")
+        for name in (*CLASSES, "total", "rejected_windows"):
+            seg.add_column(name.replace("_", " "), justify="right")
+        for part, counts in result["segmentation"].items():
+            names = (*CLASSES, "total", "rejected_windows")
+            seg.add_row(part, *(str(counts[name]) for name in names))
+        console.print(seg)
     skipped = result.get("skipped_sequences", 0)
     if skipped:
         console.print(f"[yellow]{skipped} action sequence(s) too short for 40 frames were skipped")

@@ -75,6 +75,13 @@ def test_synth_then_summary_json(tmp_path: Path) -> None:
         assert counts["turn_right"] == counts["turn_left"] == 6 * 37
         assert counts["stop"] + counts["walk"] == 12 * 37
         assert summary["trials"][part] == 12
+        seg = summary["segmentation"][part]  # depth masks by default
+        assert seg["total"] + seg["rejected_windows"] == counts["total"]
+        assert 0 < seg["total"] <= counts["total"]
+    assert summary["mask_source"] == "depth"
+    result = runner.invoke(app, ["data", "summary", str(out), "--json", "--val", "2",
+                                 "--test", "3", "--masks", "none"])  # fmt: skip
+    assert "segmentation" not in json.loads(result.output)
 
 
 def test_summary_paper_split_needs_its_participants(tmp_path: Path) -> None:

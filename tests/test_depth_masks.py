@@ -162,3 +162,11 @@ def test_datamodule_depth_masks_leave_rejected_windows_out(
         assert len(t) + t.rejected_windows == len(p)
     again = WalkIntentDataModule(**args, masks="depth")  # served from the cache, flags kept
     assert again.rejected_windows() == rejected
+    # the data summary's segmentation counts are exactly those datasets
+    seg = depth.summary()["segmentation"]
+    for part in ("train", "val", "test"):
+        ds = depth._dataset(part)
+        assert seg[part]["rejected_windows"] == rejected[part]
+        assert seg[part]["total"] == len(ds)
+        assert {k: seg[part][k] for k in ds.class_counts()} == ds.class_counts()
+    assert "segmentation" not in plain.summary()

@@ -10,7 +10,8 @@ mask source of :data:`walkintent.data.cache.MASK_SOURCES` (``"silhouette"``) giv
 ``(image, label, mask)`` batches, mask float32 ``[B, 1, S, S]`` in {0, 1}: the union of the
 window's per-frame masks, cropped, resized and augmented like the image (see
 :mod:`walkintent.data.inputs` and :mod:`walkintent.data.augment`).  The masks are cached next
-to the frames.  The counts (:meth:`WalkIntentDataModule.summary`) do not depend on ``masks``.
+to the frames.  With ``masks``, :meth:`WalkIntentDataModule.summary` also counts the
+segmentation set (windows with a rejected frame left out).
 """
 
 from __future__ import annotations
@@ -175,8 +176,9 @@ class WalkIntentDataModule(L.LightningDataModule):
         return self.recordings.info.crop_roi if self.crop else None
 
     def summary(self) -> dict[str, Any]:
-        """Counts per split and class, from labels only (see :func:`summarize`)."""
-        return summarize(self.recordings, self.split, self.params)
+        """Counts per split and class (see :func:`summarize`); with ``masks`` also the
+        segmentation set's counts (computing the masks into the cache if needed)."""
+        return summarize(self.recordings, self.split, self.params, self.masks, self.cache)
 
     def _entries(self, part: str) -> list[CachedSequences]:
         recordings = self.recordings

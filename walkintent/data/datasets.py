@@ -26,7 +26,12 @@ from walkintent.data.cache import CachedMasks, CachedSequences, CachedTrialFrame
 from walkintent.data.format import TrialRecording
 from walkintent.data.inputs import Roi, check_form, make_input, make_mask
 from walkintent.data.schema import CLASSES
-from walkintent.data.sequences import snap_labels, trial_window_ends, windows_per_sequence
+from walkintent.data.sequences import (
+    kept_window_starts,
+    snap_labels,
+    trial_window_ends,
+    windows_per_sequence,
+)
 
 #: A training sampler may yield ``(epoch, index)`` so that augmentation can depend on the epoch.
 ItemKey = int | tuple[int, int]
@@ -87,10 +92,8 @@ class WindowDataset(Dataset):
             n_win = windows_per_sequence(seq_len, window)
             flags = None if self.masks is None else self.masks[e].rejected
             for s in range(n_seq):
-                starts = range(n_win)
-                if flags is not None:
-                    starts = [w for w in starts if not flags[s, w : w + window].any()]
-                    self.rejected_windows += n_win - len(starts)
+                starts = kept_window_starts(None if flags is None else flags[s], seq_len, window)
+                self.rejected_windows += n_win - len(starts)
                 rows.extend((e, s, w) for w in starts)
                 labels.extend([int(entry.labels[s])] * len(starts))
                 participants.extend([entry.participant] * len(starts))

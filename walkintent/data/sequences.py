@@ -239,6 +239,21 @@ def windows_per_sequence(seq_len: int = 40, window: int = 4) -> int:
     return max(0, seq_len - window + 1)
 
 
+def kept_window_starts(
+    rejected: np.ndarray | None, seq_len: int = 40, window: int = 4
+) -> list[int]:
+    """Starts of a sequence's stride-1 windows that contain no rejected frame.
+
+    ``rejected`` is the sequence's per-frame flag (bool ``[seq_len]``, from a mask source that
+    rejects corrupted frames) or None (every window kept).  The segmentation datasets and the
+    data summary both count with this, so their numbers agree.
+    """
+    starts = range(windows_per_sequence(seq_len, window))
+    if rejected is None:
+        return list(starts)
+    return [w for w in starts if not rejected[w : w + window].any()]
+
+
 def trial_window_ends(n_target_frames: int, window: int = 4) -> np.ndarray:
     """Target-rate index of the last frame of every stride-1 window of a whole trial."""
     return np.arange(window - 1, n_target_frames, dtype=np.int64)

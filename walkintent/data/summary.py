@@ -1,18 +1,24 @@
-"""What a split of a dataset contains, computed from the labels alone (no frame is read).
+"""What a split of a dataset contains: classification counts from the labels alone (no frame is
+read), and, when asked, the segmentation set's counts, which need the leg masks.
 
 It calls the same planning functions as the frame cache, so its counts are exactly the lengths
-and class counts of the datasets the DataModule builds.
+and class counts of the datasets the DataModule builds.  The segmentation set (approach 3's
+segmentation stage and the focus evaluation) is smaller: windows with a frame whose mask the
+source rejected (e.g. depth corrupted by sunlight) are left out, as the paper's smaller mask
+datasets.  Its counts read the masks from the frame cache (computing and caching them on first
+use), never the RGB frames.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from walkintent.data.cache import PrepParams
+from walkintent.data.cache import FrameCache, MaskSource, PrepParams, get_mask_source
 from walkintent.data.format import Recordings, TrialRecording
 from walkintent.data.schema import CLASSES
 from walkintent.data.sequences import (
     TrialPlan,
+    kept_window_starts,
     participant_positions,
     plan_trial,
     windows_per_sequence,
@@ -48,10 +54,57 @@ def plan_recordings(
     ]
 
 
+def segmentation_counts(
+    recordings: Recordings,
+    split: Split,
+    source: str | MaskSource,
+    params: PrepParams | None = None,
+    cache: FrameCache | None = None,
+    progress: Any = None,
+) -> dict[str, dict[str, int]]:
+    """Per split: the windows per class kept for segmentation, and ``rejected_windows``.
+
+    ``progress``, when given, wraps the list of trials (e.g. ``rich.progress.track``).
+    """
+    params = params or PrepParams()
+    cache = cache or FrameCache(params=params)
+    source = get_mask_source(source)
+    positions = trial_positions(recordings)
+    parts = split_trials(recordings, split)
+    counts = {part: {**dict.fromkeys(CLASSES, 0), "rejected_windows": 0} for part in SPLIT_NAMES}
+    jobs = [(part, t) for part in SPLIT_NAMES for t in parts[part]]
+    per_seq = windows_per_sequence(params.seq_len, params.window)
+    for part, trial in progress(jobs) if progress is not None else jobs:
+        entry = cache.masks(trial, positions[trial.meta.trial_id], source)
+        plan = plan_trial(
+            trial.joy,
+            trial.vel,
+            trial.fps,
+            positions[trial.meta.trial_id],
+            target_fps=params.target_fps,
+            seq_len=params.seq_len,
+        )
+        for s, seq in enumerate(plan.sequences):
+            flags = None if entry.rejected is None else entry.rejected[s]
+            kept = len(kept_window_starts(flags, params.seq_len, params.window))
+            counts[part][CLASSES[seq.label]] += kept
+            counts[part]["rejected_windows"] += per_seq - kept
+    for c in counts.values():
+        c["total"] = sum(c[name] for name in CLASSES)
+    return counts
+
+
 def summarize(
-    recordings: Recordings, split: Split | None = None, params: PrepParams | None = None
+    recordings: Recordings,
+    split: Split | None = None,
+    params: PrepParams | None = None,
+    masks: str | MaskSource | None = None,
+    cache: FrameCache | None = None,
+    progress: Any = None,
 ) -> dict[str, Any]:
-    """Windows per class and split, trials per split and the number of skipped sequences."""
+    """Windows per class and split, trials per split and the number of skipped sequences;
+    with ``masks`` (a mask source name) also ``segmentation`` (:func:`segmentation_counts`)
+    and ``mask_source``."""
     split = split or PAPER_SPLIT
     params = params or PrepParams()
     per_seq = windows_per_sequence(params.seq_len, params.window)
@@ -66,8 +119,14 @@ def summarize(
                 counts[CLASSES[seq.label]] += per_seq
         counts["total"] = sum(counts.values())
         classification[part] = counts
-    return {
+    result: dict[str, Any] = {
         "classification": classification,
         "trials": {part: len(parts[part]) for part in SPLIT_NAMES},
         "skipped_sequences": skipped,
     }
+    if masks is not None:
+        result["mask_source"] = get_mask_source(masks).name
+        result["segmentation"] = segmentation_counts(
+            recordings, split, masks, params, cache, progress
+        )
+    return result
