@@ -65,6 +65,14 @@ def fit(
     strategy: Annotated[
         str | None, typer.Option(help="Lightning strategy, e.g. ddp, ddp_spawn, auto.")
     ] = None,
+    focus_every: Annotated[
+        int | None,
+        typer.Option(
+            min=0,
+            help="Log the validation Grad-CAM focus (val/focus_dice, val/focus_iou) every N "
+            "epochs (0 = never; config focus.*).",
+        ),
+    ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bars.")] = False,
 ) -> None:
     """Train an approach, pick its best checkpoint, test it and export it."""
@@ -87,6 +95,7 @@ def fit(
             devices=devices,
             num_nodes=num_nodes,
             strategy=strategy,
+            focus_every=focus_every,
         ),
         data_dir=data,
         out=out,

@@ -22,7 +22,13 @@ def focus(
     target: Annotated[
         str, typer.Option(help="Class whose Grad-CAM is taken: predicted or true.")
     ] = "predicted",
-    masks: Annotated[str, typer.Option(help="Mask source, e.g. silhouette.")] = "silhouette",
+    masks: Annotated[
+        str | None,
+        typer.Option(
+            help="Mask source: depth (masks from depth, any recording) or silhouette (synthetic "
+            "data). Default: the run config's focus.masks (depth)."
+        ),
+    ] = None,
     max_images: Annotated[
         int | None, typer.Option(min=1, help="Evaluate at most this many images.")
     ] = None,
@@ -47,7 +53,7 @@ def focus(
     )
     typer.echo(
         f"{run_dir} [{r['split']}, n={r['n']}, layer {r['layer']}, threshold {r['threshold']}, "
-        f"{r['target']} class]\n"
+        f"{r['target']} class, {r['masks']} masks]\n"
         f"  dice {r['dice_mean']:.4f} ± {r['dice_std']:.4f}\n"
         f"  iou  {r['iou_mean']:.4f} ± {r['iou_std']:.4f}\n"
         f"  outside-mask heat share {r['outside_mean']:.4f} ± {r['outside_std']:.4f}\n"

@@ -1,7 +1,8 @@
 # Approach 3: a UNET learns to segment the legs (stage 1), then its encoder, followed by two
 # convolutional blocks, dropout 0.5 and GAP, classifies (stage 2) with its first 16 layers frozen.
-# Segmentation targets: the synthetic datasets' rendered leg silhouettes. Masks made from depth
-# (for real recordings, which have no silhouettes) come with the depth-mask issue.
+# Segmentation targets: leg masks made from depth (walkintent/masks; windows with a rejected,
+# e.g. sunlit, frame are left out). `segmentation.masks: silhouette` uses the synthetic datasets'
+# rendered silhouettes instead.
 extends: base
 approach: 3
 name: approach3
@@ -14,7 +15,7 @@ model:
     frozen_layers: 16   # see walkintent.models.unet for what counts as a layer
     dropout: 0.5
 segmentation:
-  masks: silhouette     # the rendered silhouettes (synthetic data only, for now)
+  masks: depth          # or silhouette (synthetic data only)
   lr: 1.0e-4            # Adam
   batch_size: 16
   max_epochs: 30        # the paper shortened segmentation to 30 epochs

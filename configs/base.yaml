@@ -36,5 +36,10 @@ trainer:                # passed to lightning.Trainer
 callbacks:
   precise_bn_batches: 20   # re-estimate BatchNorm statistics on 20 train batches before each
                            # validation (0 = off); see walkintent/callbacks/precise_bn.py
+focus:                   # Grad-CAM focus vs the person's masks (walkintent focus, and during fit)
+  masks: depth           # mask source: depth (works on any recording) or silhouette (synthetic)
+  threshold: 0.5         # heatmap binarisation threshold (of its per-image max)
+  every_n_epochs: 0      # > 0: log val/focus_dice and val/focus_iou every N epochs (--focus-every)
+  max_batches: 10        # validation batches per focus evaluation during fit (null = all)
 export:
   formats: [torchscript, export, onnx]   # onnx only when the onnx extra is installed

@@ -145,10 +145,17 @@ def test_approach3_runs_both_stages(tiny_data: Path, tmp_path: Path) -> None:
             "segmentation.max_epochs": 1,
             "segmentation.batch_size": 16,
             "trainer.max_epochs": 1,
+            "focus.every_n_epochs": 1,
+            "focus.max_batches": 2,
         },
     )
     result = fit(config, data_dir=tiny_data, out=tmp_path / "a3", progress=False)
     seg = result.metrics["segmentation"]
+    assert seg["masks"] == "depth"  # the default segmentation targets
+    # --focus-every: the classifier stage logged the validation focus
+    with open(tmp_path / "a3" / "logs" / "metrics.csv", newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r.get("val/focus_dice")]
+    assert rows and 0.0 <= float(rows[-1]["val/focus_dice"]) <= 1.0
     assert Path(seg["best_checkpoint"]).is_file()
     assert Path(result.metrics["best_checkpoint"]).is_file()
     assert 0.0 <= seg["val"]["dice"] <= 1.0 and 0.0 <= seg["val"]["iou"] <= seg["val"]["dice"]

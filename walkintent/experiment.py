@@ -39,6 +39,7 @@ class FitOptions:
     devices: str | None = None
     num_nodes: int | None = None
     strategy: str | None = None
+    focus_every: int | None = None
 
 
 def _devices(value: str) -> Any:
@@ -63,6 +64,7 @@ def resolve_config(options: FitOptions) -> dict[str, Any]:
         "trainer.devices": None if options.devices is None else _devices(options.devices),
         "trainer.num_nodes": options.num_nodes,
         "trainer.strategy": options.strategy,
+        "focus.every_n_epochs": options.focus_every,
     }
     for key, value in named.items():
         if value is not None:

@@ -406,6 +406,27 @@ def _train_classifier_stage(
     return _classification_summary(stage)
 
 
+def focus_callbacks(config: dict[str, Any], data_dir: str | Path | None) -> list[L.Callback]:
+    """A :class:`~walkintent.callbacks.focus.FocusCallback` on the validation windows with
+    masks when ``focus.every_n_epochs`` > 0 (the classifier's own batches carry no masks)."""
+    focus = config.get("focus") or {}
+    every = int(focus.get("every_n_epochs") or 0)
+    if every <= 0:
+        return []
+    from walkintent.callbacks.focus import FocusCallback
+
+    masked = build_datamodule(config, data_dir, masks=focus.get("masks", "depth"))
+    max_batches = focus.get("max_batches")
+    return [
+        FocusCallback(
+            every,
+            dataloader=masked.val_dataloader(),
+            threshold=float(focus.get("threshold", 0.5)),
+            max_batches=None if max_batches is None else int(max_batches),
+        )
+    ]
+
+
 def _classifier_module(
     config: dict[str, Any], net: torch.nn.Module, contract: dict[str, Any], spec: dict[str, Any]
 ):  # type: ignore[no-untyped-def]
@@ -425,6 +446,7 @@ def _fit_classifier(
     dm = build_datamodule(config, data_dir)
     spec = model_spec(config)
     module = _classifier_module(config, build_net(spec), preprocessing_contract(config, dm), spec)
+    callbacks = [*callbacks, *focus_callbacks(config, data_dir)]
     return _train_classifier_stage(config, module, dm, run_dir, resume, progress, callbacks)
 
 
@@ -484,6 +506,7 @@ def _fit_segmentation_then_classifier(
         contract=preprocessing_contract(config, dm),
         **config["optim"],
     )
+    callbacks = [*callbacks, *focus_callbacks(config, data_dir)]
     summary = _train_classifier_stage(config, module, dm, run_dir, resume, progress, callbacks)
     return {**summary, "segmentation": seg_summary}
 

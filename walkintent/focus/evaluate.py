@@ -2,7 +2,8 @@
 
 :func:`evaluate_focus` loads a run's best classifier, computes Grad-CAM heatmaps at its
 ``cam_layer`` for every image of a split and compares them with the person's masks
-(``build_datamodule(config, data_dir, masks=...)``, default the silhouette) with
+(``build_datamodule(config, data_dir, masks=...)``, default the run config's ``focus.masks``,
+``depth`` when absent) with
 :class:`walkintent.metrics.CamMaskFocus`. It writes ``focus.json`` and ``focus.png`` in the run
 folder (or ``out``) and returns the figures:
 
@@ -50,7 +51,7 @@ def evaluate_focus(
     target: str = "predicted",
     max_images: int | None = None,
     *,
-    masks: str = "silhouette",
+    masks: str | None = None,
     out: str | Path | None = None,
     n_examples: int = 4,
 ) -> dict[str, Any]:
@@ -69,6 +70,7 @@ def evaluate_focus(
     net = module.net.eval()
     layer = net.cam_layer
     input_form = str(config["data"]["input_form"])
+    masks = masks or str((config.get("focus") or {}).get("masks", "depth"))
     dm = build_datamodule(config, data_dir, masks=masks)
     # in order, no shuffling (the train split keeps its augmentation: prefer val / test)
     loader = dm._loader(dm._dataset(split), None)
