@@ -4,6 +4,7 @@ Classification (from one confusion matrix): :class:`IntentMetrics` gives ``acc, 
 recall, f1`` (the paper's F1 = harmonic mean of macro P and R), ``macro_f1, wrong_pct,
 confusion``. Grad-CAM focus: :class:`CamMaskDice`, :class:`CamMaskIoU`, :class:`CamMaskFocus`.
 Segmentation: :class:`BinaryIoU`, :class:`BinaryDice`, :class:`SegmentationMetrics`.
+Online detection over a trial stream: :class:`OnlineIntentMetrics` gives ``ia, wia, ip, cip``.
 """
 
 from walkintent.metrics import functional
@@ -17,6 +18,7 @@ from walkintent.metrics.classification import (
     PaperF1,
 )
 from walkintent.metrics.focus import CamMaskDice, CamMaskFocus, CamMaskIoU
+from walkintent.metrics.online import OnlineIntentMetrics
 from walkintent.metrics.segmentation import BinaryDice, BinaryIoU, SegmentationMetrics
 
 __all__ = [
@@ -31,6 +33,7 @@ __all__ = [
     "MacroF1",
     "MacroPrecision",
     "MacroRecall",
+    "OnlineIntentMetrics",
     "PaperF1",
     "SegmentationMetrics",
     "functional",

@@ -14,6 +14,12 @@ from walkintent.metrics.functional.focus import (
     motion_soft_dice,
     outside_mask_share,
 )
+from walkintent.metrics.functional.online import (
+    OnlineCounts,
+    online_counts,
+    online_curves,
+    online_means,
+)
 from walkintent.metrics.functional.segmentation import (
     binarize,
     dice_score,
@@ -22,6 +28,7 @@ from walkintent.metrics.functional.segmentation import (
 )
 
 __all__ = [
+    "OnlineCounts",
     "accuracy",
     "binarize",
     "cam_mask_scores",
@@ -33,6 +40,9 @@ __all__ = [
     "macro_recall",
     "motion_intensity",
     "motion_soft_dice",
+    "online_counts",
+    "online_curves",
+    "online_means",
     "outside_mask_share",
     "paper_f1",
     "per_image_stats",

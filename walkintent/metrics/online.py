@@ -1,0 +1,84 @@
+"""The paper's online detection metrics (IA, wIA, IP, cIP) of one trial, as a torchmetrics object.
+
+**One metric object = one trial stream.** ``update`` appends consecutive decisions in time order;
+``reset()`` starts a new trial. The formulas, the ``average`` modes and the NaN conventions are in
+:mod:`walkintent.metrics.functional.online`.
+
+The states are the stream's class indices (list states, ``dist_reduce_fx="cat"``): under DDP the
+ranks' lists are concatenated in rank order, which is a time order only if each rank holds a
+consecutive piece of the same trial, so score a trial on one process. ``forward`` scores its
+batch as a stream of its own (torchmetrics' ``full_state_update=False`` semantics); use
+``update`` + ``compute`` for the trial's values.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+from torchmetrics import Metric
+from torchmetrics.utilities import dim_zero_cat
+
+from walkintent.metrics.functional.online import (
+    AVERAGES,
+    CURVES,
+    _online_labels,
+    online_curves,
+    online_means,
+)
+
+__all__ = ["OnlineIntentMetrics"]
+
+
+class OnlineIntentMetrics(Metric):
+    """IA, wIA, IP, cIP of one trial stream: their final values and their means over time.
+
+    ``compute()`` returns ``{"ia", "wia", "ip", "cip"}`` (the value at the last decision, i.e.
+    over the whole trial) and ``{"ia_mean", ...}`` (the per-trial means over time the trial table
+    reports), all float64 scalars; :meth:`curves` gives the ``[T]`` curves for the plots.
+    """
+
+    is_differentiable = False
+    higher_is_better: bool | None = True
+    full_state_update = False
+
+    preds: list[Tensor]
+    target: list[Tensor]
+
+    def __init__(self, num_classes: int = 4, average: str = "micro", **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        if num_classes < 2:
+            raise ValueError(f"num_classes must be >= 2, got {num_classes}")
+        if average not in AVERAGES:
+            raise ValueError(f"average must be one of {AVERAGES}, got {average!r}")
+        self.num_classes = num_classes
+        self.average = average
+        self.add_state("preds", default=[], dist_reduce_fx="cat")
+        self.add_state("target", default=[], dist_reduce_fx="cat")
+
+    def update(self, preds: Tensor | np.ndarray, target: Tensor | np.ndarray) -> None:
+        """Append a batch of consecutive decisions (indices ``[B]`` or scores ``[B, n]``)."""
+        preds, target = _online_labels(preds, target, self.num_classes)
+        self.preds.append(preds.to(self.device))
+        self.target.append(target.to(self.device))
+
+    def _stream(self) -> tuple[Tensor, Tensor]:
+        """The trial's decisions so far; a state is a tensor after a DDP sync, a list before."""
+        if isinstance(self.preds, list) and not self.preds:
+            empty = torch.zeros(0, dtype=torch.long, device=self.device)
+            return empty, empty
+        return dim_zero_cat(self.preds), dim_zero_cat(self.target)
+
+    def curves(self) -> dict[str, Tensor]:
+        """``{"ia", "wia", "ip", "cip"}``: the ``[T]`` float64 curves of the stream so far."""
+        preds, target = self._stream()
+        return online_curves(preds, target, self.num_classes, self.average)
+
+    def compute(self) -> dict[str, Tensor]:
+        curves = self.curves()
+        nan = torch.tensor(torch.nan, dtype=torch.float64, device=self.device)
+        final = {k: curves[k][-1] if curves[k].numel() else nan for k in CURVES}
+        means = {f"{k}_mean": v for k, v in online_means(curves).items()}
+        return {**final, **means}
