@@ -122,3 +122,26 @@ def make_dataset(
 def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """4 participants × 4 trials (read-only: copy it before changing anything)."""
     return make_dataset(tmp_path_factory.mktemp("tiny") / "data")
+
+
+def make_fake_run(run_dir: Path, contract: dict, model: str = "resnet18") -> Path:
+    """A finished run folder without training: config.yaml, metrics.json and a best checkpoint
+    of a randomly initialised ``model`` that :func:`walkintent.training.load_classifier` reads."""
+    import json
+
+    import torch
+
+    from walkintent.models import get_model
+    from walkintent.tasks import IntentClassifier
+
+    module = IntentClassifier(
+        get_model(model, num_classes=4),
+        contract=dict(contract),
+        model_spec={"name": model, "weights": "none"},
+    )
+    best = run_dir / "checkpoints" / "best.ckpt"
+    best.parent.mkdir(parents=True)
+    torch.save({"hyper_parameters": dict(module.hparams), "state_dict": module.state_dict()}, best)
+    (run_dir / "metrics.json").write_text(json.dumps({"best_checkpoint": str(best)}))
+    (run_dir / "config.yaml").write_text("name: fake\n")
+    return run_dir

@@ -1,0 +1,135 @@
+"""``walkintent bench …``: how fast the online decoder is on this machine."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+from walkintent_cli.errors import user_errors
+
+if TYPE_CHECKING:
+    from walkintent.bench import LatencyReport
+
+app = typer.Typer(help="Benchmark the online decoder.", no_args_is_help=True)
+
+
+def _frame_size(text: str | None) -> tuple[int, int] | None:
+    """``WIDTHxHEIGHT`` → (width, height)."""
+    if text is None:
+        return None
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise typer.BadParameter(f"expected WIDTHxHEIGHT, e.g. 160x160, got {text!r}") from None
+    return width, height
+
+
+@app.command("latency")
+@user_errors
+def latency(
+    model_file: Annotated[
+        Path | None,
+        typer.Argument(
+            help="model.ts / model.pt2 / model.onnx, an export folder or a run folder "
+            "(its checkpoint runs eager, beside its exports)."
+        ),
+    ] = None,
+    model: Annotated[
+        str | None,
+        typer.Option(help="A registered network instead (random weights), e.g. resnet18."),
+    ] = None,
+    image_size: Annotated[
+        int, typer.Option(min=1, help="Network input side, pixels (with --model).")
+    ] = 224,
+    form: Annotated[str, typer.Option(help="Input form, dif or add (with --model).")] = "dif",
+    decisions: Annotated[int, typer.Option(min=1, help="Timed decisions per runtime.")] = 300,
+    warmup: Annotated[
+        int, typer.Option(min=0, help="Decisions made and dropped before timing.")
+    ] = 20,
+    frame_size: Annotated[
+        str | None,
+        typer.Option(
+            help="Synthetic frame size WIDTHxHEIGHT (default: the model's camera size, else "
+            "160x160)."
+        ),
+    ] = None,
+    source: Annotated[
+        str | None, typer.Option(help="Use a video file's frames (or a camera index) instead.")
+    ] = None,
+    threads: Annotated[
+        int | None, typer.Option(min=1, help="torch.set_num_threads (default: torch's).")
+    ] = None,
+    device: Annotated[str, typer.Option(help="Torch device: cpu, cuda.")] = "cpu",
+    min_duration: Annotated[
+        float,
+        typer.Option(min=0.0, help="Post-processing minimum duration, s (0: off)."),
+    ] = 2.0,
+    json_path: Annotated[
+        Path | None, typer.Option("--json", help="Also write the results to this JSON file.")
+    ] = None,
+) -> None:
+    """Per-decision latency (window + preprocessing + network + post-processing) per runtime.
+
+    Eager, TorchScript, torch.export and ONNX Runtime (when installed), side by side.
+
+    Beside them: the network's GFLOPs, this machine's matmul GFLOP/s and the implied floor.
+    """
+    from walkintent.atomic import write_json
+    from walkintent.bench import bench_latency
+
+    report = bench_latency(
+        model_file,
+        model=model,
+        image_size=image_size,
+        input_form=form,
+        decisions=decisions,
+        warmup=warmup,
+        frame_size=_frame_size(frame_size),
+        source=source,
+        threads=threads,
+        device=device,
+        min_duration_s=min_duration,
+    )
+    _print_report(report)
+    if json_path is not None:
+        write_json(json_path, report.to_dict())
+        typer.echo(f"wrote {json_path}")
+
+
+def _print_report(report: LatencyReport) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    load = "n/a" if report.load_average is None else f"{report.load_average:.2f}"
+    typer.echo(
+        f"{report.model}: {report.input_form} input {report.image_size}x{report.image_size}; "
+        f"frames: {report.frames}\n"
+        f"torch {report.torch_version}, {report.threads} threads, device {report.device}, "
+        f"load average {load}; {report.warmup} warm-up + {report.decisions} timed decisions"
+    )
+    table = Table(title="latency per decision (window + preprocessing + network + post-processing)")
+    for name in ("runtime", "median ms", "p95 ms", "max ms", "decisions/s", "median / bound"):
+        table.add_column(name, justify="left" if name == "runtime" else "right")
+    bound = report.lower_bound_ms
+    for row in report.rows:
+        ratio = "n/a" if not bound else f"{row.median_ms / bound:.1f}x"
+        table.add_row(
+            row.runtime,
+            f"{row.median_ms:.2f}",
+            f"{row.p95_ms:.2f}",
+            f"{row.max_ms:.2f}",
+            f"{row.decisions_per_s:.1f}",
+            ratio,
+        )
+    Console().print(table)
+    gflops = "n/a (cannot be counted)" if report.gflops is None else f"{report.gflops:.3f}"
+    floor = "n/a" if bound is None else f"{bound:.2f} ms"
+    typer.echo(
+        f"GFLOPs per decision (conv/matmul, FlopCounterMode): {gflops}\n"
+        f"matmul float32 {report.matmul_size}x{report.matmul_size}, best of "
+        f"{report.matmul_repeats}: {report.matmul_gflops_per_s:.1f} GFLOP/s\n"
+        f"lower bound of the network's time = GFLOPs / (GFLOP/s): {floor}"
+    )
+    for note in report.notes:
+        typer.echo(f"note: {note}")

@@ -1,0 +1,61 @@
+"""``walkintent stream``: decode walking intention online from a video file or a camera."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from walkintent_cli.errors import user_errors
+
+
+@user_errors
+def stream(
+    model_file: Annotated[
+        Path,
+        typer.Argument(
+            help="model.ts / model.pt2 / model.onnx, an export folder, or a run folder (its "
+            "export; its best checkpoint when it has none)."
+        ),
+    ],
+    source: Annotated[
+        str, typer.Option(help="A video file, or a camera index (0, 1, ...); ./0 for a file '0'.")
+    ],
+    min_duration: Annotated[
+        float,
+        typer.Option(
+            min=0.0,
+            help="Post-processing: minimum action duration, s (the paper: 2). 0 turns "
+            "post-processing off.",
+        ),
+    ] = 2.0,
+    max_decisions: Annotated[
+        int | None, typer.Option(min=1, help="Stop after this many decisions.")
+    ] = None,
+    source_fps: Annotated[
+        float | None,
+        typer.Option(
+            min=0.001, help="The source's frame rate, when it reports none or a wrong one."
+        ),
+    ] = None,
+    device: Annotated[str, typer.Option(help="Torch device for the network: cpu, cuda.")] = "cpu",
+) -> None:
+    """Decode intention online from a video or a camera: one JSON line per decision on stdout.
+
+    Keys: time_s, class (post-processed), raw_class, probabilities, latency_ms.
+
+    Frames are down-sampled to the model's rate (15 Hz) as in training.
+
+    Ctrl-C or the end of the video stops the stream; a summary line goes to stderr.
+    """
+    from walkintent.online import StreamingDecoder, open_source, postprocessor_for, run_stream
+
+    decoder = StreamingDecoder.from_path(model_file, postprocessor_for(min_duration), device)
+    summary = run_stream(
+        decoder,
+        open_source(source, source_fps),
+        emit=lambda record: typer.echo(json.dumps(record)),
+        max_decisions=max_decisions,
+    )
+    typer.echo(summary.line(), err=True)

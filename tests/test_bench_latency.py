@@ -1,0 +1,125 @@
+"""``walkintent bench latency``: the rows it measures and what it reports beside them."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from conftest import make_fake_run
+from torch import nn
+from typer.testing import CliRunner
+from walkintent_cli.main import app
+
+from walkintent.bench import LatencyReport, bench_latency, count_gflops
+from walkintent.errors import ConfigError
+from walkintent.export import export_model
+
+runner = CliRunner()
+
+
+def check_rows(report: LatencyReport, runtimes: list[str], decisions: int) -> None:
+    assert [row.runtime for row in report.rows] == runtimes
+    for row in report.rows:
+        assert row.decisions == decisions
+        assert 0 < row.median_ms <= row.p95_ms <= row.max_ms
+        assert row.decisions_per_s == pytest.approx(1000 / row.mean_ms)
+
+
+@pytest.fixture(scope="module")
+def resnet18_report() -> LatencyReport:
+    return bench_latency(model="resnet18", image_size=32, decisions=20, warmup=2)
+
+
+def test_model_name_gives_eager_and_torchscript(resnet18_report: LatencyReport) -> None:
+    report = resnet18_report
+    check_rows(report, ["eager", "torchscript"], 20)
+    assert report.gflops is not None and report.gflops > 0
+    assert report.matmul_gflops_per_s > 0
+    assert report.lower_bound_ms == pytest.approx(report.gflops / report.matmul_gflops_per_s * 1e3)
+    assert report.threads == torch.get_num_threads()
+    assert report.torch_version == torch.__version__
+    json.dumps(report.to_dict())  # JSON-ready
+
+
+def test_onnx_runtime_is_measured_or_its_absence_noted(resnet18_report: LatencyReport) -> None:
+    names = [row.runtime for row in resnet18_report.rows]
+    if importlib.util.find_spec("onnxruntime") is None:
+        assert "onnxruntime" not in names
+        assert any("onnxruntime not installed" in note for note in resnet18_report.notes)
+    elif all(importlib.util.find_spec(m) for m in ("onnx", "onnxscript")):
+        assert "onnxruntime" in names
+
+
+def test_gflops_of_a_known_network() -> None:
+    net = nn.Sequential(nn.Conv2d(3, 8, 3, padding=1, bias=False), nn.Flatten())
+    # 2 FLOPs per multiply-add: 2 * (8 * 3 * 3 * 3) per output pixel, 16 * 16 pixels
+    assert count_gflops(net, 16) == pytest.approx(2 * 8 * 27 * 256 / 1e9)
+
+
+def test_export_folder_and_file(tmp_path: Path) -> None:
+    net = nn.Sequential(nn.Conv2d(3, 4, 3), nn.AdaptiveAvgPool2d(1), nn.Flatten())
+    contract = {"input_form": "add", "image_size": 16}
+    export_model(net, torch.rand(2, 3, 16, 16), tmp_path, contract, ("torchscript", "export"))
+    threads_before = torch.get_num_threads()
+
+    folder = bench_latency(tmp_path, decisions=3, warmup=1, frame_size=(40, 30), threads=1)
+    check_rows(folder, ["torchscript", "torch.export"], 3)
+    assert folder.threads == 1 and torch.get_num_threads() == threads_before
+    assert folder.gflops is not None and folder.gflops > 0  # counted through TorchScript
+    assert "40x30" in folder.frames
+
+    single = bench_latency(tmp_path / "model.ts", decisions=2, warmup=0)
+    check_rows(single, ["torchscript"], 2)
+
+
+def test_frames_from_a_video(tmp_path: Path) -> None:
+    net = nn.Sequential(nn.Conv2d(3, 4, 3), nn.AdaptiveAvgPool2d(1), nn.Flatten())
+    export_model(net, torch.rand(2, 3, 16, 16), tmp_path, {"image_size": 16}, ("torchscript",))
+    video = tmp_path / "clip.mp4"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (40, 30))
+    for value in range(0, 240, 20):  # 12 frames at 30 Hz: 6 at 15 Hz
+        writer.write(np.full((30, 40, 3), value, np.uint8))
+    writer.release()
+
+    report = bench_latency(tmp_path / "model.ts", source=video, decisions=4, warmup=1)
+    check_rows(report, ["torchscript"], 4)
+    assert report.frames.startswith(f"6 frames of {video} (40x30")
+
+
+def test_run_folder_gives_eager_and_an_export(tmp_path: Path) -> None:
+    make_fake_run(tmp_path, {"input_form": "dif", "image_size": 32}, model="resnet18")
+    report = bench_latency(tmp_path, decisions=2, warmup=0)
+    check_rows(report, ["eager", "torchscript"], 2)
+    assert report.rows[1].source == "in memory"  # the run had no model.ts
+
+
+def test_model_or_file_not_both() -> None:
+    with pytest.raises(ConfigError, match="either"):
+        bench_latency()
+    with pytest.raises(ConfigError, match="either"):
+        bench_latency("model.ts", model="resnet18")
+
+
+def test_cli_prints_the_table_and_writes_json(tmp_path: Path) -> None:
+    out = tmp_path / "latency.json"
+    args = ["bench", "latency", "--model", "resnet18", "--image-size", "32"]
+    args += ["--decisions", "5", "--warmup", "1", "--frame-size", "64x48", "--json", str(out)]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    for text in ("eager", "torchscript", "median ms", "GFLOP/s", "threads", torch.__version__):
+        assert text in result.stdout
+    saved = json.loads(out.read_text())
+    assert [row["runtime"] for row in saved["rows"]] == ["eager", "torchscript"]
+    assert saved["decisions"] == 5
+
+
+def test_cli_unknown_model_is_one_line() -> None:
+    result = runner.invoke(app, ["bench", "latency", "--model", "nonet", "--decisions", "1"])
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and "nonet" in lines[0]

@@ -1,0 +1,18 @@
+"""Benchmarks of the online decoder: per-decision latency of each runtime on this machine."""
+
+from walkintent.bench.compute import count_gflops, matmul_gflops_per_s
+from walkintent.bench.latency import LatencyReport, LatencyRow, bench_latency, measure_runtime
+from walkintent.bench.runtimes import Runtime, Runtimes, runtimes_for_model, runtimes_for_path
+
+__all__ = [
+    "LatencyReport",
+    "LatencyRow",
+    "Runtime",
+    "Runtimes",
+    "bench_latency",
+    "count_gflops",
+    "matmul_gflops_per_s",
+    "measure_runtime",
+    "runtimes_for_model",
+    "runtimes_for_path",
+]

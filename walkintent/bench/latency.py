@@ -1,0 +1,263 @@
+"""Per-decision latency of the online decoder, for every available runtime side by side.
+
+Each runtime runs in its own :class:`~walkintent.online.StreamingDecoder`, so a latency is
+exactly what the walker pays per decision: window build + preprocessing + network +
+post-processing (``Decision.latency_ms``).  ``warmup`` decisions are made and dropped first
+(thread pools, allocator, TorchScript's profiling runs), then ``decisions`` are timed.
+
+Frames are random ``uint8`` images (a pool of 16, cycled) or a video's frames down-sampled to
+the contract's rate; only their size matters to the cost.  ``decisions_per_s`` is
+``1000 / mean latency``: the rate one decoder sustains back to back (the walker needs 15).
+Beside the measurements, the report states the network's GFLOPs per decision, this machine's
+float32 matmul GFLOP/s and their quotient, a lower bound on the network's part of the latency.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from walkintent.bench.compute import (
+    MATMUL_REPEATS,
+    MATMUL_SIZE,
+    count_gflops,
+    matmul_gflops_per_s,
+)
+from walkintent.bench.runtimes import Runtime, Runtimes, runtimes_for_model, runtimes_for_path
+from walkintent.errors import ConfigError, WalkIntentError
+from walkintent.online import (
+    PAPER_MIN_DURATION_S,
+    StreamingDecoder,
+    downsample,
+    open_source,
+    postprocessor_for,
+)
+
+__all__ = ["LatencyReport", "LatencyRow", "bench_latency", "measure_runtime"]
+
+#: Frame size (width, height) of synthetic frames when neither the user nor the contract says.
+DEFAULT_FRAME_SIZE = (160, 160)
+SYNTHETIC_POOL = 16
+
+
+@dataclass(frozen=True)
+class LatencyRow:
+    """Latency statistics of one runtime, milliseconds per decision."""
+
+    runtime: str
+    source: str
+    decisions: int
+    median_ms: float
+    p95_ms: float
+    max_ms: float
+    mean_ms: float
+    decisions_per_s: float
+
+
+@dataclass(frozen=True)
+class LatencyReport:
+    """Everything measured, with what is needed to judge it."""
+
+    model: str
+    rows: tuple[LatencyRow, ...]
+    notes: tuple[str, ...]
+    #: GFLOPs of one decision's forward pass (``None``: could not be counted).
+    gflops: float | None
+    #: Best of ``matmul_repeats`` float32 ``matmul_size``² matmuls.
+    matmul_gflops_per_s: float
+    matmul_size: int
+    matmul_repeats: int
+    #: ``gflops / matmul_gflops_per_s`` in ms (``None`` without ``gflops``).
+    lower_bound_ms: float | None
+    image_size: int
+    input_form: str
+    frames: str
+    warmup: int
+    decisions: int
+    torch_version: str
+    threads: int
+    device: str
+    #: The 1-minute load average at the start (it lags; above ``threads``, other work competed).
+    load_average: float | None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@contextmanager
+def torch_threads(threads: int | None) -> Iterator[int]:
+    """Use ``threads`` intra-op threads inside the block (torch's default when ``None``)."""
+    before = torch.get_num_threads()
+    if threads is not None:
+        if threads < 1:
+            raise ConfigError(f"threads must be >= 1, got {threads}")
+        torch.set_num_threads(threads)
+    try:
+        yield torch.get_num_threads()
+    finally:
+        torch.set_num_threads(before)
+
+
+def synthetic_frames(frame_size: tuple[int, int], count: int = SYNTHETIC_POOL) -> list[np.ndarray]:
+    """Random RGB frames ``uint8 [height, width, 3]`` (seeded: every run sees the same)."""
+    width, height = frame_size
+    if width < 1 or height < 1:
+        raise ConfigError(f"frame size must be positive, got {width}x{height}")
+    rng = np.random.default_rng(0)
+    return list(rng.integers(0, 256, (count, height, width, 3), dtype=np.uint8))
+
+
+def source_frames(source: Path | str, fps: float, limit: int) -> list[np.ndarray]:
+    """Up to ``limit`` frames of a video (or camera), down-sampled to ``fps``."""
+    frames: list[np.ndarray] = []
+    with open_source(source) as opened:
+        for frame, _ in downsample(opened, opened.fps, fps):
+            frames.append(frame)
+            if len(frames) >= limit:
+                break
+    return frames
+
+
+def measure_runtime(
+    runtime: Runtime,
+    frames: Sequence[np.ndarray],
+    decisions: int,
+    warmup: int,
+    device: str = "cpu",
+    min_duration_s: float = PAPER_MIN_DURATION_S,
+) -> LatencyRow:
+    """Push frames (cycled) until ``warmup + decisions`` decisions; statistics of the last ones."""
+    contract = runtime.contract
+    decoder = StreamingDecoder(runtime.model, contract, postprocessor_for(min_duration_s), device)
+    latencies: list[float] = []
+    index = 0
+    while len(latencies) < warmup + decisions:
+        decision = decoder.push(frames[index % len(frames)], index / contract.fps)
+        if decision is not None:
+            latencies.append(decision.latency_ms)
+        index += 1
+    timed = np.asarray(latencies[warmup:])
+    mean = float(timed.mean())
+    return LatencyRow(
+        runtime=runtime.name,
+        source=runtime.source,
+        decisions=len(timed),
+        median_ms=float(np.median(timed)),
+        p95_ms=float(np.percentile(timed, 95)),
+        max_ms=float(timed.max()),
+        mean_ms=mean,
+        decisions_per_s=1000.0 / mean,
+    )
+
+
+def _gflops(runtimes: Runtimes) -> float | None:
+    """Count on the eager network when there is one, else on the first runtime that allows it."""
+    candidates = sorted(runtimes.items, key=lambda r: r.name != "eager")
+    for runtime in candidates:
+        if runtime.name == "onnxruntime":
+            continue
+        try:
+            flops = count_gflops(runtime.model, runtime.contract.image_size)
+        except Exception:  # noqa: BLE001  (a runtime the counter cannot see into: try the next)
+            continue
+        if flops > 0:
+            return flops
+    return None
+
+
+def _device_name(device: str) -> str:
+    dev = torch.device(device)
+    if dev.type == "cuda":
+        return f"{device} ({torch.cuda.get_device_name(dev)})"
+    return f"{device} ({os.cpu_count()} logical cores)"
+
+
+def _frames(
+    runtimes: Runtimes,
+    source: Path | str | None,
+    frame_size: tuple[int, int] | None,
+    limit: int,
+) -> tuple[list[np.ndarray], str]:
+    contract = runtimes.contract
+    if source is not None:
+        frames = source_frames(source, contract.fps, limit)
+        if len(frames) < contract.window:
+            raise WalkIntentError(
+                f"{source}: fewer than {contract.window} frames at {contract.fps:g} Hz"
+            )
+        height, width = frames[0].shape[:2]
+        return frames, f"{len(frames)} frames of {source} ({width}x{height}, cycled)"
+    stored = contract.extra.get("frame_size")
+    size = frame_size or (tuple(stored) if stored else DEFAULT_FRAME_SIZE)
+    frames = synthetic_frames((int(size[0]), int(size[1])))
+    return frames, f"random uint8 {size[0]}x{size[1]} RGB (pool of {len(frames)}, cycled)"
+
+
+def bench_latency(
+    target: Path | str | None = None,
+    *,
+    model: str | None = None,
+    image_size: int = 224,
+    input_form: str = "dif",
+    decisions: int = 300,
+    warmup: int = 20,
+    frame_size: tuple[int, int] | None = None,
+    source: Path | str | None = None,
+    threads: int | None = None,
+    device: str = "cpu",
+    min_duration_s: float = PAPER_MIN_DURATION_S,
+) -> LatencyReport:
+    """Measure every runtime of ``target`` (a file or folder) or of the registered ``model``.
+
+    ``frame_size`` is (width, height) of synthetic frames (default: the contract's
+    ``frame_size``, else 160x160); ``source`` uses a video's frames instead.
+    """
+    if (target is None) == (model is None):
+        raise ConfigError("give either a model file/folder or a registered model name, not both")
+    if decisions < 1 or warmup < 0:
+        raise ConfigError(f"need decisions >= 1 and warmup >= 0, got {decisions} and {warmup}")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    with torch_threads(threads) as used, tempfile.TemporaryDirectory() as workdir:
+        if model is not None:
+            runtimes = runtimes_for_model(model, image_size, input_form, Path(workdir))
+        else:
+            runtimes = runtimes_for_path(Path(target), Path(workdir))
+        contract = runtimes.contract
+        limit = warmup + decisions + contract.window - 1
+        frames, frames_text = _frames(runtimes, source, frame_size, limit)
+        gflops = _gflops(runtimes)  # before the decoders move the networks to `device`
+        rows = tuple(
+            measure_runtime(r, frames, decisions, warmup, device, min_duration_s)
+            for r in runtimes.items
+        )
+        matmul = matmul_gflops_per_s(device=device)
+    notes = list(runtimes.notes)
+    if any(r.runtime == "onnxruntime" for r in rows):
+        notes.append("onnxruntime runs on the CPU with its own thread pool (not --threads)")
+    return LatencyReport(
+        model=runtimes.model_name,
+        rows=rows,
+        notes=tuple(notes),
+        gflops=gflops,
+        matmul_gflops_per_s=matmul,
+        matmul_size=MATMUL_SIZE,
+        matmul_repeats=MATMUL_REPEATS,
+        lower_bound_ms=None if gflops is None else gflops / matmul * 1e3,
+        image_size=contract.image_size,
+        input_form=contract.input_form,
+        frames=frames_text,
+        warmup=warmup,
+        decisions=decisions,
+        torch_version=torch.__version__,
+        threads=used,
+        device=_device_name(device),
+        load_average=load,
+    )

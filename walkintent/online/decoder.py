@@ -1,0 +1,195 @@
+"""Decode a stream of frames one at a time, exactly as training prepared its windows.
+
+:class:`StreamingDecoder` is the one online loop shared by the trial simulation, a video file
+and a live camera: frames arrive at the contract's rate (15 Hz), the last ``window`` (4) are
+kept, and each new frame gives a window → :func:`~walkintent.data.inputs.make_input` (the
+training preprocessing, byte for byte) → network → softmax → argmax → the paper's
+post-processing.  The first ``window - 1`` frames give no decision: there is no window yet.
+
+The network may be an eager ``nn.Module``, a TorchScript module, a ``torch.export`` module, an
+:class:`~walkintent.export.ExportedModel` or any callable mapping a float batch
+``[1, 3, S, S]`` to logits ``[1, classes]``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from walkintent.data.inputs import make_input
+from walkintent.errors import WalkIntentError
+from walkintent.export import ExportedModel, PreprocessingContract, load_exported
+from walkintent.online.postprocess import PostProcessor
+
+__all__ = ["Decision", "FrameError", "StreamingDecoder"]
+
+Model = Callable[[Tensor], Any]
+
+
+class FrameError(WalkIntentError, ValueError):
+    """A frame that is not ``uint8 [H, W, 3]`` or changes size mid-stream.
+
+    A ``WalkIntentError`` so that the CLI prints one line for a bad video, a ``ValueError`` for
+    library callers who passed the wrong array.
+    """
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The decoder's answer for the window ending at ``time_s``."""
+
+    #: Time of the window's last frame, seconds (the stream's own clock).
+    time_s: float
+    #: argmax of the network's output.
+    raw_class: int
+    #: The accepted class after post-processing.
+    label: int
+    #: ``contract.classes[label]``.
+    label_name: str
+    #: Softmax of the network's output, in the contract's class order.
+    probabilities: tuple[float, ...]
+    #: Window build + preprocessing + network + post-processing, milliseconds.
+    latency_ms: float
+
+
+def _prepare(model: Model, device: torch.device) -> Model:
+    """Move an ``nn.Module`` to ``device`` in eval mode; other callables are used as they are."""
+    if isinstance(model, ExportedModel):
+        model = model.model
+    if isinstance(model, nn.Module):
+        model = model.to(device)
+        try:
+            model.eval()
+        except NotImplementedError:
+            pass  # torch.export modules refuse eval(): their mode was fixed at export time
+    return model
+
+
+class StreamingDecoder:
+    """Frames in (at the contract's rate), one :class:`Decision` out per full window."""
+
+    def __init__(
+        self,
+        model: Model,
+        contract: PreprocessingContract,
+        postprocessor: PostProcessor | None = None,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        self.contract = contract
+        self.device = torch.device(device)
+        self.model = _prepare(model, self.device)
+        self.postprocessor = postprocessor if postprocessor is not None else PostProcessor()
+        self._roi = contract.crop_roi if contract.crop else None
+        self._frames: deque[np.ndarray] = deque(maxlen=contract.window)
+
+    @classmethod
+    def from_exported(
+        cls,
+        exported: ExportedModel | Path | str,
+        postprocessor: PostProcessor | None = None,
+        device: str | torch.device = "cpu",
+    ) -> StreamingDecoder:
+        """From ``model.ts`` / ``model.pt2`` / ``model.onnx``, an export folder or a loaded one."""
+        if not isinstance(exported, ExportedModel):
+            exported = load_exported(exported)
+        return cls(exported.model, exported.contract, postprocessor, device)
+
+    @classmethod
+    def from_run(
+        cls,
+        run_dir: Path | str,
+        postprocessor: PostProcessor | None = None,
+        device: str | torch.device = "cpu",
+    ) -> StreamingDecoder:
+        """The eager network of a run's best checkpoint, with the contract saved in it."""
+        from walkintent.training import load_classifier
+
+        module = load_classifier(run_dir)
+        contract = PreprocessingContract.from_dict(dict(module.hparams.get("contract") or {}))
+        return cls(module.net, contract, postprocessor, device)
+
+    @classmethod
+    def from_path(
+        cls,
+        path: Path | str,
+        postprocessor: PostProcessor | None = None,
+        device: str | torch.device = "cpu",
+    ) -> StreamingDecoder:
+        """A model file, an export folder or a run folder.
+
+        A run folder's export is preferred (it is what the walker runs and carries its
+        contract); its best checkpoint is used only when the run holds no export.
+        """
+        path = Path(path)
+        if path.is_dir() and (path / "config.yaml").is_file():
+            if not any((path / name).is_file() for name in ("model.pt2", "model.ts", "model.onnx")):
+                return cls.from_run(path, postprocessor, device)
+        return cls.from_exported(path, postprocessor, device)
+
+    @property
+    def classes(self) -> list[str]:
+        return self.contract.classes
+
+    def reset(self) -> None:
+        """Forget the frames and the post-processing state: a new stream starts."""
+        self._frames.clear()
+        self.postprocessor.reset()
+
+    def push(self, frame: np.ndarray, time_s: float) -> Decision | None:
+        """Add one RGB frame taken at ``time_s``; a decision once ``window`` frames are in."""
+        start = time.perf_counter()
+        self._check(frame)
+        self._frames.append(frame.copy())  # a camera may reuse its buffer for the next frame
+        if len(self._frames) < self.contract.window:
+            return None
+        probabilities = self._probabilities(np.stack(self._frames))
+        raw = int(np.argmax(probabilities))
+        label = self.postprocessor.step(raw, time_s)
+        return Decision(
+            time_s=float(time_s),
+            raw_class=raw,
+            label=label,
+            label_name=self.contract.classes[label],
+            probabilities=tuple(float(p) for p in probabilities),
+            latency_ms=(time.perf_counter() - start) * 1e3,
+        )
+
+    def decode(self, frames: Iterable[tuple[np.ndarray, float]]) -> Iterator[Decision]:
+        """Push every ``(frame, time_s)`` and yield the decisions (the stream continues)."""
+        for frame, time_s in frames:
+            decision = self.push(frame, time_s)
+            if decision is not None:
+                yield decision
+
+    def _check(self, frame: np.ndarray) -> None:
+        if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8:
+            kind = getattr(frame, "dtype", type(frame).__name__)
+            raise FrameError(f"frames must be uint8 RGB numpy arrays, got {kind}")
+        if frame.ndim != 3 or frame.shape[2] != 3:
+            raise FrameError(f"frames must be [H, W, 3] RGB, got shape {frame.shape}")
+        if self._frames and frame.shape != self._frames[-1].shape:
+            raise FrameError(
+                f"frame size changed mid-stream: {frame.shape} after {self._frames[-1].shape}"
+            )
+
+    def _probabilities(self, window: np.ndarray) -> np.ndarray:
+        """Softmax of the network's output for one window ``uint8 [k, H, W, 3]``."""
+        c = self.contract
+        image = make_input(window, c.input_form, c.image_size, self._roi)
+        batch = torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)))[None]
+        with torch.inference_mode():
+            logits = self.model(batch.to(self.device))
+            if logits.shape != (1, len(c.classes)):
+                raise WalkIntentError(
+                    f"the model returns shape {tuple(logits.shape)}; the contract expects "
+                    f"(1, {len(c.classes)}) for its classes {c.classes}"
+                )
+            return torch.softmax(logits.float(), dim=1)[0].cpu().numpy()
