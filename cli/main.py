@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import Annotated
 
 import typer
-from walkintent_cli import data, fit, focus, masks, synth
+from walkintent_cli import bench, data, fit, focus, masks, simulate, stream, synth
 
 app = typer.Typer(
     name="walkintent",
@@ -24,7 +24,10 @@ app.command("test")(fit.test)
 app.command("export")(fit.export)
 app.command("focus")(focus.focus)
 app.command("masks")(masks.masks)
+app.command("simulate-trials")(simulate.simulate_trials)
+app.command("stream")(stream.stream)
 app.add_typer(data.app, name="data")
+app.add_typer(bench.app, name="bench")
 
 
 def _print_version(value: bool) -> None:

@@ -1,0 +1,143 @@
+"""``walkintent simulate-trials``: from a run folder or an exported model to the simulation's files.
+
+The model is a run folder (its export, else its best checkpoint; its config names the split and
+the cache), an export folder, or a model file alone (``model.ts`` / ``model.pt2`` /
+``model.onnx``, which carries its preprocessing contract).  The trials are those of the test
+participants: the run's test split, ``test`` when given, else the paper's (8, 11, 15).
+
+Writes into ``out`` (default ``<run>/simulation``, or ``simulation/`` beside a model file):
+``summary.json``, ``trials.csv``, ``decisions.csv``, ``delays.png`` and ``trials/<id>.png``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+from walkintent.data.cache import FrameCache
+from walkintent.data.datasets import TrialWindowDataset
+from walkintent.data.format import Recordings
+from walkintent.data.splits import PAPER_SPLIT, parse_ids
+from walkintent.errors import ConfigError, OutputExistsError
+from walkintent.online.decoder import StreamingDecoder
+from walkintent.online.postprocess import PAPER_FORBIDDEN, PAPER_MIN_DURATION_S, PostProcessor
+from walkintent.trials.plots import plot_delays, plot_trial
+from walkintent.trials.report import (
+    summarize_results,
+    write_decisions_csv,
+    write_summary,
+    write_trials_csv,
+)
+from walkintent.trials.simulate import TrialResult, simulate_trials
+
+__all__ = ["run_simulation", "trial_streams"]
+
+Progress = Callable[[Sequence[Any]], Iterable[Any]]
+
+
+def _is_run(path: Path) -> bool:
+    return path.is_dir() and (path / "config.yaml").is_file()
+
+
+def _participants(
+    recordings: Recordings, test: str | None, run_config: dict[str, Any] | None, data_dir: Any
+) -> tuple[int, ...]:
+    if test is not None:
+        ids = parse_ids(test)
+    elif run_config is not None:
+        from walkintent.training import resolve_data
+
+        ids = tuple(resolve_data(run_config, data_dir)[1].test)
+    else:
+        ids = PAPER_SPLIT.test
+    missing = sorted(set(ids) - set(recordings.participant_ids()))
+    if missing:
+        have = ", ".join(map(str, recordings.participant_ids()))
+        raise ConfigError(
+            f"{recordings.root}: no participant {', '.join(map(str, missing))} to simulate "
+            f"(the dataset has {have}); choose them with --test"
+        )
+    return ids
+
+
+def trial_streams(
+    recordings: Recordings,
+    participants: Sequence[int],
+    decoder: StreamingDecoder,
+    cache: FrameCache,
+) -> list[TrialWindowDataset]:
+    """Every trial of ``participants`` as a whole-trial window dataset (frames from the cache,
+    ground truth = JOY snapped to the foot contacts)."""
+    c = decoder.contract
+    roi = c.crop_roi if c.crop else None
+    trials = recordings.trials_of(list(participants))
+    return [
+        TrialWindowDataset(t, cache.trial_frames(t), c.input_form, c.image_size, roi, c.window)
+        for t in trials
+    ]
+
+
+def _default_out(source: Path) -> Path:
+    return source / "simulation" if source.is_dir() else source.parent / "simulation"
+
+
+def run_simulation(
+    source: str | Path,
+    *,
+    data_dir: str | Path | None = None,
+    out: str | Path | None = None,
+    test: str | None = None,
+    min_duration_s: float = PAPER_MIN_DURATION_S,
+    plots: bool = True,
+    force: bool = False,
+    progress: Progress | None = None,
+    device: str = "cpu",
+) -> dict[str, Any]:
+    """Simulate every test trial and write the files (see the module doc); returns the summary."""
+    from walkintent.data.api import load_recordings
+    from walkintent.training import load_run_config
+
+    source = Path(source)
+    if not source.exists():
+        raise ConfigError(f"{source}: no such run folder or model file")
+    out_dir = Path(out) if out is not None else _default_out(source)
+    if (out_dir / "summary.json").exists() and not force:
+        raise OutputExistsError(
+            f"{out_dir}: already holds a simulation; pass --force to replace it"
+        )
+    run_config = load_run_config(source) if _is_run(source) else None
+    decoder = StreamingDecoder.from_path(
+        source, PostProcessor(min_duration_s, PAPER_FORBIDDEN), device=device
+    )
+    recordings = load_recordings(data_dir, progress=progress is not None)
+    participants = _participants(recordings, test, run_config, data_dir)
+    cache_dir = ((run_config or {}).get("data") or {}).get("cache_dir")
+    cache = FrameCache(cache_dir)
+    streams = trial_streams(recordings, participants, decoder, cache)
+    results = simulate_trials(decoder, streams, progress)
+    classes = decoder.classes
+    info = {
+        "source": str(source),
+        "data": str(recordings.root),
+        "participants": list(participants),
+        "model": decoder.contract.model,
+        "input_form": decoder.contract.input_form,
+        "crop": decoder.contract.crop,
+        "min_duration_s": min_duration_s,
+        "ground_truth": "JOY labels snapped to the nearest foot contact (within 0.5 s)",
+    }
+    summary = summarize_results(results, info)
+    write_trials_csv(out_dir / "trials.csv", results)
+    write_decisions_csv(out_dir / "decisions.csv", results, classes)
+    if plots:
+        _write_plots(out_dir, results, classes)
+    write_summary(out_dir / "summary.json", summary)  # last: its presence marks a finished run
+    return summary
+
+
+def _write_plots(out_dir: Path, results: Sequence[TrialResult], classes: Sequence[str]) -> None:
+    for r in results:
+        plot_trial(r, classes, out_dir / "trials" / f"{r.meta.trial_id}.png")
+    if results:
+        plot_delays(results, out_dir / "delays.png")

@@ -1,0 +1,161 @@
+"""Trial simulations: replay whole, untrimmed trials frame by frame through the online decoder.
+
+Each test trial's frames, down-sampled to the model's rate exactly as for training (the frame
+cache's whole-trial entries), are pushed one at a time into a
+:class:`~walkintent.online.StreamingDecoder`, as the walker's camera would deliver them.  Every
+new window gives a raw decision and a post-processed one.  Against the ground truth at each
+decision (the JOY label of the window's last frame, snapped to the nearest foot contact when the
+trial has contacts, as the paper) come
+
+* the accuracy of the raw and of the post-processed decisions;
+* the online metrics IA, wIA, IP, cIP of the post-processed decisions (curves over time and
+  their per-trial means, :mod:`walkintent.metrics.functional.online`), and their means for the
+  raw decisions, so that what the post-processing gains or costs is visible;
+* the delay of each of the circuit's four transitions (:mod:`walkintent.trials.delays`),
+  and, on synthetic data, the same delays against the true intention onsets.
+
+Nothing here is random: the same model and trials give the same numbers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from walkintent.data.datasets import TrialWindowDataset
+from walkintent.data.schema import TRANSITIONS, TrialMeta
+from walkintent.errors import WalkIntentError
+from walkintent.metrics.functional.online import online_curves, online_means
+from walkintent.online.decoder import StreamingDecoder
+from walkintent.trials.delays import (
+    ground_truth_transitions,
+    onset_transitions,
+    transition_delays,
+)
+
+__all__ = ["TrialResult", "simulate_trial", "simulate_trials"]
+
+Delays = dict[str, float | None]
+
+
+@dataclass
+class TrialResult:
+    """Everything one simulated trial gives, per decision and summarised."""
+
+    meta: TrialMeta
+    times_s: np.ndarray  # float [N]: time of each decision's last frame, from the trial start
+    target: np.ndarray  # int64 [N]: ground truth (snapped JOY)
+    raw: np.ndarray  # int64 [N]: the network's argmax
+    post: np.ndarray  # int64 [N]: after post-processing
+    probabilities: np.ndarray  # float32 [N, classes]
+    latency_ms: np.ndarray  # float [N]
+    curves: dict[str, np.ndarray]  # ia, wia, ip, cip over time (post-processed decisions)
+    means: dict[str, float]  # their per-trial means
+    raw_means: dict[str, float]  # the same means for the raw decisions (before post-processing)
+    transitions: dict[str, tuple[float, int]]  # ground-truth transitions (time_s, new class)
+    delays: Delays  # post-processed vs ground truth, per transition (None = missed)
+    onset_delays: Delays | None  # vs the true onsets (synthetic data only)
+
+    @property
+    def acc_raw(self) -> float:
+        return float((self.raw == self.target).mean()) if self.target.size else float("nan")
+
+    @property
+    def acc_post(self) -> float:
+        return float((self.post == self.target).mean()) if self.target.size else float("nan")
+
+    def row(self) -> dict[str, Any]:
+        """One line of ``trials.csv``."""
+        m = self.meta
+        row: dict[str, Any] = {
+            "trial_id": m.trial_id,
+            "participant": m.participant,
+            "circuit": f"{m.circuit.turn}-{m.circuit.radius}",
+            "speed_mps": m.speed_mps,
+            "light": m.light,
+            "decisions": int(self.target.size),
+            "acc_raw": self.acc_raw,
+            "acc_post": self.acc_post,
+            **{k: self.means[k] for k in ("ia", "wia", "ip", "cip")},
+            **{f"{k}_raw": self.raw_means[k] for k in ("ia", "wia", "ip", "cip")},
+        }
+        for name in TRANSITIONS:
+            row[f"delay_{name}_s"] = self.delays.get(name)
+        if self.onset_delays is not None:
+            for name in TRANSITIONS:
+                row[f"onset_delay_{name}_s"] = self.onset_delays.get(name)
+        return row
+
+
+def _check_frames(stream: TrialWindowDataset, decoder: StreamingDecoder) -> None:
+    """The recording must have the frame size and rate the model was trained on."""
+    extra = decoder.contract.extra
+    height, width = stream.cached.shape[1:3]
+    trained = extra.get("frame_size")  # [width, height], as the run's contract writes it
+    if trained is not None and (int(trained[0]), int(trained[1])) != (width, height):
+        raise WalkIntentError(
+            f"{stream.meta.trial_id}: frames are {width}x{height} but the model was trained on "
+            f"{trained[0]}x{trained[1]} frames (its crop and resize would not match)"
+        )
+    if stream.window != decoder.contract.window:
+        raise WalkIntentError(
+            f"the model uses {decoder.contract.window}-frame windows, the data {stream.window}"
+        )
+
+
+def simulate_trial(decoder: StreamingDecoder, stream: TrialWindowDataset) -> TrialResult:
+    """Replay one trial (all its target-rate frames) through ``decoder`` (reset first)."""
+    _check_frames(stream, decoder)
+    frames = stream.cached.frames()
+    times = stream.cached.camera_frames / stream.fps
+    decoder.reset()
+    decisions = [d for d in (decoder.push(f, t) for f, t in zip(frames, times, strict=True)) if d]
+    if len(decisions) != len(stream):
+        raise WalkIntentError(
+            f"{stream.meta.trial_id}: {len(decisions)} decisions for {len(stream)} windows"
+        )
+    target = np.asarray(stream.labels, dtype=np.int64)
+    raw = np.array([d.raw_class for d in decisions], dtype=np.int64)
+    post = np.array([d.label for d in decisions], dtype=np.int64)
+    dtimes = np.array([d.time_s for d in decisions], dtype=np.float64)
+    curves_t = online_curves(post, target, num_classes=len(decoder.classes))
+    curves = {k: v.numpy() for k, v in curves_t.items()}
+    means = {k: float(v) for k, v in online_means(curves_t).items()}
+    n_classes = len(decoder.classes)
+    raw_curves = online_curves(raw, target, num_classes=n_classes)
+    raw_means = {k: float(v) for k, v in online_means(raw_curves).items()}
+    gt = ground_truth_transitions(target, dtimes)
+    onset: Delays | None = None
+    if stream.meta.true_onsets:
+        truth = onset_transitions(
+            stream.meta.true_onsets, stream.fps, turn_class=stream.meta.circuit.turn_class
+        )
+        onset = transition_delays(post, dtimes, truth)
+    return TrialResult(
+        meta=stream.meta,
+        times_s=dtimes,
+        target=target,
+        raw=raw,
+        post=post,
+        probabilities=np.array([d.probabilities for d in decisions], dtype=np.float32),
+        latency_ms=np.array([d.latency_ms for d in decisions], dtype=np.float64),
+        curves=curves,
+        means=means,
+        raw_means=raw_means,
+        transitions=gt,
+        delays=transition_delays(post, dtimes, gt),
+        onset_delays=onset,
+    )
+
+
+def simulate_trials(
+    decoder: StreamingDecoder,
+    streams: Iterable[TrialWindowDataset],
+    progress: Callable[[Sequence[TrialWindowDataset]], Iterable[TrialWindowDataset]] | None = None,
+) -> list[TrialResult]:
+    """:func:`simulate_trial` on every stream, in order (``progress`` wraps the list)."""
+    streams = list(streams)
+    return [simulate_trial(decoder, s) for s in (progress(streams) if progress else streams)]
