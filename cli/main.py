@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import Annotated
 
 import typer
-from walkintent_cli import bench, data, fit, focus, masks, simulate, stream, synth
+from walkintent_cli import bench, data, fit, focus, masks, simulate, stream, study, synth
 
 app = typer.Typer(
     name="walkintent",
@@ -26,6 +26,8 @@ app.command("focus")(focus.focus)
 app.command("masks")(masks.masks)
 app.command("simulate-trials")(simulate.simulate_trials)
 app.command("stream")(stream.stream)
+app.command("study")(study.study)
+app.command("cv")(study.cv)
 app.add_typer(data.app, name="data")
 app.add_typer(bench.app, name="bench")
 

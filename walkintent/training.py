@@ -290,10 +290,15 @@ def _prepend_log_rows(path: Path, earlier: list[dict[str, str]], before_epoch: i
     """Put the epochs logged before an interruption back in front of the resumed run's log.
 
     Lightning's CSVLogger starts a fresh ``metrics.csv`` on resume; without this the training
-    curves of a resumed run would begin at the epoch it resumed from.
+    curves of a resumed run would begin at the epoch it resumed from. A run resumed after its
+    last epoch (interrupted during the final evaluation, as ``walkintent study`` resumes) logs
+    nothing new, so every earlier row up to the checkpoint's epoch is kept.
     """
+    later = _read_log_rows(path)
+    if not later:
+        before_epoch += 1
     kept = [r for r in earlier if r.get("epoch", "").isdigit() and int(r["epoch"]) < before_epoch]
-    rows = kept + _read_log_rows(path)
+    rows = kept + later
     columns = list(dict.fromkeys(k for row in rows for k in row))
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")

@@ -1,0 +1,159 @@
+"""``walkintent study`` and ``walkintent cv``: the paper's grid of runs, and one cell's
+leave-one-participant-out cross-validation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from walkintent_cli.errors import user_errors
+
+Preset = Annotated[
+    str | None,
+    typer.Option(
+        help="quick (small CPU runs) or paper (the paper's settings). Default: paper when a CUDA "
+        "GPU is present, else quick."
+    ),
+]
+Overrides = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        help="Dotted config override for every run, e.g. trainer.max_epochs=30 (a study applies "
+        "it to the approaches whose config has the key).",
+    ),
+]
+Data = Annotated[Path | None, typer.Option(help="Dataset folder (default: the synthetic default).")]
+Quiet = Annotated[bool, typer.Option("--quiet", help="No progress bars.")]
+
+
+@user_errors
+def study(
+    data: Data = None,
+    preset: Preset = None,
+    out: Annotated[
+        Path | None, typer.Option(help="Study folder (default: runs/study-<preset>).")
+    ] = None,
+    overrides: Overrides = None,
+    only: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="Run only the cells whose name matches this glob, e.g. 'a2-*' or "
+            "'a1-*-dif-*,a3-*' (repeatable; see --list).",
+        ),
+    ] = None,
+    simulate: Annotated[
+        bool,
+        typer.Option(
+            "--simulate/--no-simulate", help="Simulate the test trials with the selected cell."
+        ),
+    ] = True,
+    focus_max_images: Annotated[
+        int | None,
+        typer.Option(min=1, help="Evaluate each cell's focus on at most this many images."),
+    ] = None,
+    list_cells: Annotated[
+        bool, typer.Option("--list", help="Print the grid's cells and their state, then exit.")
+    ] = False,
+    quiet: Quiet = False,
+) -> None:
+    """Train the paper's grid (approaches 1-3 x DIF/ADD x crop), evaluate each run's focus,
+    simulate the best cell's test trials and write the paper's tables and report.md.
+
+    Rerunning skips finished cells and resumes interrupted ones.
+    """
+    from walkintent.experiment import default_preset
+    from walkintent.study.grid import select_cells, study_grid
+
+    if list_cells:
+        from walkintent.study.results import run_dir_of
+        from walkintent.study.runner import default_study_dir
+        from walkintent.study.runs import run_state
+
+        chosen = preset or default_preset()
+        folder = out if out is not None else default_study_dir(chosen)
+        for cell in select_cells(study_grid(chosen), only):
+            typer.echo(f"{cell.name}  {run_state(run_dir_of(folder, cell))}")
+        return
+
+    from walkintent.study.runner import run_study
+
+    result = run_study(
+        data_dir=data,
+        preset=preset,
+        out=out,
+        overrides=list(overrides or []),
+        only=list(only or []),
+        simulate=simulate,
+        focus_max_images=focus_max_images,
+        progress=not quiet,
+        echo=typer.echo,
+    )
+    best = "none" if result.best is None else result.best.cell.name
+    typer.echo(f"{len(result.results)} cells finished; selected: {best}; -> {result.report}")
+
+
+@user_errors
+def cv(
+    approach: Annotated[
+        int, typer.Option(min=1, max=3, help="The paper's approach: 1, 2 or 3.")
+    ] = 2,
+    model: Annotated[
+        str | None, typer.Option(help="Registered network name, e.g. vgg16_bn, resnet18_ca.")
+    ] = None,
+    input_form: Annotated[
+        str | None, typer.Option("--input", help="Input form: dif or add.")
+    ] = None,
+    crop: Annotated[
+        bool | None, typer.Option("--crop/--no-crop", help="Crop inputs to the dataset's ROI.")
+    ] = None,
+    preset: Preset = None,
+    data: Data = None,
+    out: Annotated[Path | None, typer.Option(help="CV folder (default: runs/cv-<cell>).")] = None,
+    overrides: Overrides = None,
+    folds: Annotated[
+        str | None,
+        typer.Option(help="Held-out participants to run, e.g. '1,2,3' (default: every one)."),
+    ] = None,
+    val_rule: Annotated[
+        str,
+        typer.Option(
+            help="Validation participant of a fold: next (the next id, cyclically) or previous."
+        ),
+    ] = "next",
+    quiet: Quiet = False,
+) -> None:
+    """Leave-one-participant-out cross-validation of one cell: each participant is the test
+    set once; writes folds.csv, cv.json and cv.md (mean ± std over folds).
+
+    Rerunning skips finished folds and resumes interrupted ones.
+    """
+    from walkintent.experiment import FitOptions
+    from walkintent.study.cv import run_cv
+
+    result = run_cv(
+        FitOptions(
+            approach=approach,
+            preset=preset,
+            model=model,
+            input_form=input_form,
+            crop=crop,
+            overrides=list(overrides or []),
+        ),
+        data_dir=data,
+        out=out,
+        folds=folds,
+        val_rule=val_rule,
+        progress=not quiet,
+        echo=typer.echo,
+    )
+    if not result["test"]:
+        typer.echo("no fold has finished")
+        return
+    shown = ", ".join(
+        f"{k} {100 * v['mean']:.2f} ± {100 * v['std']:.2f} %"
+        for k, v in result["test"].items()
+        if k != "wrong_pct"
+    )
+    typer.echo(f"{result['cell']}: {len(result['folds'])} folds, test {shown} -> {result['out']}")

@@ -1,0 +1,363 @@
+"""``walkintent study`` and ``walkintent cv`` on the tiny synthetic dataset: the grid, the
+selection rule, tables and report, skipping and resuming, cross-validation figures, errors.
+
+The study's simulation step is replaced by a stand-in that writes the files ``run_simulation``
+writes: replaying every test trial window by window costs minutes even on the tiny dataset, and
+``run_simulation`` itself is tested in tests/test_simulate_trials.py.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+from walkintent_cli.main import app
+
+from walkintent.errors import ConfigError
+from walkintent.experiment import FitOptions
+from walkintent.study import Candidate, run_cv, run_study, select_best, select_cells, study_grid
+from walkintent.study.grid import Cell, cell_config, override_scope
+from walkintent.study.results import CellResult
+from walkintent.study.tables import focus_table, segmentation_table
+
+# tests/test_training.py's TINY, at one epoch of two batches and two validation batches.
+TINY = [
+    "seed=3",
+    "split.val=[2]",
+    "split.test=[3]",
+    "data.image_size=32",
+    "data.batch_size=16",
+    "data.num_workers=0",
+    "trainer.max_epochs=1",
+    "trainer.limit_train_batches=2",
+    "trainer.limit_val_batches=2",
+    "trainer.accelerator=cpu",
+    "trainer.devices=1",
+    "trainer.log_every_n_steps=1",
+    "callbacks.precise_bn_batches=0",
+    "export.formats=[torchscript]",
+    "segmentation.max_epochs=1",  # approach 3 only: shows the override scope
+]
+CELLS = ("a1-resnet18-dif-nocrop", "a2-resnet18_ca-dif-nocrop")  # the two cheapest cells
+
+
+# --------------------------------------------------------------------------- grid and rule
+
+
+def test_grid_has_the_papers_16_cells() -> None:
+    paper = [c.name for c in study_grid("paper")]
+    forms = ("dif-nocrop", "dif-crop", "add-nocrop", "add-crop")
+    models = ("a1-vgg16_bn", "a1-resnet50", "a2-resnet50_ca", "a3-unet_classifier")
+    assert paper == [f"{m}-{f}" for m in models for f in forms]
+    quick = [c.name for c in study_grid("quick")]
+    assert len(quick) == len(set(quick)) == 16
+    assert {n.rsplit("-", 2)[0] for n in quick} == {
+        "a1-vgg16_bn",
+        "a1-resnet18",
+        "a2-resnet18_ca",
+        "a3-unet_classifier",
+    }
+
+
+def test_only_selects_by_glob_and_refuses_a_pattern_that_matches_nothing() -> None:
+    grid = study_grid("quick")
+    assert [c.name for c in select_cells(grid, ["a2-*"])][0] == "a2-resnet18_ca-dif-nocrop"
+    assert len(select_cells(grid, ["a2-*", "a3-*-add-crop"])) == 5
+    assert len(select_cells(grid, ["a1-*-dif-*,a3-*"])) == 8
+    with pytest.raises(ConfigError, match="matches no cell"):
+        select_cells(grid, ["a2-*", "a4-*"])
+
+
+def test_bad_only_pattern_is_a_one_line_error(tmp_path: Path) -> None:
+    result = CliRunner().invoke(
+        app, ["study", "--preset", "quick", "--out", str(tmp_path), "--only", "nothing-*"]
+    )
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and "nothing-*" in lines[0]
+    assert not any(tmp_path.iterdir())  # refused before anything was written
+
+
+def test_overrides_reach_the_approaches_whose_config_has_the_key() -> None:
+    scope = override_scope("quick", ["trainer.max_epochs=1", "segmentation.max_epochs=1"])
+    assert scope == {"trainer.max_epochs=1": (1, 2, 3), "segmentation.max_epochs=1": (3,)}
+    a1 = cell_config(Cell(1, "vgg16_bn", "add", True), "quick", ["segmentation.max_epochs=1"])
+    assert "segmentation" not in a1
+    assert a1["model"]["name"] == "vgg16_bn" and a1["data"]["input_form"] == "add"
+    assert a1["data"]["crop"] is True
+    assert a1["name"] == "a1-vgg16_bn-add-crop"
+    a3 = cell_config(
+        Cell(3, "unet_classifier", "dif", False), "quick", ["segmentation.max_epochs=1"]
+    )
+    assert a3["segmentation"]["max_epochs"] == 1
+    with pytest.raises(ConfigError, match="no approach accepts"):
+        override_scope("quick", ["trainer.max_epoch=1"])
+
+
+def test_best_cell_rule() -> None:
+    a, b, c = (
+        Candidate("a", 0.90, 0.20),
+        Candidate("b", 0.95, 0.10),
+        Candidate("c", 0.95 - 5e-5, 0.30),
+    )
+    assert select_best([a, b]).name == "b"  # higher validation F1
+    assert select_best([a, b, c]).name == "c"  # F1 tied within 0.01 %: the better focus wins
+    assert select_best([a, Candidate("d", 0.95 - 2e-4, 0.9), b]).name == "b"  # not a tie
+    assert select_best([b, Candidate("e", 0.95, 0.10)]).name == "b"  # full tie: grid order
+    assert select_best([Candidate("f", 0.95, None), b]).name == "b"  # no focus loses a tie
+    assert select_best([]) is None
+
+
+def _result(cell: Cell, seg: bool = False) -> CellResult:
+    metrics: dict[str, Any] = {"val": {"f1": 0.5}, "test": {"wrong_pct": 50.0}}
+    if seg:
+        figures = {"iou": 0.9, "iou_std": 0.02, "dice": 0.95, "dice_std": 0.01}
+        metrics["segmentation"] = {"val": figures, "test": figures, "train_time_s": 4000.0}
+    focus = {"dice_mean": 0.3291, "dice_std": 0.0913, "iou_mean": 0.2, "iou_std": 0.06}
+    return CellResult(cell, Path(cell.name), metrics, focus)
+
+
+def test_tables_keep_the_papers_layout() -> None:
+    a2 = _result(Cell(2, "resnet50_ca", "add", True))
+    a3 = [
+        _result(Cell(3, "unet_classifier", f, c), seg=True)
+        for f, c in (("dif", False), ("add", True))
+    ]
+    seg = segmentation_table([a2, *a3])
+    assert [row[:2] for row in seg.rows] == [["DIF", "False"], ["ADD", "True"]]
+    assert seg.rows[0][2:4] == ["90.00 (± 2.00)", "95.00 (± 1.00)"]
+    assert seg.rows[0][-1] == "1.11 h"
+    focus = focus_table([a2, *a3])  # input forms x models, "—" where a cell was not run
+    assert focus.columns[2] == "ResNet-50 + attention (approach 2) Dice (± std)"
+    assert [row[:2] for row in focus.rows] == [["DIF", "False"], ["ADD", "True"]]
+    assert focus.rows[0][2] == "—" and focus.rows[1][2] == "32.91 (± 9.13)"
+    assert len(focus.records) == 3
+
+
+# --------------------------------------------------------------------------- the study
+
+
+class _CrashAfterTraining(L.Callback):
+    """Interrupts one run after its last epoch, before fit writes metrics.json."""
+
+    def __init__(self, run_name: str) -> None:
+        self.run_name = run_name
+
+    def on_train_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if Path(trainer.default_root_dir).name == self.run_name:
+            raise RuntimeError("simulated interruption")
+
+
+def _fake_simulation(source: Path, *, out: Path, **_: Any) -> dict[str, Any]:
+    """Writes what run_simulation writes (summary.json last), with made-up figures."""
+    out = Path(out)
+    (out / "trials").mkdir(parents=True, exist_ok=True)
+    rows = ["trial_id,speed_mps", "P03_T01,0.5", "P03_T02,1.0"]
+    (out / "trials.csv").write_text("\n".join(rows) + "\n")
+    for name in ("delays.png", "trials/P03_T01.png", "trials/P03_T02.png"):
+        (out / name).write_bytes(b"png")
+    delay = {"median_s": 0.2, "mean_s": 0.25, "detected": 2, "missed": 0, "within_budget": 1.0}
+    summary = {
+        "source": str(source),
+        "participants": [3],
+        "trials": 2,
+        "budget_s": 0.64,
+        "min_duration_s": 2.0,
+        **{k: 0.9 for k in ("ia", "wia", "ip", "cip", "acc_raw", "acc_post")},
+        "raw": {k: 0.8 for k in ("ia", "wia", "ip", "cip")},
+        "delays": {t: delay for t in ("walk", "turn", "walk_after_turn", "stop")},
+        "within_budget": 1.0,
+    }
+    (out / "summary.json").write_text(json.dumps(summary))
+    return summary
+
+
+def _study(out: Path, data: Path, lines: list[str], **kwargs: Any):  # type: ignore[no-untyped-def]
+    return run_study(
+        data_dir=data,
+        preset="quick",
+        out=out,
+        overrides=TINY,
+        only=list(CELLS),
+        focus_max_images=32,
+        progress=False,
+        echo=lines.append,
+        **kwargs,
+    )
+
+
+def _mtimes(run_dir: Path) -> dict[str, float]:
+    return {p.name: p.stat().st_mtime_ns for p in (run_dir / "checkpoints").glob("*.ckpt")}
+
+
+@pytest.fixture(scope="module")
+def study(tiny_synthetic: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
+    """A study of the two cheap cells whose second cell was interrupted, then rerun."""
+    out = tmp_path_factory.mktemp("study")
+    first: list[str] = []
+    second: list[str] = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("walkintent.study.runner.run_simulation", _fake_simulation)
+        with pytest.raises(RuntimeError, match="simulated interruption"):
+            _study(out, tiny_synthetic, first, callbacks=[_CrashAfterTraining(CELLS[1])])
+        interrupted = out / "runs" / CELLS[1]
+        was_interrupted = (interrupted / "config.yaml").is_file() and not (
+            interrupted / "metrics.json"
+        ).exists()
+        before = _mtimes(out / "runs" / CELLS[0])
+        result = _study(out, tiny_synthetic, second)
+    yield {
+        "out": out,
+        "data": tiny_synthetic,
+        "first": first,
+        "second": second,
+        "was_interrupted": was_interrupted,
+        "mtimes_before_rerun": before,
+        "result": result,
+    }
+
+
+@pytest.mark.slow
+def test_interrupted_cell_is_completed_on_rerun(study: dict) -> None:
+    out = study["out"]
+    assert study["was_interrupted"]
+    assert study["first"][-1] == f"[2/2] {CELLS[1]}: started"
+    assert study["second"][0].startswith("--set segmentation.max_epochs=1: approach 3 only")
+    assert any(line.startswith(f"[1/2] {CELLS[0]}: skipped") for line in study["second"])
+    assert f"[2/2] {CELLS[1]}: resuming an interrupted run" in study["second"]
+    assert any(line.startswith(f"[2/2] {CELLS[1]}: finished: val F1") for line in study["second"])
+    assert _mtimes(out / "runs" / CELLS[0]) == study["mtimes_before_rerun"]
+    for cell in CELLS:
+        run = out / "runs" / cell
+        for name in ("metrics.json", "focus.json", "focus.png", "curves.png", "confusion.png"):
+            assert (run / name).is_file(), (cell, name)
+    # the resumed cell's training log still holds its epoch (curves.png needs it)
+    with (out / "runs" / CELLS[1] / "logs" / "metrics.csv").open() as handle:
+        assert any(row.get("train/loss") for row in csv.DictReader(handle))
+
+
+@pytest.mark.slow
+def test_study_writes_the_papers_tables_and_a_report(study: dict) -> None:
+    out, result = study["out"], study["result"]
+    assert [r.cell.name for r in result.results] == list(CELLS)
+    assert result.best is not None and result.best.cell.name in CELLS
+    tables = out / "tables"
+    for stem in ("validation", "focus", "test_wrong", "simulation"):
+        assert (tables / f"{stem}.md").is_file() and (tables / f"{stem}.csv").is_file(), stem
+    assert not (tables / "segmentation.md").exists()  # no approach-3 cell was run
+    with (tables / "validation.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert [r["cell"] for r in rows] == list(CELLS)
+    for row, r in zip(rows, result.results, strict=True):
+        assert float(row["val_f1"]) == r.metrics["val"]["f1"]
+        assert float(row["train_time_s"]) > 0
+    validation_md = (tables / "validation.md").read_text()
+    assert "ResNet-18 (approach 1) | DIF | False |" in validation_md
+    assert "ResNet-18 + attention (approach 2) | DIF | False |" in validation_md
+    focus_md = (tables / "focus.md").read_text().splitlines()
+    assert sum(line.startswith("| DIF | False |") for line in focus_md) == 1
+    with (tables / "simulation.csv").open() as handle:
+        (sim,) = list(csv.DictReader(handle))
+    assert sim["cell"] == result.best.cell.name and float(sim["turn_median_s"]) == 0.2
+    record = json.loads((out / "study.json").read_text())
+    assert record["best"] == result.best.cell.name and record["split"]["test"] == [3]
+    report = (out / "report.md").read_text()
+    assert "quick" in report and result.best.cell.name in report
+    links = [part.split(")")[0] for part in report.split("](")[1:]]
+    assert "simulation/delays.png" in links and "simulation/trials/P03_T02.png" in links
+    assert f"runs/{CELLS[1]}/focus.png" in links and "tables/validation.csv" in links
+    for link in links:
+        assert (out / link).is_file(), link
+
+
+@pytest.mark.slow
+def test_rerunning_a_finished_study_trains_nothing(
+    study: dict, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def refuse(*args: Any, **kwargs: Any) -> None:
+        raise AssertionError("nothing should be trained, evaluated or simulated again")
+
+    for target in ("study.runs.fit", "study.runner.evaluate_focus", "study.runner.run_simulation"):
+        monkeypatch.setattr(f"walkintent.{target}", refuse)
+    before = {cell: _mtimes(study["out"] / "runs" / cell) for cell in CELLS}
+    lines: list[str] = []
+    result = _study(study["out"], study["data"], lines)
+    cell_lines = [line for line in lines if line.startswith("[")]
+    assert len(cell_lines) == 2 and all(": skipped (finished: " in line for line in cell_lines)
+    assert lines[-1] == f"simulation of {result.best.cell.name}: skipped (done)"
+    assert {cell: _mtimes(study["out"] / "runs" / cell) for cell in CELLS} == before
+
+
+@pytest.mark.slow
+def test_a_changed_config_is_refused(study: dict) -> None:
+    with pytest.raises(ConfigError, match="another config.*trainer.max_epochs"):
+        run_study(
+            data_dir=study["data"],
+            preset="quick",
+            out=study["out"],
+            overrides=[*TINY, "trainer.max_epochs=2"],
+            only=[CELLS[0]],
+            progress=False,
+            echo=lambda line: None,
+        )
+
+
+# --------------------------------------------------------------------------- cross-validation
+
+
+@pytest.mark.slow
+def test_cv_writes_every_fold_and_numpys_mean_and_std(
+    tiny_synthetic: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    overrides = [o for o in TINY if not o.startswith(("split.", "segmentation."))]
+    options = FitOptions(approach=1, preset="quick", model="resnet18", overrides=overrides)
+    lines: list[str] = []
+    kwargs: dict[str, Any] = dict(
+        data_dir=tiny_synthetic, out=tmp_path, progress=False, echo=lines.append
+    )
+    result = run_cv(options, **kwargs)
+    with (tmp_path / "folds.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert [(r["test_participant"], r["val_participant"]) for r in rows] == [
+        ("1", "2"),
+        ("2", "3"),
+        ("3", "1"),
+    ]
+    saved = json.loads((tmp_path / "cv.json").read_text())
+    assert saved["folds"] == [1, 2, 3] and saved["missing"] == []
+    for key in ("acc", "f1", "precision", "recall"):
+        values = np.array([float(r[f"test_{key}"]) for r in rows])
+        assert saved["test"][key]["mean"] == pytest.approx(np.mean(values), abs=1e-12)
+        assert saved["test"][key]["std"] == pytest.approx(np.std(values), abs=1e-12)
+    assert result["test"] == saved["test"]
+    assert "**mean ± std**" in (tmp_path / "cv.md").read_text()
+    for p, val in ((1, 2), (2, 3), (3, 1)):
+        config = (tmp_path / "runs" / f"p{p:02d}" / "config.yaml").read_text()
+        assert f"test:\n  - {p}\n" in config and f"val:\n  - {val}\n" in config
+
+    def refuse(*args: Any, **kwargs: Any) -> None:
+        raise AssertionError("finished folds must be skipped")
+
+    monkeypatch.setattr("walkintent.study.runs.fit", refuse)
+    lines.clear()
+    assert run_cv(options, folds="2,3", **kwargs)["test"] == saved["test"]
+    assert [line.rsplit(": ", 1)[1] for line in lines] == ["skipped", "skipped"]
+
+
+def test_cv_refuses_an_unknown_fold(tiny_synthetic: Path, tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="participant.*7.*not in the dataset"):
+        run_cv(
+            FitOptions(approach=1, preset="quick"),
+            data_dir=tiny_synthetic,
+            out=tmp_path,
+            folds="1,7",
+            progress=False,
+            echo=lambda line: None,
+        )

@@ -1,0 +1,170 @@
+"""The paper's grid of experiments: which cells a study trains, and each cell's config.
+
+A cell is one ``fit`` run: an approach, a registered network and an input form (DIF/ADD ×
+crop/no crop). The grid is the paper's Results section: approach 1 with two backbones, approach 2
+and approach 3, each on the four input forms — 16 cells. The networks depend on the preset:
+
+* ``paper``: VGG16-BN and ResNet-50 (approach 1), ResNet-50 + channel attention (approach 2), the
+  UNET classifier (approach 3) — the paper's networks.
+* ``quick``: VGG16-BN and ResNet-18, ResNet-18 + channel attention, the UNET classifier at the
+  quick preset's width (16). The repository registers no VGG lighter than VGG16-BN, and the pair
+  exists to compare a plain convolution stack with a residual network, so VGG16-BN stays: at
+  64 px it trains about 3x slower than ResNet-18 (``--only`` leaves it out when time is short).
+
+``--set`` overrides apply to every cell whose config has the key (``segmentation.max_epochs``
+reaches approach 3 only); a key that no approach's config has is an error.
+"""
+
+from __future__ import annotations
+
+import copy
+import fnmatch
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from walkintent.config import load_config, parse_override, set_dotted
+from walkintent.errors import ConfigError
+
+__all__ = [
+    "APPROACHES",
+    "GRID_MODELS",
+    "INPUT_FORMS",
+    "Cell",
+    "cell_config",
+    "cell_of_config",
+    "override_scope",
+    "select_cells",
+    "study_grid",
+]
+
+APPROACHES = (1, 2, 3)
+
+#: Per preset and approach, the networks the study trains (in the paper's table order).
+GRID_MODELS: dict[str, dict[int, tuple[str, ...]]] = {
+    "paper": {1: ("vgg16_bn", "resnet50"), 2: ("resnet50_ca",), 3: ("unet_classifier",)},
+    "quick": {1: ("vgg16_bn", "resnet18"), 2: ("resnet18_ca",), 3: ("unet_classifier",)},
+}
+
+#: The four input forms, in the paper's row order.
+INPUT_FORMS: tuple[tuple[str, bool], ...] = (
+    ("dif", False),
+    ("dif", True),
+    ("add", False),
+    ("add", True),
+)
+
+#: How tables name the networks (the paper's names where it has one).
+MODEL_LABELS = {
+    "vgg16_bn": "VGG16-BN",
+    "resnet50": "ResNet-50",
+    "resnet50_ca": "ResNet-50 + attention",
+    "resnet18": "ResNet-18",
+    "resnet18_ca": "ResNet-18 + attention",
+    "unet_classifier": "UNET classifier",
+}
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of the grid."""
+
+    approach: int
+    model: str
+    input_form: str
+    crop: bool
+
+    @property
+    def name(self) -> str:
+        """``a1-vgg16_bn-add-crop``: the run folder's name."""
+        crop = "crop" if self.crop else "nocrop"
+        return f"a{self.approach}-{self.model}-{self.input_form}-{crop}"
+
+    @property
+    def model_label(self) -> str:
+        return MODEL_LABELS.get(self.model, self.model)
+
+
+def study_grid(preset: str) -> list[Cell]:
+    """The 16 cells of the paper's grid for ``preset``, in the paper's table order."""
+    if preset not in GRID_MODELS:
+        raise ConfigError(f"unknown preset {preset!r} (known: {', '.join(sorted(GRID_MODELS))})")
+    return [
+        Cell(approach, model, form, crop)
+        for approach, models in GRID_MODELS[preset].items()
+        for model in models
+        for form, crop in INPUT_FORMS
+    ]
+
+
+def select_cells(cells: Sequence[Cell], patterns: Iterable[str] | None) -> list[Cell]:
+    """The cells whose name matches one of the glob ``patterns`` (comma-separated allowed).
+
+    No patterns selects every cell; a pattern that matches no cell is a :class:`ConfigError`,
+    so a typo never silently runs nothing.
+    """
+    chosen = [p.strip() for text in patterns or () for p in text.split(",") if p.strip()]
+    if not chosen:
+        return list(cells)
+    names = [c.name for c in cells]
+    for pattern in chosen:
+        if not fnmatch.filter(names, pattern):
+            raise ConfigError(
+                f"--only {pattern!r} matches no cell of the grid (cells: {', '.join(names)})"
+            )
+    return [c for c in cells if any(fnmatch.fnmatchcase(c.name, p) for p in chosen)]
+
+
+def _approach_config(approach: int, preset: str) -> dict[str, Any]:
+    return load_config(f"approach{approach}", preset=preset)
+
+
+def override_scope(preset: str, overrides: Sequence[str]) -> dict[str, tuple[int, ...]]:
+    """For each ``key=value`` override, the approaches whose config has the key.
+
+    Raises :class:`ConfigError` for a malformed override or one that no approach accepts.
+    """
+    configs = {a: _approach_config(a, preset) for a in APPROACHES}
+    scope: dict[str, tuple[int, ...]] = {}
+    for text in overrides:
+        key, value = parse_override(text)
+        accepted: list[int] = []
+        error: ConfigError | None = None
+        for approach, config in configs.items():
+            try:
+                set_dotted(copy.deepcopy(config), key, value)
+            except ConfigError as exc:
+                error = error or exc
+                continue
+            accepted.append(approach)
+        if not accepted:
+            assert error is not None
+            raise ConfigError(f"--set {text!r}: no approach accepts it ({error})")
+        scope[text] = tuple(accepted)
+    return scope
+
+
+def cell_config(cell: Cell, preset: str, overrides: Sequence[str] = ()) -> dict[str, Any]:
+    """The resolved config of ``cell``: the approach's YAML, the preset, the overrides its config
+    accepts, then the cell's own network and input form (which no override can change)."""
+    from walkintent.experiment import FitOptions, resolve_config
+
+    scope = override_scope(preset, overrides)
+    return resolve_config(
+        FitOptions(
+            approach=cell.approach,
+            preset=preset,
+            model=cell.model,
+            input_form=cell.input_form,
+            crop=cell.crop,
+            overrides=[text for text in overrides if cell.approach in scope[text]],
+            name=cell.name,
+        )
+    )
+
+
+def cell_of_config(config: dict[str, Any]) -> Cell:
+    """The cell a resolved config describes (e.g. for ``walkintent cv``'s folder names)."""
+    data = config["data"]
+    model = str(config["model"]["name"])
+    return Cell(int(config["approach"]), model, str(data["input_form"]), bool(data["crop"]))

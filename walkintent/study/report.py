@@ -1,0 +1,186 @@
+"""``<out>/report.md``: one page that says how the study was produced and links everything.
+
+It embeds the tables (each also linked as Markdown and CSV), links each finished cell's figures
+(``curves.png``, ``confusion.png``, ``focus.png``, approach 3's segmentation curves) and shows the
+simulation's ``delays.png`` with two trial plots: the slowest and the fastest trial, as the
+paper's trials A and B.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as dt
+import os
+import platform
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from walkintent import atomic
+from walkintent.study.grid import Cell
+from walkintent.study.markdown import MISSING, Table
+from walkintent.study.results import CellResult
+from walkintent.study.selection import F1_TIE
+
+__all__ = ["environment", "write_report"]
+
+TABLE_TITLES = {
+    "validation": "Validation results per model and input form",
+    "focus": "Focus evaluation (validation Grad-CAMs vs masks)",
+    "segmentation": "Approach 3: segmentation",
+    "test_wrong": "Wrong predictions on the test set",
+    "simulation": "Trial simulations of the selected cell",
+}
+
+RULE = (
+    f"the highest validation F1; cells within {100 * F1_TIE:g} percentage point of it are tied "
+    "and the tie goes to the highest validation focus Dice, then to the grid's order (the paper "
+    "chose on classification and focus together)"
+)
+
+
+def environment() -> dict[str, str]:
+    """Versions and hardware, for the report's "how this was produced"."""
+    import lightning
+    import torch
+
+    from walkintent import __version__
+
+    if torch.cuda.is_available():
+        device = torch.cuda.get_device_name(0)
+    else:
+        device = f"CPU ({os.cpu_count()} cores)"
+    return {
+        "walkintent": __version__,
+        "torch": torch.__version__,
+        "lightning": lightning.__version__,
+        "python": platform.python_version(),
+        "device": device,
+        "date": dt.date.today().isoformat(),
+    }
+
+
+def _how(info: dict[str, Any]) -> str:
+    env = info["environment"]
+    split = info.get("split") or {}
+    parts = ", ".join(f"{k} {_ids(split.get(k, []))}" for k in ("train", "val", "test"))
+    overrides = ", ".join(f"`{o}`" for o in info.get("overrides", [])) or "none"
+    return (
+        f"Produced by `walkintent study` (walkintent {env['walkintent']}, PyTorch "
+        f"{env['torch']}, Lightning {env['lightning']}, Python {env['python']}) on "
+        f"{env['device']}, {env['date']}, with the **{info['preset']}** preset of "
+        f"`configs/approach{{1,2,3}}.yaml`, seed {info.get('seed')}, on the dataset "
+        f"`{info['data']}` (participants: {parts}); `--set` overrides: {overrides}. Each cell "
+        "is one `walkintent fit` run in `runs/<cell>/` (config, checkpoints, logs, exported "
+        "network), followed by `walkintent focus` on its validation split; the selected cell "
+        "was replayed trial by trial with `walkintent simulate-trials` on the test "
+        "participants, with the paper's post-processing."
+    )
+
+
+def _ids(ids: Sequence[int]) -> str:
+    return ",".join(map(str, ids)) or MISSING
+
+
+def _link(out: Path, path: Path, text: str) -> str:
+    return f"[{text}]({path.relative_to(out).as_posix()})" if path.is_file() else MISSING
+
+
+def _figures(out: Path, results: Sequence[CellResult]) -> list[str]:
+    lines = [
+        "| Cell | Training curves | Test confusion | Focus (val) | Segmentation curves |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for r in results:
+        d = r.run_dir
+        links = [
+            _link(out, d / "curves.png", "curves"),
+            _link(out, d / "confusion.png", "confusion"),
+            _link(out, d / "focus.png", "focus"),
+            _link(out, d / "segmentation" / "curves.png", "curves"),
+        ]
+        lines.append(f"| {r.cell.name} | " + " | ".join(links) + " |")
+    return lines
+
+
+def _trials_a_b(sim_dir: Path) -> list[tuple[str, Path]]:
+    """The slowest and the fastest simulated trial that have a plot (the paper's A and B)."""
+    table = sim_dir / "trials.csv"
+    if not table.is_file():
+        return []
+    with table.open(newline="", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    rows = [r for r in rows if _trial_png(sim_dir, r).is_file()]
+    rows.sort(key=lambda r: (float(r.get("speed_mps") or 0.0), r["trial_id"]))
+    if not rows:
+        return []
+    chosen = (
+        [("A (slowest)", rows[0]), ("B (fastest)", rows[-1])] if len(rows) > 1 else [("A", rows[0])]
+    )
+    return [
+        (f"Trial {label}: {r['trial_id']} at {r.get('speed_mps')} m/s", _trial_png(sim_dir, r))
+        for label, r in chosen
+    ]
+
+
+def _trial_png(sim_dir: Path, row: dict[str, str]) -> Path:
+    return sim_dir / "trials" / f"{row['trial_id']}.png"
+
+
+def _simulation(out: Path, sim_dir: Path | None, best: CellResult | None) -> list[str]:
+    if best is None:
+        return ["No cell has finished yet, so nothing was simulated."]
+    if sim_dir is None or not (sim_dir / "summary.json").is_file():
+        return [f"The selected cell {best.cell.name} was not simulated (`--no-simulate`)."]
+    lines = [f"Decisions of {best.cell.name} on every test trial (`simulation/`)."]
+    delays = sim_dir / "delays.png"
+    if delays.is_file():
+        lines += ["", f"![delays per transition]({delays.relative_to(out).as_posix()})"]
+    for title, png in _trials_a_b(sim_dir):
+        lines += ["", f"{title}:", "", f"![{title}]({png.relative_to(out).as_posix()})"]
+    return lines
+
+
+def write_report(
+    out: Path,
+    *,
+    info: dict[str, Any],
+    grid: Sequence[Cell],
+    results: Sequence[CellResult],
+    best: CellResult | None,
+    tables: dict[str, tuple[Path, Path, Table]],
+    sim_dir: Path | None,
+) -> Path:
+    """Write ``<out>/report.md`` (atomically) and return its path."""
+    done = {r.cell.name for r in results}
+    missing = [c.name for c in grid if c.name not in done]
+    lines = [f"# Study: the paper's grid, {info['preset']} preset", "", "## How this was produced"]
+    lines += ["", _how(info), "", "## Cells", ""]
+    lines.append(f"{len(done)} of {len(grid)} cells finished.")
+    if missing:
+        lines.append(
+            f"Not run yet: {', '.join(missing)} (run `walkintent study` again, with `--only` for "
+            "a part, to add them)."
+        )
+    if best is not None:
+        lines += [
+            "",
+            f"Selected for the trial simulations: **{best.cell.name}** (validation F1 "
+            f"{100 * best.val_f1:.2f} %, focus Dice {_pct(best.focus_dice)}), by this rule: "
+            f"{RULE}.",
+        ]
+    lines += ["", "## Tables", ""]
+    for n, (stem, (md, csv_path, _table)) in enumerate(tables.items(), start=1):
+        title = TABLE_TITLES.get(stem, stem)
+        lines.append(f"{n}. {_link(out, md, title)} ({_link(out, csv_path, 'CSV')})")
+    for _md, _csv, table in tables.values():
+        lines += ["", table.markdown(level=3).rstrip()]
+    lines += ["", "## Figures", "", *_figures(out, results)]
+    lines += ["", "## Trial simulations", "", *_simulation(out, sim_dir, best)]
+    path = out / "report.md"
+    atomic.write_text(path, "\n".join(lines) + "\n")
+    return path
+
+
+def _pct(value: float | None) -> str:
+    return MISSING if value is None else f"{100 * value:.2f} %"

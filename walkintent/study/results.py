@@ -1,0 +1,65 @@
+"""What a study folder holds, read back from disk: the finished cells' figures.
+
+A cell counts as finished when its run folder has ``metrics.json`` (written by ``fit``) and
+``focus.json`` (written by ``evaluate_focus``); the tables and the best-cell choice use only
+finished cells, so a study run in parts with ``--only`` adds up to one set of tables.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from walkintent.study.grid import Cell
+from walkintent.study.selection import Candidate, select_best
+
+__all__ = ["CellResult", "best_cell", "finished_cells", "run_dir_of"]
+
+RUNS = "runs"
+
+
+def run_dir_of(out: Path, cell: Cell) -> Path:
+    return out / RUNS / cell.name
+
+
+@dataclass
+class CellResult:
+    cell: Cell
+    run_dir: Path
+    metrics: dict[str, Any]
+    focus: dict[str, Any]
+
+    @property
+    def val_f1(self) -> float:
+        return float(self.metrics["val"]["f1"])
+
+    @property
+    def focus_dice(self) -> float | None:
+        value = self.focus.get("dice_mean")
+        return None if value is None else float(value)
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+
+
+def finished_cells(out: Path, cells: Sequence[Cell]) -> list[CellResult]:
+    """The finished cells among ``cells``, in their order."""
+    results = []
+    for cell in cells:
+        run_dir = run_dir_of(out, cell)
+        metrics = _read_json(run_dir / "metrics.json")
+        focus = _read_json(run_dir / "focus.json")
+        if metrics is not None and focus is not None:
+            results.append(CellResult(cell, run_dir, metrics, focus))
+    return results
+
+
+def best_cell(results: Sequence[CellResult]) -> CellResult | None:
+    """The finished cell :func:`walkintent.study.selection.select_best` picks."""
+    candidates = [Candidate(r.cell.name, r.val_f1, r.focus_dice) for r in results]
+    chosen = select_best(candidates)
+    return None if chosen is None else next(r for r in results if r.cell.name == chosen.name)

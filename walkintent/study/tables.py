@@ -1,0 +1,243 @@
+"""The study's tables, in the layout of the paper's Results tables.
+
+1. ``validation`` — validation ACC / F1 / precision / recall and training time per model and
+   input form (the paper's Tables 3 and 6);
+2. ``focus`` — validation Grad-CAM focus, Dice and IoU mean ± std, input forms × models
+   (Tables 4 and 7);
+3. ``segmentation`` — approach 3's UNET, IoU and Dice mean ± std per input form (Table 5);
+4. ``test_wrong`` — wrongly classified test windows (%), input forms × models (Table 8, there for
+   the final model only);
+5. ``simulation`` — the selected cell's trial simulations: mean IA / wIA / IP / cIP, median delay
+   per transition, share within the 0.64 s budget (Table 9 and the text around it).
+
+The Markdown shows percentages as the paper does; the CSV holds the raw figures in [0, 1] (and
+``wrong_pct`` in %, as ``metrics.json``), one row per run.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from walkintent.study.grid import INPUT_FORMS, Cell
+from walkintent.study.markdown import MISSING, Table, duration, pct, pct_pm, write_table
+from walkintent.study.results import CellResult
+
+__all__ = [
+    "TRANSITION_LABELS",
+    "focus_table",
+    "segmentation_table",
+    "simulation_table",
+    "test_wrong_table",
+    "validation_table",
+    "write_study_tables",
+]
+
+TRANSITION_LABELS = {
+    "walk": "stop → walk",
+    "turn": "walk → turn",
+    "walk_after_turn": "turn → walk",
+    "stop": "walk → stop",
+}
+
+
+def _form(cell: Cell) -> list[str]:
+    return [cell.input_form.upper(), str(cell.crop)]
+
+
+def _ident(cell: Cell) -> dict[str, Any]:
+    return {
+        "cell": cell.name,
+        "approach": cell.approach,
+        "model": cell.model,
+        "input_form": cell.input_form,
+        "crop": cell.crop,
+    }
+
+
+def _models(results: Sequence[CellResult]) -> list[tuple[int, str]]:
+    return list(dict.fromkeys((r.cell.approach, r.cell.model) for r in results))
+
+
+def _label(results: Sequence[CellResult], key: tuple[int, str]) -> str:
+    cell = next(r.cell for r in results if (r.cell.approach, r.cell.model) == key)
+    return f"{cell.model_label} (approach {cell.approach})"
+
+
+def _wide(
+    results: Sequence[CellResult],
+    columns_per_model: Sequence[str],
+    values: Callable[[CellResult], list[str]],
+) -> tuple[list[str], list[list[str]]]:
+    """Rows = input forms, column groups = models: the paper's layout for focus and errors.
+
+    ``values(result)`` gives the strings of one model's columns for one input form.
+    """
+    models = _models(results)
+    by_key = {(r.cell.approach, r.cell.model, r.cell.input_form, r.cell.crop): r for r in results}
+    columns = ["Input", "Crop"]
+    for key in models:
+        columns.extend(f"{_label(results, key)} {c}".strip() for c in columns_per_model)
+    rows = []
+    for form, crop in INPUT_FORMS:
+        if not any((a, m, form, crop) in by_key for a, m in models):
+            continue
+        row = [form.upper(), str(crop)]
+        for a, m in models:
+            found = by_key.get((a, m, form, crop))
+            row.extend(values(found) if found else [MISSING] * len(columns_per_model))
+        rows.append(row)
+    return columns, rows
+
+
+def validation_table(results: Sequence[CellResult]) -> Table:
+    rows, records = [], []
+    for r in results:
+        val = r.metrics["val"]
+        label = f"{r.cell.model_label} (approach {r.cell.approach})"
+        figures = [pct(val.get(k)) for k in ("acc", "f1", "precision", "recall")]
+        rows.append([label, *_form(r.cell), *figures, duration(r.metrics.get("train_time_s"))])
+        records.append(
+            {
+                **_ident(r.cell),
+                **{f"val_{k}": val.get(k) for k in ("acc", "f1", "precision", "recall")},
+                "val_macro_f1": val.get("macro_f1"),
+                "train_time_s": r.metrics.get("train_time_s"),
+            }
+        )
+    columns = ["Model", "Input", "Crop", "ACC (%)", "F1 (%)", "Precision (%)", "Recall (%)"]
+    columns.append("Training time")
+    notes = [
+        "F1 is the paper's: the harmonic mean of the macro precision and recall. Each run keeps "
+        "its best checkpoint by validation F1. Training time: the classifier stage (approach "
+        "3's segmentation stage is in the segmentation table)."
+    ]
+    return Table("Validation results", columns, rows, records, notes)
+
+
+def focus_table(results: Sequence[CellResult]) -> Table:
+    columns, rows = _wide(
+        results,
+        ("Dice (± std)", "IoU (± std)"),
+        lambda r: [
+            pct_pm(r.focus.get("dice_mean"), r.focus.get("dice_std")),
+            pct_pm(r.focus.get("iou_mean"), r.focus.get("iou_std")),
+        ],
+    )
+    keys = ("split", "n", "dice_mean", "dice_std", "iou_mean", "iou_std")
+    keys += ("masks", "threshold", "target", "layer")
+    records = [{**_ident(r.cell), **{k: r.focus.get(k) for k in keys}} for r in results]
+    first = results[0].focus if results else {}
+    notes = [
+        f"Grad-CAM of the predicted class at each network's last convolutional layer, "
+        f"thresholded at {first.get('threshold', 0.5)} of its maximum, against the person's "
+        f"{first.get('masks', 'depth')} masks on the validation windows (%, mean ± std over "
+        "windows)."
+    ]
+    return Table("Focus evaluation (validation Grad-CAMs)", columns, rows, records, notes)
+
+
+def segmentation_table(results: Sequence[CellResult]) -> Table:
+    rows, records = [], []
+    for r in results:
+        seg = r.metrics.get("segmentation")
+        if not seg:
+            continue
+        val, test = seg.get("val", {}), seg.get("test", {})
+        rows.append(
+            [
+                *_form(r.cell),
+                pct_pm(val.get("iou"), val.get("iou_std")),
+                pct_pm(val.get("dice"), val.get("dice_std")),
+                pct_pm(test.get("iou"), test.get("iou_std")),
+                pct_pm(test.get("dice"), test.get("dice_std")),
+                duration(seg.get("train_time_s")),
+            ]
+        )
+        record: dict[str, Any] = {**_ident(r.cell), "masks": seg.get("masks")}
+        for part, figures in (("val", val), ("test", test)):
+            for key in ("iou", "iou_std", "dice", "dice_std"):
+                record[f"{part}_{key}"] = figures.get(key)
+        records.append({**record, "train_time_s": seg.get("train_time_s")})
+    columns = ["Input", "Crop", "Val IoU (± std)", "Val Dice (± std)"]
+    columns += ["Test IoU (± std)", "Test Dice (± std)", "Training time"]
+    notes = ["Approach 3, stage 1: the UNET's leg segmentation (%, mean ± std over images)."]
+    return Table("Segmentation (approach 3, UNET)", columns, rows, records, notes)
+
+
+def test_wrong_table(results: Sequence[CellResult]) -> Table:
+    columns, rows = _wide(
+        results, ("",), lambda r: [f"{float(r.metrics['test']['wrong_pct']):.2f}"]
+    )
+    keys = ("wrong_pct", "acc", "f1", "precision", "recall")
+    records = [
+        {**_ident(r.cell), **{f"test_{k}": r.metrics["test"].get(k) for k in keys}} for r in results
+    ]
+    notes = ["Share of the test windows classified wrongly by each run's best checkpoint (%)."]
+    return Table("Wrong predictions on the test set (%)", columns, rows, records, notes)
+
+
+def _delay(d: dict[str, Any]) -> str:
+    median = d.get("median_s")
+    shown = MISSING if median is None else f"{median:+.2f}"
+    found, missed = int(d.get("detected", 0)), int(d.get("missed", 0))
+    return f"{shown} ({found}/{found + missed} detected, {pct(d.get('within_budget'))} % within)"
+
+
+def simulation_table(cell: str, summary: dict[str, Any]) -> Table:
+    budget = float(summary.get("budget_s", 0.64))
+    people = ", ".join(map(str, summary.get("participants", [])))
+    rows = [
+        ["Trials", f"{summary.get('trials')} (participants {people})"],
+        *[[f"{k} (%)", pct(summary.get(k.lower()))] for k in ("IA", "wIA", "IP", "cIP")],
+    ]
+    accuracy = f"{pct(summary.get('acc_raw'))} / {pct(summary.get('acc_post'))}"
+    rows.append(["Accuracy raw / post-processed (%)", accuracy])
+    delays = summary.get("delays", {})
+    for name, label in TRANSITION_LABELS.items():
+        if name in delays:
+            rows.append([f"Median delay, {label} (s)", _delay(delays[name])])
+    rows.append([f"Within {budget:g} s, all transitions (%)", pct(summary.get("within_budget"))])
+    record: dict[str, Any] = {
+        "cell": cell,
+        "trials": summary.get("trials"),
+        "participants": " ".join(map(str, summary.get("participants", []))),
+        "min_duration_s": summary.get("min_duration_s"),
+        **{k: summary.get(k) for k in ("ia", "wia", "ip", "cip")},
+        **{f"{k}_raw": (summary.get("raw") or {}).get(k) for k in ("ia", "wia", "ip", "cip")},
+        "acc_raw": summary.get("acc_raw"),
+        "acc_post": summary.get("acc_post"),
+    }
+    for name, d in delays.items():
+        for key in ("median_s", "mean_s", "detected", "missed", "within_budget"):
+            record[f"{name}_{key}"] = d.get(key)
+    record["within_budget"] = summary.get("within_budget")
+    notes = [
+        f"Cell {cell}, post-processed decisions (minimum action duration "
+        f"{summary.get('min_duration_s')} s, TR↔TL forbidden). IA/wIA/IP/cIP: the mean over "
+        "trials of each trial's mean; delays: decision time minus the ground-truth transition "
+        f"(negative = early); budget {budget:g} s = one healthy step at 1 m/s."
+    ]
+    return Table(f"Trial simulations ({cell})", ["Measure", "Value"], rows, [record], notes)
+
+
+def write_study_tables(
+    results: Sequence[CellResult],
+    folder: Path,
+    simulation: tuple[str, dict[str, Any]] | None = None,
+) -> dict[str, tuple[Path, Path, Table]]:
+    """Write every table that has rows; returns ``stem -> (md path, csv path, table)``."""
+    tables: dict[str, Table] = {
+        "validation": validation_table(results),
+        "focus": focus_table(results),
+        "segmentation": segmentation_table(results),
+        "test_wrong": test_wrong_table(results),
+    }
+    if simulation is not None:
+        tables["simulation"] = simulation_table(*simulation)
+    return {
+        stem: (*write_table(table, folder, stem), table)
+        for stem, table in tables.items()
+        if table.records
+    }
