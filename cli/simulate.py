@@ -47,6 +47,10 @@ def simulate_trials(
         bool, typer.Option("--force", help="Replace an existing simulation in the folder.")
     ] = False,
     device: Annotated[str, typer.Option(help="Torch device of the model: cpu, cuda.")] = "cpu",
+    threads: Annotated[
+        int | None,
+        typer.Option(min=1, help="torch threads (default: torch's; 1 is steadiest on a busy CPU)."),
+    ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
 ) -> None:
     """Decide an intention at every new window of every test trial, as the walker would.
@@ -70,6 +74,7 @@ def simulate_trials(
         force=force,
         progress=None if quiet else bar,
         device=device,
+        threads=threads,
     )
     medians = ", ".join(
         f"{name} {'—' if d['median_s'] is None else format(d['median_s'], '+.2f')} s"

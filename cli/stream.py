@@ -40,6 +40,10 @@ def stream(
         ),
     ] = None,
     device: Annotated[str, typer.Option(help="Torch device for the network: cpu, cuda.")] = "cpu",
+    threads: Annotated[
+        int | None,
+        typer.Option(min=1, help="torch threads (default: torch's; 1 is steadiest on a busy CPU)."),
+    ] = None,
 ) -> None:
     """Decode intention online from a video or a camera: one JSON line per decision on stdout.
 
@@ -50,12 +54,14 @@ def stream(
     Ctrl-C or the end of the video stops the stream; a summary line goes to stderr.
     """
     from walkintent.online import StreamingDecoder, open_source, postprocessor_for, run_stream
+    from walkintent.online.decoder import torch_threads
 
-    decoder = StreamingDecoder.from_path(model_file, postprocessor_for(min_duration), device)
-    summary = run_stream(
-        decoder,
-        open_source(source, source_fps),
-        emit=lambda record: typer.echo(json.dumps(record)),
-        max_decisions=max_decisions,
-    )
+    with torch_threads(threads):
+        decoder = StreamingDecoder.from_path(model_file, postprocessor_for(min_duration), device)
+        summary = run_stream(
+            decoder,
+            open_source(source, source_fps),
+            emit=lambda record: typer.echo(json.dumps(record)),
+            max_decisions=max_decisions,
+        )
     typer.echo(summary.line(), err=True)

@@ -141,6 +141,10 @@ class WalkIntentDataModule(L.LightningDataModule):
         self.split = _coerce_split(split)
         self.save_hyperparameters(ignore=["split"])
         self.hparams["split"] = self.split.to_dict()
+        # checkpoints load with weights_only=True, which refuses pickled pathlib objects
+        for key in ("data_dir", "cache_dir"):
+            if isinstance(self.hparams.get(key), Path):
+                self.hparams[key] = str(self.hparams[key])
         self.data_dir = None if data_dir is None else Path(data_dir)
         self.input_form = input_form
         self.crop = crop

@@ -16,6 +16,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,9 +30,30 @@ from walkintent.errors import WalkIntentError
 from walkintent.export import ExportedModel, PreprocessingContract, load_exported
 from walkintent.online.postprocess import PostProcessor
 
-__all__ = ["Decision", "FrameError", "StreamingDecoder"]
+__all__ = ["Decision", "FrameError", "StreamingDecoder", "torch_threads"]
 
 Model = Callable[[Tensor], Any]
+
+
+@contextmanager
+def torch_threads(threads: int | None) -> Iterator[None]:
+    """``torch.set_num_threads(threads)`` inside the block, restored after (None: unchanged).
+
+    Online decoding runs batches of one: more threads than free cores make it slower and
+    jittery (measured on a busy 2-core machine: p95 of hundreds of ms with 2 threads, ~15 ms
+    with 1).
+    """
+    if threads is None:
+        yield
+        return
+    if threads < 1:
+        raise WalkIntentError(f"threads must be >= 1, got {threads}")
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 class FrameError(WalkIntentError, ValueError):

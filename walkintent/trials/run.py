@@ -20,7 +20,7 @@ from walkintent.data.datasets import TrialWindowDataset
 from walkintent.data.format import Recordings
 from walkintent.data.splits import PAPER_SPLIT, parse_ids
 from walkintent.errors import ConfigError, OutputExistsError
-from walkintent.online.decoder import StreamingDecoder
+from walkintent.online.decoder import StreamingDecoder, torch_threads
 from walkintent.online.postprocess import PAPER_FORBIDDEN, PAPER_MIN_DURATION_S, PostProcessor
 from walkintent.trials.plots import plot_delays, plot_trial
 from walkintent.trials.report import (
@@ -93,8 +93,31 @@ def run_simulation(
     force: bool = False,
     progress: Progress | None = None,
     device: str = "cpu",
+    threads: int | None = None,
 ) -> dict[str, Any]:
-    """Simulate every test trial and write the files (see the module doc); returns the summary."""
+    """Simulate every test trial and write the files (see the module doc); returns the summary.
+
+    ``threads`` sets torch's intra-op threads for the run (restored after): one decision is a
+    batch of one, and on a busy CPU torch's default pool thrashed (p95 latency of hundreds of
+    ms, measured) where one thread stays steady.
+    """
+    with torch_threads(threads):
+        return _run_simulation(
+            source, data_dir, out, test, min_duration_s, plots, force, progress, device
+        )
+
+
+def _run_simulation(
+    source: str | Path,
+    data_dir: str | Path | None,
+    out: str | Path | None,
+    test: str | None,
+    min_duration_s: float,
+    plots: bool,
+    force: bool,
+    progress: Progress | None,
+    device: str,
+) -> dict[str, Any]:
     from walkintent.data.api import load_recordings
     from walkintent.training import load_run_config
 
