@@ -390,8 +390,13 @@ def _train_classifier_stage(
     resume: bool,
     progress: bool,
     callbacks: Sequence[L.Callback],
+    data_dir: str | Path | None,
 ) -> dict[str, Any]:
-    """Train a classifier (best by val F1), export it, plot it; returns the metrics summary."""
+    """Train a classifier (best by val F1), export it, plot it; returns the metrics summary.
+
+    The focus callback (``focus.every_n_epochs``) is added here, for every classifier stage.
+    """
+    callbacks = [*callbacks, *focus_callbacks(config, data_dir)]
     stage = _train_stage(
         config,
         module,
@@ -451,8 +456,9 @@ def _fit_classifier(
     dm = build_datamodule(config, data_dir)
     spec = model_spec(config)
     module = _classifier_module(config, build_net(spec), preprocessing_contract(config, dm), spec)
-    callbacks = [*callbacks, *focus_callbacks(config, data_dir)]
-    return _train_classifier_stage(config, module, dm, run_dir, resume, progress, callbacks)
+    return _train_classifier_stage(
+        config, module, dm, run_dir, resume, progress, callbacks, data_dir
+    )
 
 
 def _fit_segmentation_then_classifier(
@@ -511,8 +517,9 @@ def _fit_segmentation_then_classifier(
         contract=preprocessing_contract(config, dm),
         **config["optim"],
     )
-    callbacks = [*callbacks, *focus_callbacks(config, data_dir)]
-    summary = _train_classifier_stage(config, module, dm, run_dir, resume, progress, callbacks)
+    summary = _train_classifier_stage(
+        config, module, dm, run_dir, resume, progress, callbacks, data_dir
+    )
     return {**summary, "segmentation": seg_summary}
 
 
