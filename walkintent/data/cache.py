@@ -53,6 +53,7 @@ from walkintent import atomic
 from walkintent.data.format import TrialRecording
 from walkintent.data.sequences import (
     SkippedSequence,
+    TrialPlan,
     downsample_indices,
     plan_trial,
     selected_phases,
@@ -75,6 +76,18 @@ class PrepParams:
     seq_len: int = 40
     window: int = 4
     selection: str = "paper-alternation"
+
+    def plan(self, trial: TrialRecording, position: int) -> TrialPlan:
+        """The trial's selected sequences under these parameters (one place, so the cached
+        frames, their masks and ``data summary`` can never plan a trial differently)."""
+        return plan_trial(
+            trial.joy,
+            trial.vel,
+            trial.fps,
+            position,
+            target_fps=self.target_fps,
+            seq_len=self.seq_len,
+        )
 
 
 def default_cache_dir() -> Path:
@@ -413,9 +426,7 @@ class FrameCache:
         self, trial: TrialRecording, position: int, npy: Path, meta: Path
     ) -> CachedSequences:
         p = self.params
-        plan = plan_trial(
-            trial.joy, trial.vel, trial.fps, position, target_fps=p.target_fps, seq_len=p.seq_len
-        )
+        plan = p.plan(trial, position)
         cam = trial.camera
         n = len(plan.sequences)
         shape = (n, p.seq_len, cam.height, cam.width, 3)
@@ -506,14 +517,7 @@ class FrameCache:
         entry = self._read_masks(npy, meta, frame_axes=2)
         if entry is None:
             p = self.params
-            plan = plan_trial(
-                trial.joy,
-                trial.vel,
-                trial.fps,
-                position,
-                target_fps=p.target_fps,
-                seq_len=p.seq_len,
-            )
+            plan = p.plan(trial, position)
             n = len(plan.sequences)
             idx = np.array([s.camera_frames for s in plan.sequences], dtype=np.int64)
             entry = self._build_masks(trial, source, idx.reshape(n, p.seq_len), npy, meta, 2)

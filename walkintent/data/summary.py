@@ -20,7 +20,6 @@ from walkintent.data.sequences import (
     TrialPlan,
     kept_window_starts,
     participant_positions,
-    plan_trial,
     windows_per_sequence,
 )
 from walkintent.data.splits import PAPER_SPLIT, SPLIT_NAMES, Split
@@ -37,22 +36,11 @@ def split_trials(recordings: Recordings, split: Split) -> dict[str, list[TrialRe
     return {part: recordings.trials_of(split.ids(part)) for part in SPLIT_NAMES}
 
 
-def _plan(trial: TrialRecording, position: int, params: PrepParams) -> TrialPlan:
-    return plan_trial(
-        trial.joy,
-        trial.vel,
-        trial.fps,
-        position,
-        target_fps=params.target_fps,
-        seq_len=params.seq_len,
-    )
-
-
 def plan_recordings(
     recordings: Recordings, trials: list[TrialRecording], params: PrepParams
 ) -> list[TrialPlan]:
     positions = trial_positions(recordings)
-    return [_plan(t, positions[t.meta.trial_id], params) for t in trials]
+    return [params.plan(t, positions[t.meta.trial_id]) for t in trials]
 
 
 def segmentation_counts(
@@ -77,7 +65,7 @@ def segmentation_counts(
     per_seq = windows_per_sequence(params.seq_len, params.window)
     for part, trial in progress(jobs) if progress is not None else jobs:
         entry = cache.masks(trial, positions[trial.meta.trial_id], source)
-        plan = _plan(trial, positions[trial.meta.trial_id], params)
+        plan = params.plan(trial, positions[trial.meta.trial_id])
         for s, seq in enumerate(plan.sequences):
             flags = None if entry.rejected is None else entry.rejected[s]
             kept = len(kept_window_starts(flags, params.seq_len, params.window))
