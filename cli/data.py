@@ -8,23 +8,16 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
+from walkintent_cli.options import AsJson, DataArgument, Quiet
 
 app = typer.Typer(help="Inspect datasets.", no_args_is_help=True)
-
-DataDir = Annotated[
-    Path | None,
-    typer.Argument(
-        help="Dataset folder (docs/data-format.md). Default: the synthetic default, generated "
-        "on first use."
-    ),
-]
 
 
 @app.command("summary")
 @user_errors
 def summary(
-    data_dir: DataDir = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead.")] = False,
+    data_dir: DataArgument = None,
+    as_json: AsJson = False,
     val: Annotated[
         str | None, typer.Option(help="Validation participants, e.g. '5' (default: the paper's).")
     ] = None,
@@ -40,7 +33,7 @@ def summary(
             "data) or 'none' (classification counts only, no frame read)."
         ),
     ] = "depth",
-    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+    quiet: Quiet = False,
 ) -> None:
     """Count images per split and class, trials per split, and the segmentation set."""
     from rich.progress import track

@@ -8,40 +8,31 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
+from walkintent_cli.options import (
+    Approach,
+    Crop,
+    DataOption,
+    InputForm,
+    Model,
+    Overrides,
+    Preset,
+    Quiet,
+)
 
 
 @user_errors
 def fit(
-    approach: Annotated[
-        int, typer.Option(min=1, max=3, help="The paper's approach: 1, 2 or 3.")
-    ] = 2,
+    approach: Approach = 2,
     config: Annotated[
         Path | None,
         typer.Option(help="A config YAML to use instead of configs/approach<N>.yaml."),
     ] = None,
-    preset: Annotated[
-        str | None,
-        typer.Option(
-            help="quick (small CPU run) or paper (the paper's settings). Default: paper when a "
-            "CUDA GPU is present, else quick."
-        ),
-    ] = None,
-    model: Annotated[
-        str | None, typer.Option(help="Registered network name, e.g. vgg16_bn, resnet18_ca.")
-    ] = None,
-    input_form: Annotated[
-        str | None, typer.Option("--input", help="Input form: dif or add.")
-    ] = None,
-    crop: Annotated[
-        bool | None, typer.Option("--crop/--no-crop", help="Crop inputs to the dataset's ROI.")
-    ] = None,
-    overrides: Annotated[
-        list[str] | None,
-        typer.Option("--set", help="Dotted config override, e.g. trainer.max_epochs=30."),
-    ] = None,
-    data: Annotated[
-        Path | None, typer.Option(help="Dataset folder (default: the synthetic default).")
-    ] = None,
+    preset: Preset = None,
+    model: Model = None,
+    input_form: InputForm = None,
+    crop: Crop = None,
+    overrides: Overrides = None,
+    data: DataOption = None,
     out: Annotated[Path | None, typer.Option(help="Run folder (default: runs/<name>).")] = None,
     name: Annotated[str | None, typer.Option(help="Run name (default: approach<N>).")] = None,
     seed: Annotated[
@@ -73,7 +64,7 @@ def fit(
             "epochs (0 = never; config focus.*).",
         ),
     ] = None,
-    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bars.")] = False,
+    quiet: Quiet = False,
 ) -> None:
     """Train an approach, pick its best checkpoint, test it and export it."""
     from walkintent.experiment import FitOptions, fit_from_options
@@ -114,10 +105,8 @@ def fit(
 @user_errors
 def test(
     run_dir: Annotated[Path, typer.Argument(help="A run folder written by walkintent fit.")],
-    data: Annotated[
-        Path | None, typer.Option(help="Dataset folder (default: the synthetic default).")
-    ] = None,
-    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+    data: DataOption = None,
+    quiet: Quiet = False,
 ) -> None:
     """Re-evaluate a run's best checkpoint on the test participants (prints JSON)."""
     from walkintent.training import evaluate_run

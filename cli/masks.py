@@ -8,23 +8,18 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
+from walkintent_cli.options import AsJson, DataArgument, Quiet
 
 
 @user_errors
 def masks(
-    data_dir: Annotated[
-        Path | None,
-        typer.Argument(
-            help="Dataset folder (docs/data-format.md). Default: the synthetic default, "
-            "generated on first use."
-        ),
-    ] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead.")] = False,
+    data_dir: DataArgument = None,
+    as_json: AsJson = False,
     fps: Annotated[
         float,
         typer.Option(min=0.1, help="Frames per second to process (15: every 2nd camera frame)."),
     ] = 15.0,
-    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+    quiet: Quiet = False,
 ) -> None:
     """Masks from depth per trial: frames kept, repaired, rejected, and IoU vs silhouettes."""
     from rich.progress import track

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
+from walkintent_cli.options import DataOption, Quiet
 
 
 @user_errors
@@ -18,9 +19,7 @@ def simulate_trials(
             "(model.ts, model.pt2, model.onnx)."
         ),
     ],
-    data: Annotated[
-        Path | None, typer.Option(help="Dataset folder (default: the synthetic default).")
-    ] = None,
+    data: DataOption = None,
     out: Annotated[
         Path | None,
         typer.Option(help="Output folder (default: <run>/simulation, or beside a model file)."),
@@ -51,7 +50,7 @@ def simulate_trials(
         int | None,
         typer.Option(min=1, help="torch threads (default: torch's; 1 is steadiest on a busy CPU)."),
     ] = None,
-    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+    quiet: Quiet = False,
 ) -> None:
     """Decide an intention at every new window of every test trial, as the walker would.
 

@@ -8,15 +8,18 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
+from walkintent_cli.options import (
+    Approach,
+    Crop,
+    DataOption,
+    InputForm,
+    Model,
+    Overrides,
+    Preset,
+    Quiet,
+)
 
-Preset = Annotated[
-    str | None,
-    typer.Option(
-        help="quick (small CPU runs) or paper (the paper's settings). Default: paper when a CUDA "
-        "GPU is present, else quick."
-    ),
-]
-Overrides = Annotated[
+StudyOverrides = Annotated[
     list[str] | None,
     typer.Option(
         "--set",
@@ -24,18 +27,16 @@ Overrides = Annotated[
         "it to the approaches whose config has the key).",
     ),
 ]
-Data = Annotated[Path | None, typer.Option(help="Dataset folder (default: the synthetic default).")]
-Quiet = Annotated[bool, typer.Option("--quiet", help="No progress bars.")]
 
 
 @user_errors
 def study(
-    data: Data = None,
+    data: DataOption = None,
     preset: Preset = None,
     out: Annotated[
         Path | None, typer.Option(help="Study folder (default: runs/study-<preset>).")
     ] = None,
-    overrides: Overrides = None,
+    overrides: StudyOverrides = None,
     only: Annotated[
         list[str] | None,
         typer.Option(
@@ -96,20 +97,12 @@ def study(
 
 @user_errors
 def cv(
-    approach: Annotated[
-        int, typer.Option(min=1, max=3, help="The paper's approach: 1, 2 or 3.")
-    ] = 2,
-    model: Annotated[
-        str | None, typer.Option(help="Registered network name, e.g. vgg16_bn, resnet18_ca.")
-    ] = None,
-    input_form: Annotated[
-        str | None, typer.Option("--input", help="Input form: dif or add.")
-    ] = None,
-    crop: Annotated[
-        bool | None, typer.Option("--crop/--no-crop", help="Crop inputs to the dataset's ROI.")
-    ] = None,
+    approach: Approach = 2,
+    model: Model = None,
+    input_form: InputForm = None,
+    crop: Crop = None,
     preset: Preset = None,
-    data: Data = None,
+    data: DataOption = None,
     out: Annotated[Path | None, typer.Option(help="CV folder (default: runs/cv-<cell>).")] = None,
     overrides: Overrides = None,
     folds: Annotated[

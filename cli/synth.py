@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
+from walkintent_cli.options import Quiet
 
 
 @user_errors
@@ -32,7 +33,7 @@ def synth(
     force: Annotated[
         bool, typer.Option("--force", help="Replace the contents of a non-empty OUT_DIR.")
     ] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+    quiet: Quiet = False,
 ) -> None:
     """Generate synthetic smart-walker recordings (RGB, depth, labels, foot contacts)."""
     from walkintent.simulation.generator import generate_dataset
