@@ -9,6 +9,10 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
+# Lightning binds its console log handler to sys.stderr as it is when first imported. Import it
+# here, before any test, so that the handler is never bound to the stream of one CliRunner.invoke
+# (closed when the command returns: the logs of a later command would fail to write there).
+import lightning.pytorch  # noqa: F401
 import numpy as np
 import pytest
 

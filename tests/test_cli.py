@@ -67,7 +67,7 @@ def test_synth_then_summary_json(tmp_path: Path) -> None:
         app, ["data", "summary", str(out), "--json", "--val", "2", "--test", "3"]
     )
     assert result.exit_code == 0, result.output
-    summary = json.loads(result.output)
+    summary = json.loads(result.stdout)
     # 12 trials per participant, each giving its turn and one stop/walk sequence of 37 windows.
     for part in ("train", "val", "test"):
         counts = summary["classification"][part]
@@ -81,7 +81,7 @@ def test_synth_then_summary_json(tmp_path: Path) -> None:
     assert summary["mask_source"] == "depth"
     result = runner.invoke(app, ["data", "summary", str(out), "--json", "--val", "2",
                                  "--test", "3", "--masks", "none"])  # fmt: skip
-    assert "segmentation" not in json.loads(result.output)
+    assert "segmentation" not in json.loads(result.stdout)
 
 
 def test_summary_paper_split_needs_its_participants(tmp_path: Path) -> None:
@@ -124,7 +124,7 @@ def test_fit_test_export_from_the_command_line(tiny_synthetic: Path, tmp_path: P
     result = runner.invoke(app, ["test", str(run_dir), "--data", str(tiny_synthetic), "--quiet"])
     assert result.exit_code == 0, result.output
     saved = json.loads((run_dir / "metrics.json").read_text())["test"]
-    assert json.loads(result.output)["confusion"] == saved["confusion"]
+    assert json.loads(result.stdout)["confusion"] == saved["confusion"]
 
     (run_dir / "model.ts").unlink()
     result = runner.invoke(app, ["export", str(run_dir), "--formats", "torchscript"])

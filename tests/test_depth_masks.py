@@ -127,7 +127,7 @@ def test_cli_json(tiny_synthetic: Path) -> None:
     app.command()(masks_command)
     result = CliRunner().invoke(app, [str(tiny_synthetic), "--json", "--fps", "1"])
     assert result.exit_code == 0, result.output
-    data = json.loads(result.output)
+    data = json.loads(result.stdout)
     assert set(data["totals"]) == {"kept", "repaired", "rejected", "iou_vs_silhouette"}
     assert len(data["trials"]) == 36
     row = data["trials"][0]
