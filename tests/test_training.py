@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +14,14 @@ import torch
 
 from walkintent.config import load_config, set_dotted
 from walkintent.errors import OutputExistsError
-from walkintent.training import evaluate_run, fit, load_classifier
+from walkintent.training import (
+    LOG_HISTORY,
+    _restore_log_history,
+    _save_log_history,
+    evaluate_run,
+    fit,
+    load_classifier,
+)
 
 TINY = {
     "seed": 3,
@@ -98,12 +106,21 @@ def test_existing_run_is_refused(finished_run: Path, tiny_data: Path) -> None:
 
 
 class _CrashAtEpoch(L.Callback):
-    def __init__(self, epoch: int) -> None:
-        self.epoch = epoch
+    """Makes the first epochs last at least ``slow_s`` more, then interrupts at ``epoch``."""
+
+    def __init__(self, epoch: int, slow_s: float = 0.0) -> None:
+        self.epoch, self.slow_s = epoch, slow_s
 
     def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if trainer.current_epoch == self.epoch:
             raise RuntimeError("simulated interruption")
+        time.sleep(self.slow_s)
+
+
+def _timer_elapsed(checkpoint: Path) -> float:
+    callbacks = torch.load(checkpoint, map_location="cpu", weights_only=True)["callbacks"]
+    timer = next(v for k, v in callbacks.items() if k.startswith("Timer"))
+    return float(timer["time_elapsed"]["train"])
 
 
 @pytest.mark.slow
@@ -117,9 +134,11 @@ def test_resume_gives_the_uninterrupted_result(
             data_dir=tiny_data,
             out=run_dir,
             progress=False,
-            callbacks=[_CrashAtEpoch(1)],
+            callbacks=[_CrashAtEpoch(1, slow_s=2.0)],
         )
     assert not (run_dir / "metrics.json").exists()
+    elapsed_before = _timer_elapsed(run_dir / "checkpoints" / "last.ckpt")
+    assert elapsed_before >= 2.0
     result = fit(tiny_config(), data_dir=tiny_data, out=run_dir, resume=True, progress=False)
     expected = _state(finished_run / "checkpoints" / "last.ckpt")
     resumed = _state(run_dir / "checkpoints" / "last.ckpt")
@@ -132,6 +151,30 @@ def test_resume_gives_the_uninterrupted_result(
     with (run_dir / "logs" / "metrics.csv").open() as handle:
         epochs = {row["epoch"] for row in csv.DictReader(handle) if row.get("train/loss")}
     assert epochs == {"0", "1"}
+    # The training time counts the epoch trained before the interruption too.
+    assert result.metrics["train_time_s"] >= elapsed_before
+    assert json.loads((run_dir / "timing.json").read_text())["train_time_s"] >= elapsed_before
+
+
+def _log(path: Path, rows: list[tuple[str, str, str]]) -> None:
+    path.write_text("epoch,step,train/loss\n" + "".join(f"{e},{s},{v}\n" for e, s, v in rows))
+
+
+def test_log_history_survives_an_interrupted_resume(tmp_path: Path) -> None:
+    log, history = tmp_path / "metrics.csv", tmp_path / LOG_HISTORY
+    _log(log, [("", "0", ""), ("0", "9", "0.9"), ("", "10", ""), ("1", "19", "0.8")])
+    _save_log_history(log, history, before_step=10)  # resumed from the epoch-0 checkpoint
+    _log(log, [("", "10", ""), ("1", "19", "0.7")])  # the resumed run, interrupted again
+    _save_log_history(log, history, before_step=20)  # resumed from the epoch-1 checkpoint
+    _log(log, [("", "20", ""), ("2", "29", "0.6")])  # the second resume finishes
+    _restore_log_history(log, history)
+    with log.open() as handle:
+        rows = [(r["epoch"], r["step"], r["train/loss"]) for r in csv.DictReader(handle)]
+    assert rows == [
+        ("", "0", ""), ("0", "9", "0.9"), ("", "10", ""), ("1", "19", "0.7"),
+        ("", "20", ""), ("2", "29", "0.6"),
+    ]  # fmt: skip
+    assert not history.exists()
 
 
 @pytest.mark.slow

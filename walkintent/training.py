@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import csv
 import io
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -151,7 +150,12 @@ def _trainer(
     export: dict[str, Any] | None = None,
     extra_callbacks: Sequence[L.Callback] = (),
 ) -> L.Trainer:
-    from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, RichProgressBar
+    from lightning.pytorch.callbacks import (
+        LearningRateMonitor,
+        ModelCheckpoint,
+        RichProgressBar,
+        Timer,
+    )
     from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 
     callbacks: list[L.Callback] = [
@@ -172,6 +176,9 @@ def _trainer(
             enable_version_counter=False,
         ),
         LearningRateMonitor(logging_interval="epoch"),
+        # The training time: its elapsed time is saved in every checkpoint and restored on
+        # resume, so an interrupted run reports the time of all the epochs it kept.
+        Timer(duration=None, verbose=False),
     ]
     precise_bn = int((config.get("callbacks") or {}).get("precise_bn_batches", 0))
     if precise_bn > 0:
@@ -243,9 +250,6 @@ def _train_stage(
     last = stage_dir / "checkpoints" / "last.ckpt"
     ckpt_path = str(last) if resume and last.is_file() else None
     timing_file = stage_dir / "timing.json"
-    previous = 0.0
-    if ckpt_path and timing_file.is_file():
-        previous = float(yaml.safe_load(timing_file.read_text()).get("train_time_s", 0.0))
     trainer = _trainer(
         config,
         stage_dir,
@@ -257,14 +261,16 @@ def _train_stage(
         extra_callbacks=extra_callbacks,
     )
     log_csv = stage_dir / "logs" / "metrics.csv"
-    earlier_rows = _read_log_rows(log_csv) if ckpt_path else []
-    start = time.perf_counter()
+    history = stage_dir / "logs" / LOG_HISTORY
+    if not ckpt_path:
+        history.unlink(missing_ok=True)  # a fresh start keeps nothing of an earlier run's log
+    elif trainer.is_global_zero:
+        resumed_step = int(torch.load(last, map_location="cpu", weights_only=True)["global_step"])
+        _save_log_history(log_csv, history, before_step=resumed_step)
     trainer.fit(module, datamodule=dm, ckpt_path=ckpt_path, weights_only=True)
-    train_time = previous + time.perf_counter() - start
-    if earlier_rows and trainer.is_global_zero:
-        resumed_at = int(torch.load(last, map_location="cpu", weights_only=True)["epoch"])
-        _prepend_log_rows(log_csv, earlier_rows, before_epoch=resumed_at)
+    train_time = _timer(trainer).time_elapsed("train")
     if trainer.is_global_zero:
+        _restore_log_history(log_csv, history)
         atomic.write_json(timing_file, {"train_time_s": train_time})
     best = trainer.checkpoint_callback.best_model_path  # type: ignore[union-attr]
     if not best:
@@ -279,6 +285,16 @@ def _train_stage(
     return StageResult(Path(best), train_time, val, test)
 
 
+#: The epochs logged before an interruption, kept while the resumed run logs (``logs/``).
+LOG_HISTORY = "metrics-before-resume.csv"
+
+
+def _timer(trainer: L.Trainer) -> Any:
+    from lightning.pytorch.callbacks import Timer
+
+    return next(c for c in trainer.callbacks if isinstance(c, Timer))  # type: ignore[attr-defined]
+
+
 def _read_log_rows(path: Path) -> list[dict[str, str]]:
     if not path.is_file():
         return []
@@ -286,25 +302,34 @@ def _read_log_rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
-def _prepend_log_rows(path: Path, earlier: list[dict[str, str]], before_epoch: int) -> None:
-    """Put the epochs logged before an interruption back in front of the resumed run's log.
-
-    Lightning's CSVLogger starts a fresh ``metrics.csv`` on resume; without this the training
-    curves of a resumed run would begin at the epoch it resumed from. A run resumed after its
-    last epoch (interrupted during the final evaluation, as ``walkintent study`` resumes) logs
-    nothing new, so every earlier row up to the checkpoint's epoch is kept.
-    """
-    later = _read_log_rows(path)
-    if not later:
-        before_epoch += 1
-    kept = [r for r in earlier if r.get("epoch", "").isdigit() and int(r["epoch"]) < before_epoch]
-    rows = kept + later
+def _write_log_rows(path: Path, rows: list[dict[str, str]]) -> None:
     columns = list(dict.fromkeys(k for row in rows for k in row))
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
     atomic.write_text(path, buffer.getvalue())
+
+
+def _save_log_history(log_csv: Path, history: Path, before_step: int) -> None:
+    """Before a resume: keep the rows logged before the checkpoint's step in ``history``.
+
+    Lightning's CSVLogger starts a fresh ``metrics.csv`` on resume, so without this the training
+    curves of a resumed run would begin at the epoch it resumed from. The rows come from the
+    history of an earlier resume (if that one was interrupted too) and the current log; rows at
+    or after the checkpoint's step are dropped, since the resumed run logs those epochs again.
+    """
+    rows = _read_log_rows(history) + _read_log_rows(log_csv)
+    kept = [r for r in rows if r.get("step", "").isdigit() and int(r["step"]) < before_step]
+    _write_log_rows(history, kept)
+
+
+def _restore_log_history(log_csv: Path, history: Path) -> None:
+    """After a resumed fit: put the saved rows back in front of the new log."""
+    if not history.is_file():
+        return
+    _write_log_rows(log_csv, _read_log_rows(history) + _read_log_rows(log_csv))
+    history.unlink()
 
 
 def _plots(stage_dir: Path, pairs: tuple[tuple[str, str], ...], confusion: Any | None) -> None:
