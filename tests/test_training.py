@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -139,7 +140,11 @@ def test_resume_gives_the_uninterrupted_result(
     assert not (run_dir / "metrics.json").exists()
     elapsed_before = _timer_elapsed(run_dir / "checkpoints" / "last.ckpt")
     assert elapsed_before >= 2.0
-    result = fit(tiny_config(), data_dir=tiny_data, out=run_dir, resume=True, progress=False)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = fit(tiny_config(), data_dir=tiny_data, out=run_dir, resume=True, progress=False)
+    # The re-evaluation of the best checkpoint does not warn about the training callbacks' state.
+    assert not [w for w in caught if "callbacks used to create the checkpoint" in str(w.message)]
     expected = _state(finished_run / "checkpoints" / "last.ckpt")
     resumed = _state(run_dir / "checkpoints" / "last.ckpt")
     assert expected.keys() == resumed.keys()

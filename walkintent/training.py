@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import io
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -278,12 +279,18 @@ def _train_stage(
     # A separate, log-less Trainer: the re-evaluation of the best checkpoint must not appear in
     # the training log as one more epoch of validation.
     evaluator = _evaluator(config, progress)
-    evaluator.validate(module, datamodule=dm, ckpt_path=best, weights_only=True, verbose=False)
-    val = dict(module.last_results.get("val", {}))
-    evaluator.test(module, datamodule=dm, ckpt_path=best, weights_only=True, verbose=False)
-    test = dict(module.last_results.get("test", {}))
+    with warnings.catch_warnings():
+        # It has none of the training callbacks (no checkpoints, no timer) on purpose; Lightning
+        # would warn, at every fit, that their state in the restored checkpoint goes unused.
+        warnings.filterwarnings("ignore", message=_UNUSED_CALLBACK_STATE)
+        evaluator.validate(module, datamodule=dm, ckpt_path=best, weights_only=True, verbose=False)
+        val = dict(module.last_results.get("val", {}))
+        evaluator.test(module, datamodule=dm, ckpt_path=best, weights_only=True, verbose=False)
+        test = dict(module.last_results.get("test", {}))
     return StageResult(Path(best), train_time, val, test)
 
+
+_UNUSED_CALLBACK_STATE = "Be aware that when using `ckpt_path`, callbacks used to create"
 
 #: The epochs logged before an interruption, kept while the resumed run logs (``logs/``).
 LOG_HISTORY = "metrics-before-resume.csv"
