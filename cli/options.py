@@ -39,3 +39,7 @@ DataArgument = Annotated[
 ]
 AsJson = Annotated[bool, typer.Option("--json", help="Print one JSON object instead.")]
 Quiet = Annotated[bool, typer.Option("--quiet", help="No progress bars.")]
+Threads = Annotated[
+    int | None,
+    typer.Option(min=1, help="torch threads (default: torch's; 1 is steadiest on a busy CPU)."),
+]

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
-from walkintent_cli.options import DataOption, Quiet
+from walkintent_cli.options import DataOption, Quiet, Threads
 
 
 @user_errors
@@ -46,10 +46,7 @@ def simulate_trials(
         bool, typer.Option("--force", help="Replace an existing simulation in the folder.")
     ] = False,
     device: Annotated[str, typer.Option(help="Torch device of the model: cpu, cuda.")] = "cpu",
-    threads: Annotated[
-        int | None,
-        typer.Option(min=1, help="torch threads (default: torch's; 1 is steadiest on a busy CPU)."),
-    ] = None,
+    threads: Threads = None,
     quiet: Quiet = False,
 ) -> None:
     """Decide an intention at every new window of every test trial, as the walker would.

@@ -8,6 +8,7 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
+from walkintent_cli.options import Threads
 
 
 @user_errors
@@ -40,10 +41,7 @@ def stream(
         ),
     ] = None,
     device: Annotated[str, typer.Option(help="Torch device for the network: cpu, cuda.")] = "cpu",
-    threads: Annotated[
-        int | None,
-        typer.Option(min=1, help="torch threads (default: torch's; 1 is steadiest on a busy CPU)."),
-    ] = None,
+    threads: Threads = None,
 ) -> None:
     """Decode intention online from a video or a camera: one JSON line per decision on stdout.
 
