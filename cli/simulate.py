@@ -55,7 +55,7 @@ def simulate_trials(
     """
     from rich.progress import track
 
-    from walkintent.trials.run import run_simulation
+    from walkintent.replay.run import run_simulation
 
     def bar(streams):  # type: ignore[no-untyped-def]
         return track(streams, description="simulating trials", transient=True)

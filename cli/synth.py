@@ -36,7 +36,7 @@ def synth(
     quiet: Quiet = False,
 ) -> None:
     """Generate synthetic smart-walker recordings (RGB, depth, labels, foot contacts)."""
-    from walkintent.simulation.generator import generate_dataset
+    from walkintent.synthetic.generator import generate_dataset
 
     if rgb_format not in ("mp4", "png"):
         raise typer.BadParameter("must be 'mp4' or 'png'", param_hint="--rgb-format")

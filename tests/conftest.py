@@ -37,7 +37,7 @@ SIZE = 32
 @pytest.fixture(scope="session")
 def tiny_synthetic(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny synthetic dataset: 3 participants x 12 trials of 32x32 frames (val 2, test 3)."""
-    from walkintent.simulation.generator import generate_dataset
+    from walkintent.synthetic.generator import generate_dataset
 
     root = tmp_path_factory.mktemp("tiny-synthetic") / "data"
     generate_dataset(root, participants=3, trials_per_circuit=1, size=32, seed=5, progress=False)

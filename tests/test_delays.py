@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from walkintent.data.schema import TRANSITIONS
-from walkintent.trials import (
+from walkintent.replay import (
     DELAY_BUDGET_S,
     ground_truth_transitions,
     onset_transitions,

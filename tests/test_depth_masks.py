@@ -22,7 +22,7 @@ from walkintent.masks.depth import (
 )
 from walkintent.masks.quality import KEPT, REJECTED, REPAIRED, classify
 from walkintent.masks.report import mask_report
-from walkintent.simulation.camera import make_camera
+from walkintent.synthetic.camera import make_camera
 
 SIZE = 64
 WALL_MM = 3000

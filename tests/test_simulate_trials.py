@@ -18,8 +18,8 @@ from walkintent.data.format import open_dataset
 from walkintent.errors import ConfigError, OutputExistsError
 from walkintent.export import PreprocessingContract, export_model
 from walkintent.online import PostProcessor, StreamingDecoder
-from walkintent.trials.run import run_simulation, trial_streams
-from walkintent.trials.simulate import simulate_trial
+from walkintent.replay.run import run_simulation, trial_streams
+from walkintent.replay.simulate import simulate_trial
 
 SIZE = 32  # tiny_synthetic's frames
 

@@ -52,7 +52,7 @@ def default_dataset_dir(
     progress: bool = True,
 ) -> Path:
     """Path of the default synthetic dataset, generating it first if it is not there yet."""
-    from walkintent.simulation.generator import generate_dataset
+    from walkintent.synthetic.generator import generate_dataset
 
     home = cache_home()
     home.mkdir(parents=True, exist_ok=True)

@@ -8,7 +8,7 @@ intrinsics to a camera-frame point ``P = z · ((u + 0.5 - cx) / fx, (v + 0.5 - c
 
 * when the dataset gives ``camera.height_m`` and ``camera.pitch_deg``, the plane is known:
   ``n = (0, -cos(pitch), -sin(pitch))``, ``d = height_m`` (the walker frame of
-  :mod:`walkintent.simulation.camera`);
+  :mod:`walkintent.synthetic.camera`);
 * otherwise it is fitted (:func:`fit_floor_ransac`): RANSAC on the points of the lower image half
   (where the floor between and around the feet is), seeded so the result is reproducible, then a
   least-squares refinement on the inliers.

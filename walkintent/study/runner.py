@@ -35,7 +35,7 @@ from walkintent.study.results import CellResult, best_cell, finished_cells, run_
 from walkintent.study.runs import check_same_config, ensure_run, read_metrics, run_state
 from walkintent.study.selection import F1_TIE
 from walkintent.study.tables import write_study_tables
-from walkintent.trials.run import run_simulation
+from walkintent.replay.run import run_simulation
 
 __all__ = ["StudyResult", "default_study_dir", "run_study"]
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from walkintent.simulation.camera import Geometry
-from walkintent.simulation.motion import WalkerPose
+from walkintent.synthetic.camera import Geometry
+from walkintent.synthetic.motion import WalkerPose
 
 TAPE_COLOURS = ((230, 200, 40), (235, 235, 235), (40, 90, 200), (200, 50, 40), (40, 160, 80))
 FLOOR_KINDS = ("linoleum", "tiles", "planks")

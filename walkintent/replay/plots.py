@@ -11,8 +11,8 @@ from matplotlib.figure import Figure
 
 from walkintent.data.schema import TRANSITIONS
 from walkintent.plots import _save
-from walkintent.trials.delays import DELAY_BUDGET_S
-from walkintent.trials.simulate import TrialResult
+from walkintent.replay.delays import DELAY_BUDGET_S
+from walkintent.replay.simulate import TrialResult
 
 __all__ = ["plot_delays", "plot_trial"]
 

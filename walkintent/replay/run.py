@@ -22,14 +22,14 @@ from walkintent.data.splits import PAPER_SPLIT, parse_ids
 from walkintent.errors import ConfigError, OutputExistsError
 from walkintent.online.decoder import StreamingDecoder, torch_threads
 from walkintent.online.postprocess import PAPER_FORBIDDEN, PAPER_MIN_DURATION_S, PostProcessor
-from walkintent.trials.plots import plot_delays, plot_trial
-from walkintent.trials.report import (
+from walkintent.replay.plots import plot_delays, plot_trial
+from walkintent.replay.report import (
     summarize_results,
     write_decisions_csv,
     write_summary,
     write_trials_csv,
 )
-from walkintent.trials.simulate import TrialResult, simulate_trials
+from walkintent.replay.simulate import TrialResult, simulate_trials
 
 __all__ = ["run_simulation", "trial_streams"]
 

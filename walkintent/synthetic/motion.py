@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from walkintent.data.schema import Circuit
-from walkintent.simulation.circuits import RAMP_S, Timeline, turn_s, turn_speed
+from walkintent.synthetic.circuits import RAMP_S, Timeline, turn_s, turn_speed
 
 
 def smoothstep(x: np.ndarray | float) -> np.ndarray:

@@ -21,9 +21,9 @@ import numpy as np
 from walkintent.data.schema import CameraInfo, DatasetInfo, TrialData, TrialMeta
 from walkintent.data.writer import write_dataset_info, write_trial
 from walkintent.errors import OutputExistsError
-from walkintent.simulation import gait
-from walkintent.simulation.camera import Geometry, crop_roi, make_camera
-from walkintent.simulation.circuits import (
+from walkintent.synthetic import gait
+from walkintent.synthetic.camera import Geometry, crop_roi, make_camera
+from walkintent.synthetic.circuits import (
     FPS,
     STAND_S,
     SUNLIGHT,
@@ -33,12 +33,12 @@ from walkintent.simulation.circuits import (
     sample_delays,
     schedule,
 )
-from walkintent.simulation.depth import DepthSensor
-from walkintent.simulation.lighting import Glare, make_light
-from walkintent.simulation.motion import commanded_speed, follow, pelvis_path
-from walkintent.simulation.participants import SimParticipant, sample_participants
-from walkintent.simulation.render import LegRenderer, render_frames
-from walkintent.simulation.scene import Background
+from walkintent.synthetic.depth import DepthSensor
+from walkintent.synthetic.lighting import Glare, make_light
+from walkintent.synthetic.motion import commanded_speed, follow, pelvis_path
+from walkintent.synthetic.participants import SimParticipant, sample_participants
+from walkintent.synthetic.render import LegRenderer, render_frames
+from walkintent.synthetic.scene import Background
 
 DATASET_NAME = "walkintent-synthetic"
 

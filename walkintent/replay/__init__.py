@@ -1,6 +1,8 @@
-"""Whole-trial evaluation of the online decoder: per-transition delays against the ground truth."""
+"""Whole-trial replays through the online decoder (``walkintent simulate-trials``): per-transition
+delays against the ground truth. The synthetic recordings themselves come from
+:mod:`walkintent.synthetic`."""
 
-from walkintent.trials.delays import (
+from walkintent.replay.delays import (
     DELAY_BUDGET_S,
     ground_truth_transitions,
     onset_transitions,

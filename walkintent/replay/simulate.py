@@ -11,7 +11,7 @@ trial has contacts, as the paper) come
 * the online metrics IA, wIA, IP, cIP of the post-processed decisions (curves over time and
   their per-trial means, :mod:`walkintent.metrics.functional.online`), and their means for the
   raw decisions, so that what the post-processing gains or costs is visible;
-* the delay of each of the circuit's four transitions (:mod:`walkintent.trials.delays`),
+* the delay of each of the circuit's four transitions (:mod:`walkintent.replay.delays`),
   and, on synthetic data, the same delays against the true intention onsets.
 
 Nothing here is random: the same model and trials give the same numbers.
@@ -30,7 +30,7 @@ from walkintent.data.schema import TRANSITIONS, TrialMeta
 from walkintent.errors import WalkIntentError
 from walkintent.metrics.functional.online import online_curves, online_means
 from walkintent.online.decoder import StreamingDecoder
-from walkintent.trials.delays import (
+from walkintent.replay.delays import (
     ground_truth_transitions,
     onset_transitions,
     transition_delays,

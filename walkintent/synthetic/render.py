@@ -12,13 +12,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from walkintent.simulation.camera import Geometry
-from walkintent.simulation.depth import DepthSensor
-from walkintent.simulation.gait import LegPoses
-from walkintent.simulation.lighting import NOISE_BANK, Glare, Light
-from walkintent.simulation.motion import WalkerPose, to_walker
-from walkintent.simulation.participants import Appearance, Body
-from walkintent.simulation.scene import Background
+from walkintent.synthetic.camera import Geometry
+from walkintent.synthetic.depth import DepthSensor
+from walkintent.synthetic.gait import LegPoses
+from walkintent.synthetic.lighting import NOISE_BANK, Glare, Light
+from walkintent.synthetic.motion import WalkerPose, to_walker
+from walkintent.synthetic.participants import Appearance, Body
+from walkintent.synthetic.scene import Background
 
 SHIFT = 4  # OpenCV sub-pixel bits
 ONE = 1 << SHIFT

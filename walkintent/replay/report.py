@@ -28,8 +28,8 @@ import numpy as np
 
 from walkintent.atomic import write_json, write_text
 from walkintent.data.schema import TRANSITIONS
-from walkintent.trials.delays import DELAY_BUDGET_S
-from walkintent.trials.simulate import TrialResult
+from walkintent.replay.delays import DELAY_BUDGET_S
+from walkintent.replay.simulate import TrialResult
 
 __all__ = ["delay_summary", "summarize_results", "write_decisions_csv", "write_trials_csv"]
 

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from walkintent.data.schema import FEET, FootContact
-from walkintent.simulation.circuits import Timeline
-from walkintent.simulation.motion import Path, smoothstep
-from walkintent.simulation.participants import Body, GaitStyle
+from walkintent.synthetic.circuits import Timeline
+from walkintent.synthetic.motion import Path, smoothstep
+from walkintent.synthetic.participants import Body, GaitStyle
 
 DOUBLE_SUPPORT = 0.2  # fraction of a step with both feet down
 SIDE = (1.0, -1.0)  # lateral sign of FEET: left foot on the left (+y)

@@ -19,8 +19,8 @@ from walkintent.data.schema import (
     Circuit,
 )
 from walkintent.errors import OutputExistsError
-from walkintent.simulation.camera import crop_roi, make_camera
-from walkintent.simulation.circuits import (
+from walkintent.synthetic.camera import crop_roi, make_camera
+from walkintent.synthetic.circuits import (
     CIRCUITS,
     FPS,
     JOY_DELAY_S,
@@ -35,8 +35,8 @@ from walkintent.simulation.circuits import (
     sample_delays,
     schedule,
 )
-from walkintent.simulation.generator import generate_dataset, synthesize_trial
-from walkintent.simulation.participants import sample_participants
+from walkintent.synthetic.generator import generate_dataset, synthesize_trial
+from walkintent.synthetic.participants import sample_participants
 
 SIZE = 40
 PEOPLE = sample_participants(15, seed=0)
