@@ -28,6 +28,7 @@ import lightning as L
 from walkintent import atomic
 from walkintent.errors import ConfigError
 from walkintent.focus import evaluate_focus
+from walkintent.replay.run import run_simulation
 from walkintent.study.grid import Cell, cell_config, override_scope, select_cells, study_grid
 from walkintent.study.markdown import Table
 from walkintent.study.report import environment, write_report
@@ -35,7 +36,6 @@ from walkintent.study.results import CellResult, best_cell, finished_cells, run_
 from walkintent.study.runs import check_same_config, ensure_run, read_metrics, run_state
 from walkintent.study.selection import F1_TIE
 from walkintent.study.tables import write_study_tables
-from walkintent.replay.run import run_simulation
 
 __all__ = ["StudyResult", "default_study_dir", "run_study"]
 
