@@ -116,3 +116,25 @@ def test_default_cache_dir(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> N
     monkeypatch.delenv("WALKINTENT_HOME")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "x"))
     assert default_cache_dir() == tmp_path / "x" / "walkintent" / "prepared"
+
+
+def test_edited_dataset_json_gets_a_new_entry(one_trial: Path, tmp_path: Path, reads) -> None:
+    """dataset.json is part of every key: a depth scale edited in place is not silently ignored."""
+    cache = FrameCache(tmp_path / "cache")
+    trial = open_dataset(one_trial).trials[0]
+    keys = (cache.sequences_key(trial, 0), cache.trial_key(trial))
+    cache.sequences(trial, 0)
+    cache.sequences(open_dataset(one_trial).trials[0], 0)
+    assert len(reads) == 1
+    info = one_trial / "dataset.json"
+    data = json.loads(info.read_text())
+    data["camera"]["depth_scale_mm"] = 0.25
+    info.write_text(json.dumps(data))
+    edited = open_dataset(one_trial).trials[0]
+    assert edited.camera.depth_scale_mm == 0.25
+    assert cache.sequences_key(edited, 0) != keys[0] and cache.trial_key(edited) != keys[1]
+    rebuilt = cache.sequences(edited, 0)
+    assert len(reads) == 2  # rebuilt from the recording, not reused
+    assert json.loads(rebuilt.frames_path.with_suffix(".json").read_text())["fingerprint"] == (
+        edited.fingerprint()
+    )

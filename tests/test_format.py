@@ -161,6 +161,31 @@ def test_fingerprint_changes_with_content(dataset: Path) -> None:
     assert open_dataset(dataset).trials[0].fingerprint() != before
 
 
+def test_dataset_fingerprint_covers_dataset_files_and_trials(dataset: Path) -> None:
+    before = open_dataset(dataset).fingerprint()
+    assert before == open_dataset(dataset).fingerprint()
+    participants = dataset / "participants.csv"
+    participants.write_text(participants.read_text().replace(",25,", ",26,"))
+    after_participants = open_dataset(dataset).fingerprint()
+    assert after_participants != before
+    _edit_json(dataset / "dataset.json", name="renamed")
+    after_name = open_dataset(dataset).fingerprint()
+    assert after_name != after_participants
+    labels = dataset / "trials" / "P01_T01" / "labels.csv"
+    labels.write_text(labels.read_text().replace("\n1,stop,", "\n1,walk,", 1))
+    assert open_dataset(dataset).fingerprint() != after_name
+
+
+def test_trial_fingerprint_covers_the_camera(dataset: Path) -> None:
+    before = open_dataset(dataset).trials[0].fingerprint()
+    _edit_json(dataset / "dataset.json", name="renamed")  # the name does not change frames
+    assert open_dataset(dataset).trials[0].fingerprint() == before
+    data = json.loads((dataset / "dataset.json").read_text())
+    data["camera"]["depth_scale_mm"] = 0.5
+    _edit_json(dataset / "dataset.json", camera=data["camera"])
+    assert open_dataset(dataset).trials[0].fingerprint() != before
+
+
 # ----------------------------------------------------------------------------- error paths
 
 

@@ -12,7 +12,7 @@ import hashlib
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +37,8 @@ from walkintent.data.schema import (
 from walkintent.errors import RecordingFormatError
 
 PNG_NAME_DIGITS = 6
+#: The dataset-level files, beside ``trials/``.
+DATASET_FILES = ("dataset.json", "participants.csv")
 
 
 def frame_file_name(index: int) -> str:
@@ -288,6 +290,8 @@ class TrialRecording:
     rgb_source: Path
     depth_source: Path
     silhouette_source: Path | None
+    #: :func:`dataset_digest` of the dataset the trial belongs to (part of :meth:`fingerprint`).
+    dataset_digest: str = ""
 
     @property
     def fps(self) -> float:
@@ -359,13 +363,15 @@ class TrialRecording:
     # -- identity -----------------------------------------------------------------------------
 
     def fingerprint(self) -> str:
-        """A digest that changes whenever any file of this trial changes.
+        """A digest that changes whenever any file of this trial, or the dataset-level facts
+        its frames are read with (camera, depth scale, ROI: :func:`dataset_digest`), change.
 
         Small files are hashed by content; frame files by name, size and modification time, so
         that fingerprinting hundreds of trials stays cheap while an edited or re-exported
         recording never matches its old cache entries.
         """
         digest = hashlib.sha256()
+        digest.update(f"dataset:{self.dataset_digest};".encode())
         for name in ("trial.json", "labels.csv", "contacts.csv"):
             file = self.path / name
             if file.is_file():
@@ -397,6 +403,20 @@ def _frame_source(folder: Path, data: dict[str, Any], key: str, default: str) ->
     return source
 
 
+def dataset_digest(info: DatasetInfo) -> str:
+    """Digest of the dataset-level facts that frames and labels are read with (camera, depth
+    scale, ROI, format version), so that editing ``dataset.json`` in place invalidates every
+    cache entry built from its trials; the name and the participants do not take part."""
+    facts = {
+        "camera": asdict(info.camera),
+        "crop_roi": list(info.crop_roi),
+        "synthetic": info.synthetic,
+        "format_version": info.format_version,
+    }
+    text = json.dumps(facts, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
 def read_trial(folder: Path, info: DatasetInfo) -> TrialRecording:
     """Read one trial folder's metadata and labels (frames stay on disk)."""
     meta, data = _read_trial_meta(folder, {p.id for p in info.participants})
@@ -421,6 +441,7 @@ def read_trial(folder: Path, info: DatasetInfo) -> TrialRecording:
         rgb_source=_frame_source(folder, data, "rgb", "rgb.mp4"),
         depth_source=_frame_source(folder, data, "depth", "depth.npz"),
         silhouette_source=silhouette_source,
+        dataset_digest=dataset_digest(info),
     )
 
 
@@ -438,6 +459,19 @@ class Recordings:
     def trials_of(self, participants: Sequence[int]) -> list[TrialRecording]:
         wanted = set(participants)
         return [t for t in self.trials if t.meta.participant in wanted]
+
+    def fingerprint(self) -> str:
+        """A digest of the whole dataset's identity: the content of its dataset-level files
+        (``dataset.json``, ``participants.csv``) and every trial's :meth:`TrialRecording.fingerprint`
+        in trial-id order; a run records it to notice a changed dataset."""
+        digest = hashlib.sha256()
+        for name in DATASET_FILES:
+            file = self.root / name
+            digest.update(name.encode())
+            digest.update(file.read_bytes() if file.is_file() else b"<missing>")
+        for trial in sorted(self.trials, key=lambda t: t.meta.trial_id):
+            digest.update(f"{trial.meta.trial_id}:{trial.fingerprint()};".encode())
+        return digest.hexdigest()[:32]
 
 
 def open_dataset(root: str | Path) -> Recordings:
