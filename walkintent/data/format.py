@@ -462,8 +462,9 @@ class Recordings:
 
     def fingerprint(self) -> str:
         """A digest of the whole dataset's identity: the content of its dataset-level files
-        (``dataset.json``, ``participants.csv``) and every trial's :meth:`TrialRecording.fingerprint`
-        in trial-id order; a run records it to notice a changed dataset."""
+        (``dataset.json``, ``participants.csv``) and every trial's
+        :meth:`TrialRecording.fingerprint` in trial-id order; a run records it to notice a
+        changed dataset."""
         digest = hashlib.sha256()
         for name in DATASET_FILES:
             file = self.root / name
