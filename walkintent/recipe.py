@@ -1,0 +1,275 @@
+"""From a validated config to the objects of a run: data, network, LightningModule, callbacks.
+
+One place builds them, so ``fit``, ``test``, ``focus``, ``simulate-trials`` and the study build the
+same things from the same config. Each config section maps straight onto its constructor: the
+``data`` section is ``WalkIntentDataModule``'s arguments, ``optim`` the classifier's,
+``trainer`` Lightning's. The preprocessing contract that checkpoints and exports carry is built
+here once per dataset and passed on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from walkintent.data.schema import CLASSES
+from walkintent.data.splits import Split
+
+if TYPE_CHECKING:
+    import lightning as L
+    import torch
+
+    from walkintent.data.datamodule import WalkIntentDataModule
+    from walkintent.data.format import Recordings
+    from walkintent.tasks import EncoderClassifier, IntentClassifier, LegSegmenter
+
+#: The normalisation of the network inputs, in words (walkintent.data.inputs).
+NORMALISATION = "dif: (last - first + 255) / 510; add: sum / 1020; RGB, CHW, [0, 1]"
+
+
+# --------------------------------------------------------------------------- data
+
+
+def open_recordings(data_dir: str | Path | None, *, progress: bool = True) -> Recordings:
+    """The dataset at ``data_dir``, or the synthetic default (generated on first use)."""
+    from walkintent.data.api import load_recordings
+
+    return load_recordings(data_dir, progress=progress)
+
+
+def config_split(config: dict[str, Any], recordings: Recordings) -> Split:
+    """The split the config asks for, checked against the dataset's participants.
+
+    All None is the paper's split; ``split.val``/``split.test`` without ``split.train`` means
+    "train on everyone else".
+    """
+    from walkintent.data.api import resolve_split
+
+    split = config["split"]
+    train, val, test = split["train"], split["val"], split["test"]
+    if train is None:
+        as_text = [None if v is None else ",".join(map(str, v)) for v in (val, test)]
+        return resolve_split(recordings, val=as_text[0], test=as_text[1])
+    chosen = Split.from_dict({"train": train, "val": val, "test": test, "name": "config"})
+    chosen.check(recordings.participant_ids())
+    return chosen
+
+
+def resolve_data(config: dict[str, Any], data_dir: str | Path | None) -> tuple[Path, Split]:
+    """The dataset folder (the synthetic default when None) and the config's split."""
+    recordings = open_recordings(data_dir)
+    return recordings.root, config_split(config, recordings)
+
+
+def build_datamodule(
+    config: dict[str, Any],
+    data_dir: str | Path | None,
+    *,
+    masks: str | None = None,
+    batch_size: int | None = None,
+    recordings: Recordings | None = None,
+) -> WalkIntentDataModule:
+    """The DataModule a config asks for (``masks`` for approach 3's segmentation stage)."""
+    from walkintent.data.datamodule import WalkIntentDataModule
+
+    recordings = recordings or open_recordings(data_dir)
+    data = dict(config["data"])
+    if batch_size is not None:
+        data["batch_size"] = batch_size
+    extra = {} if masks is None else {"masks": masks}
+    return WalkIntentDataModule(
+        data_dir=str(recordings.root),
+        split=config_split(config, recordings),
+        seed=int(config["seed"]),
+        **data,
+        **extra,
+    )
+
+
+def preprocessing_contract(config: dict[str, Any], dm: WalkIntentDataModule) -> dict[str, Any]:
+    """What an exported model expects as input, so the walker can rebuild it exactly."""
+    from walkintent import __version__
+
+    info = dm.recordings.info
+    data = config["data"]
+    return {
+        "input_form": data["input_form"],
+        "crop": data["crop"],
+        "crop_roi": list(info.crop_roi),
+        "frame_size": [info.camera.width, info.camera.height],
+        "image_size": data["image_size"],
+        "window": dm.params.window,
+        "fps": dm.params.target_fps,
+        "camera_fps": info.camera.fps,
+        "normalisation": NORMALISATION,
+        "classes": list(CLASSES),
+        "model": config["model"]["name"],
+        "approach": config["approach"],
+        "walkintent_version": __version__,
+    }
+
+
+# --------------------------------------------------------------------------- networks
+
+
+def model_spec(config: dict[str, Any]) -> dict[str, Any]:
+    """The registry call that builds the config's network (kept in checkpoints)."""
+    model = config["model"]
+    return {"name": model["name"], "weights": model["weights"], **model["options"]}
+
+
+def build_net(spec: dict[str, Any]) -> torch.nn.Module:
+    from walkintent.models import get_model
+
+    options = dict(spec)
+    return get_model(options.pop("name"), **options)
+
+
+# --------------------------------------------------------------------------- LightningModules
+
+
+def classifier_module(config: dict[str, Any], contract: dict[str, Any]) -> IntentClassifier:
+    """Approaches 1 and 2: the config's network in the paper's classification recipe."""
+    from walkintent.tasks import IntentClassifier
+
+    spec = model_spec(config)
+    return IntentClassifier(build_net(spec), contract=contract, model_spec=spec, **config["optim"])
+
+
+def unet_spec(config: dict[str, Any]) -> dict[str, Any]:
+    return {"name": "unet", **config["segmentation"]["options"]}
+
+
+def segmenter_module(config: dict[str, Any], contract: dict[str, Any]) -> LegSegmenter:
+    """Approach 3, stage 1: the UNET that learns the legs."""
+    from walkintent.tasks import LegSegmenter
+
+    spec = unet_spec(config)
+    lr = config["segmentation"]["lr"]
+    return LegSegmenter(build_net(spec), lr=lr, model_spec=spec, contract=contract)
+
+
+def encoder_module(
+    config: dict[str, Any], contract: dict[str, Any], segmenter_checkpoint: str | Path
+) -> EncoderClassifier:
+    """Approach 3, stage 2: the trained UNET's encoder classifies."""
+    from walkintent.tasks import EncoderClassifier
+
+    return EncoderClassifier.from_segmenter(
+        segmenter_checkpoint,
+        model_options=dict(config["model"]["options"]),
+        contract=contract,
+        **config["optim"],
+    )
+
+
+# --------------------------------------------------------------------------- callbacks
+
+
+def stage_callbacks(
+    config: dict[str, Any],
+    stage_dir: Path,
+    *,
+    monitor: str,
+    mode: str,
+    progress: bool,
+    export: dict[str, Any] | None = None,
+) -> list[L.Callback]:
+    """The callbacks of one training stage: best and last checkpoints, LR monitor, timer,
+    precise BN, the progress bar and, for classifiers, the export."""
+    from lightning.pytorch.callbacks import (
+        LearningRateMonitor,
+        ModelCheckpoint,
+        RichProgressBar,
+        Timer,
+    )
+
+    callbacks: list[L.Callback] = [
+        ModelCheckpoint(
+            dirpath=stage_dir / "checkpoints",
+            filename="best-{epoch:03d}",
+            monitor=monitor,
+            mode=mode,
+            auto_insert_metric_name=False,
+        ),
+        # Lightning 2.6's save_last only refreshes last.ckpt when a best checkpoint is saved;
+        # a monitor-less checkpoint keeps the latest epoch, which --resume needs.
+        ModelCheckpoint(
+            dirpath=stage_dir / "checkpoints",
+            filename="last",
+            monitor=None,
+            save_top_k=1,
+            enable_version_counter=False,
+        ),
+        LearningRateMonitor(logging_interval="epoch"),
+        # The training time: its elapsed time is saved in every checkpoint and restored on
+        # resume, so an interrupted run reports the time of all the epochs it kept.
+        Timer(duration=None, verbose=False),
+    ]
+    precise_bn = config["callbacks"]["precise_bn_batches"]
+    if precise_bn > 0:
+        from walkintent.callbacks.precise_bn import PreciseBatchNorm
+
+        callbacks.append(PreciseBatchNorm(precise_bn))
+    if progress:
+        callbacks.append(RichProgressBar())
+    if export is not None:
+        from walkintent.callbacks.export import ExportCallback
+
+        callbacks.append(ExportCallback(stage_dir, formats=export["formats"]))
+    return callbacks
+
+
+def focus_callbacks(
+    config: dict[str, Any], data_dir: str | Path | None, recordings: Recordings | None = None
+) -> list[L.Callback]:
+    """A :class:`~walkintent.callbacks.focus.FocusCallback` on the validation windows with
+    masks when ``focus.every_n_epochs`` > 0 (the classifier's own batches carry no masks)."""
+    focus = config["focus"]
+    if focus["every_n_epochs"] <= 0:
+        return []
+    from walkintent.callbacks.focus import FocusCallback
+
+    masked = build_datamodule(config, data_dir, masks=focus["masks"], recordings=recordings)
+    return [
+        FocusCallback(
+            focus["every_n_epochs"],
+            dataloader=masked.val_dataloader(),
+            threshold=focus["threshold"],
+            max_batches=focus["max_batches"],
+        )
+    ]
+
+
+#: Trainer arguments that only make sense while training.
+TRAINING_ONLY_KEYS = ("max_epochs", "limit_train_batches", "log_every_n_steps")
+
+
+def trainer_options(config: dict[str, Any], *, training: bool) -> dict[str, Any]:
+    """The ``trainer`` section as ``lightning.Trainer`` arguments (no max_epochs: each stage
+    has its own)."""
+    options = dict(config["trainer"])
+    options.pop("max_epochs")
+    if not training:
+        for key in TRAINING_ONLY_KEYS:
+            options.pop(key, None)
+    return options
+
+
+__all__: Sequence[str] = [
+    "build_datamodule",
+    "build_net",
+    "classifier_module",
+    "config_split",
+    "encoder_module",
+    "focus_callbacks",
+    "model_spec",
+    "open_recordings",
+    "preprocessing_contract",
+    "resolve_data",
+    "segmenter_module",
+    "stage_callbacks",
+    "trainer_options",
+    "unet_spec",
+]
