@@ -186,10 +186,10 @@ def test_exported_model_decodes_like_the_eager_one(export_dir: Path, name: str) 
 
 
 def test_run_folder_uses_its_checkpoint_or_its_export(tmp_path: Path) -> None:
-    from walkintent.training import load_classifier
+    from walkintent.run_folder import RunFolder
 
     contract = PreprocessingContract(input_form="add", image_size=32)
-    net = load_classifier(make_fake_run(tmp_path, contract.to_dict())).net
+    net = RunFolder(make_fake_run(tmp_path, contract.to_dict())).classifier().net
 
     frames = random_frames(6, seed=2)
     stream = list(zip(frames, times(6), strict=True))

@@ -13,7 +13,7 @@ import lightning as L
 import pytest
 import torch
 
-from walkintent.config import load_config, set_dotted
+from walkintent.config import load_config, with_overrides
 from walkintent.errors import OutputExistsError
 from walkintent.training import (
     LOG_HISTORY,
@@ -21,8 +21,8 @@ from walkintent.training import (
     _save_log_history,
     evaluate_run,
     fit,
-    load_classifier,
 )
+from walkintent.run_folder import RunFolder
 
 TINY = {
     "seed": 3,
@@ -48,9 +48,7 @@ def tiny_data(tiny_synthetic: Path) -> Path:
 
 def tiny_config(approach: int = 2, **extra: Any) -> dict[str, Any]:
     config = load_config(f"approach{approach}")
-    for key, value in {**TINY, "model.name": "resnet18_ca", **extra}.items():
-        set_dotted(config, key, value)
-    return config
+    return with_overrides(config, {**TINY, "model.name": "resnet18_ca", **extra})
 
 
 def _state(path: Path) -> dict[str, torch.Tensor]:
@@ -93,7 +91,7 @@ def test_test_command_reproduces_the_run(finished_run: Path, tiny_data: Path) ->
 
 @pytest.mark.slow
 def test_exported_model_matches_best_checkpoint(finished_run: Path) -> None:
-    module = load_classifier(finished_run)
+    module = RunFolder(finished_run).classifier()
     x = torch.rand(3, 3, 32, 32)
     scripted = torch.jit.load(str(finished_run / "model.ts"))
     with torch.no_grad():

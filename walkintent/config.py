@@ -1,79 +1,483 @@
-"""YAML experiment configs with presets and dotted command-line overrides.
+"""The experiment config: one typed schema, YAML files, presets and dotted overrides.
 
-A config is a nested mapping loaded from ``configs/<name>.yaml``. Its optional ``presets`` member
-maps a preset name to dotted overrides (``{"trainer.max_epochs": 3}``); the chosen preset is
-applied first, then the user's ``--set key=value`` overrides, so the command line always wins.
-Values of ``--set`` are parsed as YAML scalars (``3`` is an int, ``1e-3`` a float, ``[1, 2]`` a
-list, ``none``/``null`` None).
+Each section is a dataclass with its defaults, types and ranges (OmegaConf structured configs,
+the habit of the Lightning/Hydra ecosystem). A config is built in one place, :func:`resolve`:
+the schema, then the YAML file and the ``extends:`` chain it names, then the chosen preset,
+then the ``--set key=value`` overrides, so the command line always wins. Every value is
+checked against its field as it is merged, so a wrong type, an unknown key or a value out of
+range is one :class:`~walkintent.errors.ConfigError` naming the dotted key.
+
+Values of ``--set`` are YAML scalars read with OmegaConf's loader, which (unlike PyYAML's YAML
+1.1) reads ``1e-3`` as the float 0.001; ``none``/``null`` is None. The result is a plain nested
+``dict`` of correctly typed values (what the run folder saves as ``config.yaml``); its sections
+map straight onto constructor arguments (``WalkIntentDataModule(**config["data"])``,
+``IntentClassifier(net, **config["optim"])``, ``lightning.Trainer(**config["trainer"])``).
+
+The shipped configs live inside the package (``walkintent/configs``, read with
+:mod:`importlib.resources`); a user's own YAML file can ``extends:`` any of them by name.
 """
 
 from __future__ import annotations
 
-import copy
+import dataclasses
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from walkintent.errors import ConfigError
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+INPUT_FORMS = ("dif", "add")
+MASK_SOURCES = ("depth", "silhouette")
+EXPORT_FORMATS = ("torchscript", "export", "onnx")
 
 
-def config_path(name: str | Path) -> Path:
-    """A config file: a path as given, or a name under the project's ``configs/`` folder."""
+
+# --------------------------------------------------------------------------- the schema
+
+
+@dataclass
+class SplitConfig:
+    """Participant ids; all None = the paper's split. val/test without train: train on the rest."""
+
+    train: list[int] | None = None
+    val: list[int] | None = None
+    test: list[int] | None = None
+
+
+@dataclass
+class DataConfig:
+    """The windows the network sees (``WalkIntentDataModule``'s arguments)."""
+
+    input_form: str = "dif"  # dif (last - first of 4 frames) or add (sum of the 4)
+    crop: bool = False  # crop to the dataset's ROI before resizing
+    image_size: int = 224  # model resolution (resize preserving aspect, centred padding)
+    batch_size: int = 64
+    num_workers: int = 2
+    augment: bool = True  # brightness/contrast, shift, zoom, Gaussian blur
+    cache_dir: str | None = None  # prepared-frame cache; None = $WALKINTENT_HOME/prepared
+
+    def __post_init__(self) -> None:
+        _choice("data.input_form", self.input_form, INPUT_FORMS)
+        _at_least("data.image_size", self.image_size, 16)
+        _at_least("data.batch_size", self.batch_size, 1)
+        _at_least("data.num_workers", self.num_workers, 0)
+
+
+@dataclass
+class ModelConfig:
+    """A registered network (``walkintent.models.get_model(name, weights=…, **options)``)."""
+
+    name: str = "resnet50_ca"
+    weights: str | None = "none"  # none, imagenet (torchvision's cache) or a local file
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.name:
+            raise ConfigError("model.name must name a registered model")
+        if self.weights is None:
+            self.weights = "none"
+
+
+@dataclass
+class OptimConfig:
+    """SGD with Nesterov momentum; the LR halves on a plateau of the training loss."""
+
+    lr: float = 1.0e-3
+    momentum: float = 0.9
+    nesterov: bool = True
+    weight_decay: float = 0.0
+    lr_factor: float = 0.5
+    lr_patience: int = 4
+    min_lr: float = 1.0e-4
+
+    def __post_init__(self) -> None:
+        _positive("optim.lr", self.lr)
+        _between("optim.momentum", self.momentum, 0.0, 1.0, high_open=True)
+        _at_least("optim.weight_decay", self.weight_decay, 0.0)
+        _between("optim.lr_factor", self.lr_factor, 0.0, 1.0, low_open=True, high_open=True)
+        _at_least("optim.lr_patience", self.lr_patience, 0)
+        _at_least("optim.min_lr", self.min_lr, 0.0)
+
+
+@dataclass
+class TrainerConfig:
+    """``lightning.Trainer`` arguments (DDP, multi-node: ``strategy``, ``num_nodes``)."""
+
+    max_epochs: int = 100
+    accelerator: str = "auto"
+    devices: Any = "auto"  # "auto", a count, or a list of device ids
+    num_nodes: int = 1
+    strategy: str = "auto"
+    precision: str = "32-true"
+    deterministic: bool = True
+    log_every_n_steps: int = 10
+    limit_train_batches: float | None = None  # None = all; < 1 a fraction, >= 1 a count
+    limit_val_batches: float | None = None
+    gradient_clip_val: float | None = None
+    accumulate_grad_batches: int = 1
+
+    def __post_init__(self) -> None:
+        _at_least("trainer.max_epochs", self.max_epochs, 1)
+        _at_least("trainer.num_nodes", self.num_nodes, 1)
+        _at_least("trainer.log_every_n_steps", self.log_every_n_steps, 1)
+        _at_least("trainer.accumulate_grad_batches", self.accumulate_grad_batches, 1)
+        for key in ("limit_train_batches", "limit_val_batches"):
+            setattr(self, key, _batch_limit(f"trainer.{key}", getattr(self, key)))
+        if self.gradient_clip_val is not None:
+            _at_least("trainer.gradient_clip_val", self.gradient_clip_val, 0.0)
+        self.devices = _devices(self.devices)
+
+
+@dataclass
+class CallbacksConfig:
+    precise_bn_batches: int = 20  # BatchNorm statistics re-estimated before validation (0 = off)
+
+    def __post_init__(self) -> None:
+        _at_least("callbacks.precise_bn_batches", self.precise_bn_batches, 0)
+
+
+@dataclass
+class FocusConfig:
+    """Grad-CAM focus against the person's masks (``walkintent focus``, and during fit)."""
+
+    masks: str = "depth"  # depth (any recording) or silhouette (synthetic data only)
+    threshold: float = 0.5  # heatmap binarisation threshold, of its per-image maximum
+    every_n_epochs: int = 0  # > 0: log val/focus_dice and val/focus_iou every N epochs
+    max_batches: int | None = 10  # validation batches per evaluation during fit (None = all)
+
+    def __post_init__(self) -> None:
+        _choice("focus.masks", self.masks, MASK_SOURCES)
+        _between("focus.threshold", self.threshold, 0.0, 1.0)
+        _at_least("focus.every_n_epochs", self.every_n_epochs, 0)
+        if self.max_batches is not None:
+            _at_least("focus.max_batches", self.max_batches, 1)
+
+
+@dataclass
+class ExportConfig:
+    formats: list[str] = field(default_factory=lambda: list(EXPORT_FORMATS))
+
+    def __post_init__(self) -> None:
+        for name in self.formats:
+            _choice("export.formats", name, EXPORT_FORMATS)
+
+
+@dataclass
+class SegmentationConfig:
+    """Approach 3, stage 1: the UNET that learns the legs (Adam, BCE, best by val loss)."""
+
+    masks: str = "depth"
+    lr: float = 1.0e-4
+    batch_size: int = 16
+    max_epochs: int = 30
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        _choice("segmentation.masks", self.masks, MASK_SOURCES)
+        _positive("segmentation.lr", self.lr)
+        _at_least("segmentation.batch_size", self.batch_size, 1)
+        _at_least("segmentation.max_epochs", self.max_epochs, 1)
+
+
+@dataclass
+class ExperimentConfig:
+    """One run of one approach: every section, typed."""
+
+    approach: int = 2
+    name: str = "run"
+    seed: int = 0
+    preset: str | None = None
+    split: SplitConfig = field(default_factory=SplitConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    callbacks: CallbacksConfig = field(default_factory=CallbacksConfig)
+    focus: FocusConfig = field(default_factory=FocusConfig)
+    export: ExportConfig = field(default_factory=ExportConfig)
+    segmentation: SegmentationConfig | None = None  # approach 3 only
+
+    def __post_init__(self) -> None:
+        _choice("approach", self.approach, (1, 2, 3))
+        if not self.name or "/" in self.name:
+            raise ConfigError(f"name must be a non-empty folder name, got {self.name!r}")
+        if self.approach == 3 and self.segmentation is None:
+            self.segmentation = SegmentationConfig()
+        if self.approach != 3 and self.segmentation is not None:
+            raise ConfigError("segmentation.* is approach 3's first stage; this is approach "
+                              f"{self.approach}")
+
+
+# --------------------------------------------------------------------------- range checks
+
+
+def _choice(key: str, value: Any, allowed: Iterable[Any]) -> None:
+    allowed = tuple(allowed)
+    if value not in allowed:
+        raise ConfigError(f"{key} must be one of {', '.join(map(str, allowed))}; got {value!r}")
+
+
+def _at_least(key: str, value: float, low: float) -> None:
+    if value < low:
+        raise ConfigError(f"{key} must be >= {low:g}, got {value!r}")
+
+
+def _positive(key: str, value: float) -> None:
+    if not value > 0:
+        raise ConfigError(f"{key} must be > 0, got {value!r}")
+
+
+def _between(
+    key: str, value: float, low: float, high: float, *, low_open: bool = False,
+    high_open: bool = False,
+) -> None:  # fmt: skip
+    above = value > low if low_open else value >= low
+    below = value < high if high_open else value <= high
+    if not (above and below):
+        lo, hi = "(" if low_open else "[", ")" if high_open else "]"
+        raise ConfigError(f"{key} must be in {lo}{low:g}, {high:g}{hi}, got {value!r}")
+
+
+def _batch_limit(key: str, value: float | None) -> int | float | None:
+    """Lightning's convention: a float below 1 is a fraction of the batches, else a count."""
+    if value is None:
+        return None
+    if value <= 0:
+        raise ConfigError(f"{key} must be > 0 (a fraction < 1 or a batch count), got {value!r}")
+    if value >= 1:
+        if value != int(value):
+            raise ConfigError(f"{key}: a batch count must be a whole number, got {value!r}")
+        return int(value)
+    return float(value)
+
+
+def _devices(value: Any) -> Any:
+    if isinstance(value, str):
+        if value.isdigit():
+            return int(value)
+        if value != "auto" and "," not in value:
+            raise ConfigError(f"trainer.devices must be auto, a count or ids, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, list, tuple)):
+        raise ConfigError(f"trainer.devices must be auto, a count or ids, got {value!r}")
+    if isinstance(value, int) and value < 1 and value != -1:
+        raise ConfigError(f"trainer.devices must be >= 1 (or -1 for all), got {value}")
+    return list(value) if isinstance(value, tuple) else value
+
+
+# --------------------------------------------------------------------------- files
+
+
+def _shipped(name: str) -> Any:
+    from walkintent.resources import config_dir
+
+    return config_dir() / f"{name}.yaml"
+
+
+def shipped_config_names() -> list[str]:
+    from walkintent.resources import config_names
+
+    return config_names()
+
+
+def _read_yaml_text(name: str | Path) -> tuple[str, str]:
+    """The text of a config (a ``.yaml`` path, or a shipped config's name) and its label."""
     path = Path(name)
     if path.suffix in (".yaml", ".yml"):
         if not path.is_file():
             raise ConfigError(f"{path}: config file does not exist")
-        return path
-    candidate = CONFIG_DIR / f"{name}.yaml"
-    if not candidate.is_file():
-        known = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
-        raise ConfigError(f"unknown config {name!r}; known: {', '.join(known)}")
-    return candidate
+        try:
+            return path.read_text(encoding="utf-8-sig"), str(path)
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"{path}: cannot read ({exc})") from None
+    resource = _shipped(str(name))
+    if not resource.is_file():
+        known = ", ".join(shipped_config_names())
+        raise ConfigError(f"unknown config {name!r}; known: {known}")
+    return resource.read_text(encoding="utf-8"), f"walkintent/configs/{name}.yaml"
 
 
-def load_yaml(path: Path) -> dict[str, Any]:
+def _load_yaml(name: str | Path) -> tuple[dict[str, Any], str]:
+    text, label = _read_yaml_text(name)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
+        # OmegaConf's YAML loader: the same as PyYAML's, but 1e-3 is a float.
+        node = OmegaConf.create(text)
+    except (yaml.YAMLError, OmegaConfBaseException) as exc:
         first = str(exc).splitlines()[0]
-        raise ConfigError(f"{path}: not valid YAML ({first})") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: must hold a mapping at the top level")
-    return data
+        raise ConfigError(f"{label}: not valid YAML ({first})") from None
+    if not isinstance(node, DictConfig):
+        raise ConfigError(f"{label}: must hold a mapping at the top level")
+    return OmegaConf.to_container(node), label  # type: ignore[return-value]
+
+
+def _with_parents(name: str | Path, seen: tuple[str, ...] = ()) -> list[tuple[dict, str]]:
+    """A config file and the ``extends:`` chain above it, base first."""
+    raw, label = _load_yaml(name)
+    if label in seen:
+        raise ConfigError(f"{label}: 'extends' forms a cycle")
+    parent = raw.pop("extends", None)
+    chain = [] if parent is None else _with_parents(str(parent), (*seen, label))
+    return [*chain, (raw, label)]
+
+
+# --------------------------------------------------------------------------- overrides
 
 
 def parse_override(text: str) -> tuple[str, Any]:
-    """``"trainer.max_epochs=30"`` → ``("trainer.max_epochs", 30)``."""
+    """``"trainer.max_epochs=30"`` → ``("trainer.max_epochs", 30)``; ``1e-3`` is a float."""
     key, sep, raw = text.partition("=")
     key = key.strip()
-    if not sep or not key or any(not part for part in key.split(".")):
+    if not sep or not key or any(not part.strip() for part in key.split(".")):
         raise ConfigError(f"override {text!r} must look like section.key=value")
+    if not raw.strip() or raw.strip().lower() == "none":
+        return key, None
     try:
-        value = yaml.safe_load(raw) if raw.strip() else None
-    except yaml.YAMLError:
+        # OmegaConf parses the value with its YAML loader (1e-3 is a float there).
+        value = OmegaConf.to_container(OmegaConf.from_dotlist([f"value={raw}"]))["value"]
+    except (yaml.YAMLError, OmegaConfBaseException):
         raise ConfigError(f"override {text!r}: value is not valid YAML") from None
-    if isinstance(value, str) and value.lower() == "none":
-        value = None
     return key, value
 
 
-def set_dotted(config: dict[str, Any], key: str, value: Any, *, strict: bool = True) -> None:
-    """Set ``a.b.c`` in a nested dict; with ``strict`` the key must already exist."""
-    parts = key.split(".")
-    node: Any = config
-    for i, part in enumerate(parts[:-1]):
-        if not isinstance(node, dict) or part not in node or not isinstance(node[part], dict):
-            where = ".".join(parts[: i + 1])
-            raise ConfigError(f"unknown config section {where!r} in override {key!r}")
-        node = node[part]
-    if strict and parts[-1] not in node:
-        known = ", ".join(f"{'.'.join(parts[:-1] + [k])}" for k in sorted(node))
-        raise ConfigError(f"unknown config key {key!r} (known here: {known})")
-    node[parts[-1]] = value
+def _dotted_to_nested(key: str, value: Any) -> dict[str, Any]:
+    node: Any = value
+    for part in reversed(key.split(".")):
+        node = {part: node}
+    return node
+
+
+def _override_items(overrides: Mapping[str, Any] | Iterable[str]) -> list[tuple[str, Any]]:
+    if isinstance(overrides, Mapping):
+        return list(overrides.items())
+    return [parse_override(text) for text in overrides]
+
+
+# --------------------------------------------------------------------------- resolving
+
+
+def _error(exc: OmegaConfBaseException, where: str) -> ConfigError:
+    key = getattr(exc, "full_key", None) or ""
+    message = str(getattr(exc, "msg", None) or exc).splitlines()[0]
+    message = message.replace("\n", " ")
+    if "not in" in message and key:
+        message = f"unknown config key {key!r}"
+        key = ""
+    if key:  # the dotted key says where; the layer it came from adds nothing
+        return ConfigError(f"{key}: {message}")
+    return ConfigError(f"{where}: {message}" if where else message)
+
+
+def _merge(config: DictConfig, layer: Mapping[str, Any], where: str) -> DictConfig:
+    try:
+        return OmegaConf.merge(config, layer)  # type: ignore[return-value]
+    except OmegaConfBaseException as exc:
+        raise _error(exc, where) from None
+
+
+def _typed(config: DictConfig) -> ExperimentConfig:
+    try:
+        return OmegaConf.to_object(config)  # type: ignore[return-value]
+    except OmegaConfBaseException as exc:
+        cause = exc.__cause__ or exc.__context__
+        if isinstance(cause, ConfigError):
+            raise cause from None
+        raise _error(exc, "") from None
+
+
+def _schema(approach: int | None) -> DictConfig:
+    schema = OmegaConf.structured(ExperimentConfig)
+    if approach == 3:
+        schema.segmentation = SegmentationConfig()
+    return schema
+
+
+def resolve(
+    layers: Iterable[tuple[Mapping[str, Any], str]],
+    overrides: Mapping[str, Any] | Iterable[str] = (),
+) -> dict[str, Any]:
+    """Merge ``layers`` (mapping, where it came from) onto the schema, then ``overrides``;
+    validate every value and return the config as a plain dict."""
+    layers = list(layers)
+    approach = next((int(m["approach"]) for m, _ in reversed(layers) if "approach" in m), None)
+    config = _schema(approach)
+    for layer, where in layers:
+        config = _merge(config, _normalise(layer), where)
+    for key, value in _override_items(overrides):
+        config = _merge(config, _normalise(_dotted_to_nested(key, value)), f"override {key!r}")
+    return to_dict(_typed(config))
+
+
+def _normalise(layer: Mapping[str, Any]) -> dict[str, Any]:
+    """Accept ``split.val: 5`` and ``"8,11,15"`` (the command line's forms) as id lists."""
+    layer = dict(layer)
+    split = layer.get("split")
+    if isinstance(split, Mapping):
+        layer["split"] = {k: _ids(v) for k, v in split.items()}
+    return layer
+
+
+def _ids(value: Any) -> Any:
+    if isinstance(value, bool) or value is None:
+        return value
+    if isinstance(value, int):
+        return [value]
+    if isinstance(value, str):
+        from walkintent.data.splits import parse_ids
+
+        return list(parse_ids(value))
+    return value
+
+
+def to_dict(config: ExperimentConfig) -> dict[str, Any]:
+    return dataclasses.asdict(config)
+
+
+def validate(config: Mapping[str, Any], where: str = "config") -> dict[str, Any]:
+    """Check a whole config (e.g. a run's ``config.yaml``) against the schema."""
+    return resolve([(config, where)])
+
+
+def with_overrides(
+    config: Mapping[str, Any], overrides: Mapping[str, Any] | Iterable[str]
+) -> dict[str, Any]:
+    """A validated copy of ``config`` with dotted overrides (a mapping or ``key=value`` texts)."""
+    return resolve([(config, "config")], overrides)
+
+
+def load_config(
+    name: str | Path, *, preset: str | None = None, overrides: Iterable[str] = ()
+) -> dict[str, Any]:
+    """Load a shipped config by name (``approach2``) or a YAML file, with its ``extends:``
+    chain, then ``preset`` and ``overrides``; the result is validated and has no presets."""
+    chain = _with_parents(name)
+    presets: dict[str, Any] = {}
+    for raw, _ in chain:
+        presets.update(raw.pop("presets", None) or {})
+    layers: list[tuple[Mapping[str, Any], str]] = list(chain)
+    if preset is not None:
+        if preset not in presets:
+            known = ", ".join(sorted(presets)) or "none"
+            raise ConfigError(f"{chain[-1][1]}: unknown preset {preset!r} (known: {known})")
+        layers.append(({"preset": preset}, f"preset {preset!r}"))
+        for key, value in (presets[preset] or {}).items():
+            layers.append((_dotted_to_nested(key, value), f"preset {preset!r}"))
+    return resolve(layers, list(overrides))
+
+
+def dump(config: Mapping[str, Any]) -> str:
+    """The YAML text of a config (floats stay floats when read back)."""
+    return OmegaConf.to_yaml(OmegaConf.create(dict(config)))
+
+
+def read_config_file(path: Path) -> dict[str, Any]:
+    """A saved config (``config.yaml`` of a run), validated."""
+    raw, label = _load_yaml(path)
+    return validate(raw, label)
 
 
 def get_dotted(config: Mapping[str, Any], key: str) -> Any:
@@ -85,56 +489,24 @@ def get_dotted(config: Mapping[str, Any], key: str) -> Any:
     return node
 
 
-def apply_overrides(
-    config: Mapping[str, Any], overrides: Mapping[str, Any] | Iterable[str]
-) -> dict[str, Any]:
-    """A copy of ``config`` with dotted overrides applied (a mapping or ``key=value`` strings)."""
-    result = copy.deepcopy(dict(config))
-    items = overrides.items() if isinstance(overrides, Mapping) else map(parse_override, overrides)
-    for key, value in items:
-        set_dotted(result, key, value)
-    return result
+__all__ = [
+    "CallbacksConfig",
+    "DataConfig",
+    "ExperimentConfig",
+    "ExportConfig",
+    "FocusConfig",
+    "ModelConfig",
+    "OptimConfig",
+    "SegmentationConfig",
+    "SplitConfig",
+    "TrainerConfig",
+    "dump",
+    "get_dotted",
+    "load_config",
+    "parse_override",
+    "read_config_file",
+    "resolve",
+    "validate",
+    "with_overrides",
+]
 
-
-def merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
-    """Deep merge: mappings merge key by key, anything else in ``override`` replaces."""
-    result = copy.deepcopy(dict(base))
-    for key, value in override.items():
-        if isinstance(value, Mapping) and isinstance(result.get(key), Mapping):
-            result[key] = merge(result[key], value)
-        else:
-            result[key] = copy.deepcopy(value)
-    return result
-
-
-def _load_with_parents(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
-    """A config with its ``extends: <name>`` chain merged in (the child wins)."""
-    if path in seen:
-        raise ConfigError(f"{path}: 'extends' forms a cycle")
-    raw = load_yaml(path)
-    parent = raw.pop("extends", None)
-    if parent is None:
-        return raw
-    base = _load_with_parents(config_path(str(parent)), (*seen, path))
-    presets = merge(base.pop("presets", {}) or {}, raw.pop("presets", {}) or {})
-    merged = merge(base, raw)
-    if presets:
-        merged["presets"] = presets
-    return merged
-
-
-def load_config(
-    name: str | Path, *, preset: str | None = None, overrides: Iterable[str] = ()
-) -> dict[str, Any]:
-    """Load a config, apply ``preset`` then ``overrides``; the result has no ``presets`` key."""
-    path = config_path(name)
-    raw = _load_with_parents(path)
-    presets = raw.pop("presets", {}) or {}
-    if preset is not None:
-        if preset not in presets:
-            known = ", ".join(sorted(presets)) or "none"
-            raise ConfigError(f"{path}: unknown preset {preset!r} (known: {known})")
-        raw = apply_overrides(raw, presets[preset] or {})
-    raw = apply_overrides(raw, list(overrides))
-    raw["preset"] = preset
-    return raw

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from walkintent.config import load_config, set_dotted
+from walkintent.config import load_config, with_overrides
 from walkintent.training import RunResult, fit
 
 
@@ -58,7 +58,7 @@ def resolve_config(options: FitOptions) -> dict[str, Any]:
         "data.crop": options.crop,
         "seed": options.seed,
         "name": options.name,
-        "split.val": options.val,
+        "split.val": options.val,  # "5" / "8,11,15": the schema reads id lists
         "split.test": options.test,
         "trainer.accelerator": options.accelerator,
         "trainer.devices": None if options.devices is None else _devices(options.devices),
@@ -66,10 +66,7 @@ def resolve_config(options: FitOptions) -> dict[str, Any]:
         "trainer.strategy": options.strategy,
         "focus.every_n_epochs": options.focus_every,
     }
-    for key, value in named.items():
-        if value is not None:
-            set_dotted(config, key, value)
-    return config
+    return with_overrides(config, {k: v for k, v in named.items() if v is not None})
 
 
 def fit_from_options(

@@ -121,10 +121,10 @@ def runtimes_for_path(path: Path, workdir: Path) -> Runtimes:
     if not path.is_dir():
         raise WalkIntentError(f"{path}: no such model file or folder")
     runtimes = Runtimes(path.name)
-    if (path / "config.yaml").is_file():
-        from walkintent.training import load_classifier
+    from walkintent.run_folder import RunFolder
 
-        module = load_classifier(path)
+    if RunFolder.is_run(path):
+        module = RunFolder(path).classifier()
         contract = PreprocessingContract.from_dict(dict(module.hparams.get("contract") or {}))
         runtimes.items.append(Runtime("eager", module.net, contract, f"{path} (checkpoint)"))
     _add_exports(runtimes, path)

@@ -56,7 +56,8 @@ def evaluate_focus(
     n_examples: int = 4,
 ) -> dict[str, Any]:
     """Grad-CAM focus figures of a run's best classifier on ``split`` (see module doc)."""
-    from walkintent.training import build_datamodule, load_classifier, load_run_config
+    from walkintent.recipe import build_datamodule
+    from walkintent.run_folder import RunFolder
 
     if split not in ("train", "val", "test"):
         raise ConfigError(f"split must be train, val or test, got {split!r}")
@@ -64,14 +65,14 @@ def evaluate_focus(
         raise ConfigError(f"target must be 'predicted' or 'true', got {target!r}")
     if not 0.0 <= threshold <= 1.0:
         raise ConfigError(f"threshold must be in [0, 1], got {threshold}")
-    run_dir = Path(run_dir)
-    config = load_run_config(run_dir)
-    module = load_classifier(run_dir)
+    run = RunFolder(run_dir)
+    config = run.config()
+    module = run.classifier()
     net = module.net.eval()
     layer = net.cam_layer
-    input_form = str(config["data"]["input_form"])
-    masks = masks or str((config.get("focus") or {}).get("masks", "depth"))
-    dm = build_datamodule(config, data_dir, masks=masks)
+    input_form = config["data"]["input_form"]
+    masks = masks or config["focus"]["masks"]
+    dm = build_datamodule(config, run.dataset(data_dir), masks=masks)
     # in order, no shuffling (the train split keeps its augmentation: prefer val / test)
     loader = dm._loader(dm._dataset(split), None)
 
@@ -125,7 +126,7 @@ def evaluate_focus(
         "motion_dice_mean": figures["motion_dice"],
         "motion_dice_std": figures["motion_dice_std"],
     }
-    out_dir = Path(out) if out is not None else run_dir
+    out_dir = Path(out) if out is not None else run.path
     with atomic_path(out_dir / "focus.json") as tmp:
         tmp.write_text(json.dumps(result, indent=2) + "\n")
 

@@ -132,9 +132,9 @@ class StreamingDecoder:
         device: str | torch.device = "cpu",
     ) -> StreamingDecoder:
         """The eager network of a run's best checkpoint, with the contract saved in it."""
-        from walkintent.training import load_classifier
+        from walkintent.run_folder import RunFolder
 
-        module = load_classifier(run_dir)
+        module = RunFolder(run_dir).classifier()
         contract = PreprocessingContract.from_dict(dict(module.hparams.get("contract") or {}))
         return cls(module.net, contract, postprocessor, device)
 
@@ -151,7 +151,9 @@ class StreamingDecoder:
         contract); its best checkpoint is used only when the run holds no export.
         """
         path = Path(path)
-        if path.is_dir() and (path / "config.yaml").is_file():
+        from walkintent.run_folder import RunFolder
+
+        if path.is_dir() and RunFolder.is_run(path):
             if not any((path / name).is_file() for name in ("model.pt2", "model.ts", "model.onnx")):
                 return cls.from_run(path, postprocessor, device)
         return cls.from_exported(path, postprocessor, device)

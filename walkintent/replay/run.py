@@ -36,19 +36,15 @@ __all__ = ["run_simulation", "trial_streams"]
 Progress = Callable[[Sequence[Any]], Iterable[Any]]
 
 
-def _is_run(path: Path) -> bool:
-    return path.is_dir() and (path / "config.yaml").is_file()
-
-
 def _participants(
-    recordings: Recordings, test: str | None, run_config: dict[str, Any] | None, data_dir: Any
+    recordings: Recordings, test: str | None, run_config: dict[str, Any] | None
 ) -> tuple[int, ...]:
     if test is not None:
         ids = parse_ids(test)
     elif run_config is not None:
-        from walkintent.training import resolve_data
+        from walkintent.recipe import config_split
 
-        ids = tuple(resolve_data(run_config, data_dir)[1].test)
+        ids = tuple(config_split(run_config, recordings).test)
     else:
         ids = PAPER_SPLIT.test
     missing = sorted(set(ids) - set(recordings.participant_ids()))
@@ -119,7 +115,7 @@ def _run_simulation(
     device: str,
 ) -> dict[str, Any]:
     from walkintent.data.api import load_recordings
-    from walkintent.training import load_run_config
+    from walkintent.run_folder import RunFolder
 
     source = Path(source)
     if not source.exists():
@@ -129,13 +125,16 @@ def _run_simulation(
         raise OutputExistsError(
             f"{out_dir}: already holds a simulation; pass --force to replace it"
         )
-    run_config = load_run_config(source) if _is_run(source) else None
+    run = RunFolder(source) if source.is_dir() and RunFolder.is_run(source) else None
+    run_config = run.config() if run is not None else None
+    if run is not None:
+        data_dir = run.dataset(data_dir)  # the run's own recordings unless --data is given
     decoder = StreamingDecoder.from_path(
         source, PostProcessor(min_duration_s, PAPER_FORBIDDEN), device=device
     )
     recordings = load_recordings(data_dir, progress=progress is not None)
-    participants = _participants(recordings, test, run_config, data_dir)
-    cache_dir = ((run_config or {}).get("data") or {}).get("cache_dir")
+    participants = _participants(recordings, test, run_config)
+    cache_dir = run_config["data"]["cache_dir"] if run_config is not None else None
     cache = FrameCache(cache_dir)
     streams = trial_streams(recordings, participants, decoder, cache)
     results = simulate_trials(decoder, streams, progress)

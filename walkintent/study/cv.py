@@ -19,7 +19,6 @@ The summary always covers every finished fold on disk, so ``--folds`` runs add u
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -28,7 +27,7 @@ import lightning as L
 import numpy as np
 
 from walkintent import atomic
-from walkintent.config import set_dotted
+from walkintent.config import with_overrides
 from walkintent.data.splits import Split, loso_fold, parse_ids
 from walkintent.errors import ConfigError
 from walkintent.experiment import FitOptions, resolve_config
@@ -54,11 +53,8 @@ def fold_dir(out: Path, participant: int) -> Path:
 
 def fold_config(config: dict[str, Any], split: Split) -> dict[str, Any]:
     """``config`` with the fold's participants as an explicit train/val/test split."""
-    fold = copy.deepcopy(config)
-    for part in ("train", "val", "test"):
-        set_dotted(fold, f"split.{part}", list(split.ids(part)))
-    set_dotted(fold, "name", f"{config['name']}-{split.name}")
-    return fold
+    parts = {f"split.{part}": list(split.ids(part)) for part in ("train", "val", "test")}
+    return with_overrides(config, {**parts, "name": f"{config['name']}-{split.name}"})
 
 
 def _row(split: Split, metrics: dict[str, Any]) -> dict[str, Any]:

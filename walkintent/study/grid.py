@@ -17,13 +17,12 @@ reaches approach 3 only); a key that no approach's config has is an error.
 
 from __future__ import annotations
 
-import copy
 import fnmatch
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from walkintent.config import load_config, parse_override, set_dotted
+from walkintent.config import load_config, parse_override, with_overrides
 from walkintent.errors import ConfigError
 
 __all__ = [
@@ -132,7 +131,7 @@ def override_scope(preset: str, overrides: Sequence[str]) -> dict[str, tuple[int
         error: ConfigError | None = None
         for approach, config in configs.items():
             try:
-                set_dotted(copy.deepcopy(config), key, value)
+                with_overrides(config, {key: value})
             except ConfigError as exc:
                 error = error or exc
                 continue

@@ -134,7 +134,7 @@ def _simulate(
 def _provenance(
     preset: str, data: str, overrides: Sequence[str], config: dict[str, Any], data_dir: Any
 ) -> dict[str, Any]:
-    from walkintent.training import resolve_data
+    from walkintent.recipe import resolve_data
 
     _, split = resolve_data(config, data_dir)
     return {

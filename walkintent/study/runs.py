@@ -1,13 +1,14 @@
 """Run a config into a folder once: skip it when finished, resume it when interrupted.
 
-The state of a run is read from its folder, never from a separate record that could disagree:
+The state of a run is :meth:`walkintent.run_folder.RunFolder.state`:
 
-* ``finished`` — ``metrics.json`` exists (``fit`` writes it last, atomically);
-* ``interrupted`` — ``config.yaml`` exists but no ``metrics.json``: ``fit(..., resume=True)``
-  continues from ``checkpoints/last.ckpt`` (or trains from the start when no checkpoint was
-  saved yet; a run stopped after its last epoch only redoes the final evaluation);
-* ``new`` — anything else (no folder, or one without ``config.yaml``, which holds nothing to
-  resume and is replaced).
+* ``finished`` — skipped;
+* ``interrupted`` — ``fit(..., resume=True)`` continues from its last checkpoint (or trains from
+  the start when no checkpoint was saved yet; a run stopped after its last epoch only redoes the
+  final evaluation);
+* ``failed`` — resumed the same way when it holds a checkpoint, else trained again;
+* ``running`` — refused (another process is training it);
+* ``new`` — trained.
 
 A finished or interrupted run made with another config than the one asked for is refused: its
 figures would silently stand for settings they were not trained with.
@@ -15,21 +16,20 @@ figures would silently stand for settings they were not trained with.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 import lightning as L
-import yaml
 
-from walkintent.errors import ConfigError
+from walkintent.config import validate
+from walkintent.errors import ConfigError, OutputExistsError
+from walkintent.run_folder import RunFolder, RunState
 from walkintent.training import fit
 
 __all__ = ["RunOutcome", "ensure_run", "read_metrics", "run_state"]
 
-RunState = Literal["new", "interrupted", "finished"]
 Status = Literal["skipped", "resumed", "trained"]
 
 
@@ -41,15 +41,11 @@ class RunOutcome:
 
 
 def run_state(run_dir: Path) -> RunState:
-    if (run_dir / "metrics.json").is_file():
-        return "finished"
-    if (run_dir / "config.yaml").is_file():
-        return "interrupted"
-    return "new"
+    return RunFolder(run_dir).state()
 
 
 def read_metrics(run_dir: Path) -> dict[str, Any]:
-    return json.loads((run_dir / "metrics.json").read_text(encoding="utf-8"))
+    return RunFolder(run_dir).metrics()
 
 
 def _flatten(node: Any, prefix: str = "") -> dict[str, Any]:
@@ -68,10 +64,8 @@ def config_differences(saved: dict[str, Any], wanted: dict[str, Any]) -> list[st
 
 
 def check_same_config(run_dir: Path, config: dict[str, Any]) -> None:
-    saved = yaml.safe_load((run_dir / "config.yaml").read_text(encoding="utf-8"))
-    # Round-trip the wanted config through YAML so both sides have the same types.
-    wanted = yaml.safe_load(yaml.safe_dump(config, sort_keys=False))
-    differences = config_differences(saved, wanted)
+    # Both validated against the schema, so both sides have the same types and keys.
+    differences = config_differences(RunFolder(run_dir).config(), validate(config))
     if differences:
         shown = ", ".join(differences[:5]) + (" …" if len(differences) > 5 else "")
         raise ConfigError(
@@ -89,18 +83,22 @@ def ensure_run(
     callbacks: Sequence[L.Callback] = (),
 ) -> RunOutcome:
     """Make ``run_dir`` hold the finished run of ``config`` (see the module doc)."""
-    state = run_state(run_dir)
-    if state != "new":
+    run = RunFolder(run_dir)
+    state = run.state()
+    if state == "running":
+        raise OutputExistsError(f"{run_dir}: another process is training this run")
+    if run.config_file.is_file():
         check_same_config(run_dir, config)
     if state == "finished":
-        return RunOutcome(run_dir, "skipped", read_metrics(run_dir))
+        return RunOutcome(run_dir, "skipped", run.metrics())
+    resume = state in ("interrupted", "failed") and bool(run.checkpoints())
     result = fit(
         config,
         data_dir=data_dir,
         out=run_dir,
-        resume=state == "interrupted",
-        force=state == "new",
+        resume=resume,
+        force=not resume,
         progress=progress,
         callbacks=callbacks,
     )
-    return RunOutcome(run_dir, "resumed" if state == "interrupted" else "trained", result.metrics)
+    return RunOutcome(run_dir, "resumed" if resume else "trained", result.metrics)
