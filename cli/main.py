@@ -11,6 +11,8 @@ from typing import Annotated
 import typer
 from walkintent_cli import bench, data, fit, focus, masks, simulate, stream, study, synth
 
+import walkintent.synthetic  # noqa: F401  (registers the default dataset's generator)
+
 app = typer.Typer(
     name="walkintent",
     help="Decode a smart-walker user's walking intention early from lower-body RGB-D video.",

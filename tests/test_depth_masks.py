@@ -12,7 +12,6 @@ import typer
 from typer.testing import CliRunner
 from walkintent_cli.masks import masks as masks_command
 
-from walkintent.data.cache import MASK_SOURCES
 from walkintent.data.format import open_dataset
 from walkintent.masks.depth import (
     DepthMaskConfig,
@@ -21,6 +20,7 @@ from walkintent.masks.depth import (
     known_floor,
 )
 from walkintent.masks.quality import KEPT, REJECTED, REPAIRED, classify
+from walkintent.masks.registry import MASK_SOURCES
 from walkintent.masks.report import mask_report
 from walkintent.synthetic.camera import make_camera
 

@@ -19,7 +19,7 @@ import torch
 from conftest import SIZE, make_dataset, make_trial
 
 from walkintent.data.augment import AugmentConfig, Augmenter
-from walkintent.data.cache import MASK_SOURCES, FrameCache, MaskSource
+from walkintent.data.cache import FrameCache
 from walkintent.data.datamodule import WalkIntentDataModule
 from walkintent.data.datasets import WindowDataset
 from walkintent.data.format import TrialRecording, open_dataset
@@ -28,6 +28,7 @@ from walkintent.data.schema import CameraInfo, DatasetInfo, Participant
 from walkintent.data.splits import Split
 from walkintent.data.writer import write_dataset_info, write_trial
 from walkintent.errors import ConfigError
+from walkintent.masks.registry import MASK_SOURCES, MaskSource
 
 SPLIT = Split(train=(1,), val=(2,), test=(3,))
 ROI = (8, 0, 16, SIZE)

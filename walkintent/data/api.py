@@ -8,17 +8,24 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from walkintent.data.default import DatasetGenerator, default_dataset_dir
 from walkintent.data.format import Recordings, open_dataset
 from walkintent.data.splits import PAPER_SPLIT, Split, parse_ids
 from walkintent.errors import ConfigError
 
 
-def load_recordings(data_dir: str | Path | None, *, progress: bool = True) -> Recordings:
-    """Open ``data_dir``, or the default synthetic dataset (generated on first use) if None."""
+def load_recordings(
+    data_dir: str | Path | None,
+    *,
+    progress: bool = True,
+    generate: DatasetGenerator | None = None,
+) -> Recordings:
+    """Open ``data_dir``, or the default synthetic dataset if None, generated on first use by
+    ``generate`` or the registered generator (:func:`walkintent.data.default.default_dataset_dir`:
+    ``data/`` does not import the synthetic generator, importing :mod:`walkintent.synthetic`
+    registers it)."""
     if data_dir is None:
-        from walkintent.data.default import default_dataset_dir
-
-        data_dir = default_dataset_dir(progress=progress)
+        data_dir = default_dataset_dir(generate=generate, progress=progress)
     return open_dataset(data_dir)
 
 

@@ -17,7 +17,8 @@ Layout (under the cache root, default ``$WALKINTENT_CACHE`` or
 
 Frames are kept at source resolution, so the input form, crop and image size are not part of
 the key: changing them reuses the same entries.  The key is the sha256 of the trial's
-``fingerprint()`` (which changes whenever a file of the trial changes), the preparation
+``fingerprint()`` (which changes whenever a file of the trial, or the camera, depth scale or ROI
+in ``dataset.json``, changes), the preparation
 parameters, the phases selected for the trial (they depend on the trial's position among its
 participant's trials) and a cache format version: a changed recording gets a new key, so a
 stale entry is never served.  Files are written under a temporary name and renamed (atomic);
@@ -26,13 +27,15 @@ whose ``.npy`` cannot be memory-mapped or whose shape/dtype disagree is rebuilt.
 never deleted automatically; remove the folder to reclaim the space.
 
 Leg masks (segmentation targets, approach 3) are cached per frame, like the frames, bit-packed
-with :func:`numpy.packbits` along the width (1 bit per pixel), by a *mask source*: a function
-``(trial, camera_frames) -> bool [N, H, W] | None`` registered in :data:`MASK_SOURCES` under a
-name (``"silhouette"``: the synthetic datasets' rendered leg silhouettes; a depth-based source
-plugs in with :func:`register_mask_source`).  A mask key is the frame key's inputs plus the
-source's name, version and parameters, under its own format version
-(:data:`MASK_CACHE_VERSION`), so adding masks leaves every frame entry valid.  The window rule
-(union of the window's frames, crop, resize) is applied on the fly: see
+with :func:`numpy.packbits` along the width (1 bit per pixel), by a *mask source*
+(:class:`walkintent.masks.registry.MaskSource`: a name and a function
+``(trial, camera_frames) -> bool [N, H, W] | None``).  The cache takes the source object, or a
+name it looks up in :data:`walkintent.masks.registry.MASK_SOURCES` when given one
+(``"silhouette"``: the synthetic datasets' rendered leg silhouettes; ``"depth"``: masks from
+the depth frames; others plug in with :func:`~walkintent.masks.registry.register_mask_source`).
+A mask key is the frame key's inputs plus the source's name, version and parameters, under its
+own format version (:data:`MASK_CACHE_VERSION`), so adding masks leaves every frame entry
+valid.  The window rule (union of the window's frames, crop, resize) is applied on the fly: see
 :mod:`walkintent.data.inputs`.
 """
 
@@ -42,10 +45,9 @@ import hashlib
 import json
 import logging
 import os
-from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -59,6 +61,9 @@ from walkintent.data.sequences import (
     selected_phases,
 )
 from walkintent.errors import ConfigError
+
+if TYPE_CHECKING:
+    from walkintent.masks.registry import MaskSource
 
 log = logging.getLogger(__name__)
 
@@ -179,103 +184,17 @@ class CachedMasks(_MappedEntry):
         return np.unpackbits(packed, axis=-1, count=self.width).view(bool)
 
 
-#: ``(trial, camera_frames int64 [N]) -> bool [N, H, W]``, or None when the trial has none.
-MaskReader = Callable[[TrialRecording, np.ndarray], "np.ndarray | None"]
-#: ``(trial, camera_frames int64 [N]) -> (bool [N, H, W], rejected bool [N])``, or None.
-FlaggedMaskReader = Callable[[TrialRecording, np.ndarray], "tuple[np.ndarray, np.ndarray] | None"]
+def get_mask_source(source: str | MaskSource) -> MaskSource:
+    """``source`` itself, or the mask source registered under that name.
 
-
-@dataclass(frozen=True)
-class MaskSource:
-    """A named way of getting a trial's per-frame leg masks.
-
-    ``missing`` completes the error line ``<trial folder>: <missing>`` raised when ``read``
-    returns None for a trial.  A source that can tell corrupted frames apart gives
-    ``read_flagged`` too (the masks and a per-frame ``rejected`` flag, rejected masks all False);
-    the cache then uses it instead of ``read`` and keeps the flags
-    (:attr:`CachedMasks.rejected`), so datasets leave the windows with a rejected frame out.
-    ``version`` and ``params`` are part of the cache key: bump the version (or change a
-    parameter) whenever the masks a source returns change.
+    The registry lives above this package (:mod:`walkintent.masks.registry`); a name is looked up
+    there only when one is given, so importing :mod:`walkintent.data` registers nothing.
     """
+    if not isinstance(source, str):
+        return source
+    from walkintent.masks.registry import get_mask_source as registered
 
-    name: str
-    read: MaskReader
-    missing: str
-    version: int = 1
-    params: Mapping[str, Any] = field(default_factory=dict)
-    read_flagged: FlaggedMaskReader | None = None
-
-    def key(self) -> dict[str, Any]:
-        return {"name": self.name, "version": self.version, "params": dict(self.params)}
-
-
-def _silhouette_masks(trial: TrialRecording, camera_frames: np.ndarray) -> np.ndarray | None:
-    return trial.read_silhouette(camera_frames.tolist())
-
-
-#: Registered mask sources by name (the DataModule's ``masks=`` argument).
-MASK_SOURCES: dict[str, MaskSource] = {}
-
-
-def register_mask_source(source: MaskSource) -> MaskSource:
-    """Add (or replace) a mask source under ``source.name``."""
-    MASK_SOURCES[source.name] = source
-    return source
-
-
-register_mask_source(
-    MaskSource(
-        "silhouette",
-        _silhouette_masks,
-        "the dataset has no silhouettes, which masks='silhouette' needs (real data: use "
-        "masks='depth', masks computed from the depth frames)",
-    )
-)
-
-
-def _depth_masks(trial: TrialRecording, camera_frames: np.ndarray) -> np.ndarray | None:
-    from walkintent.masks.source import read_depth_masks
-
-    return read_depth_masks(trial, camera_frames)
-
-
-def _depth_masks_flagged(
-    trial: TrialRecording, camera_frames: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    from walkintent.masks.source import read_depth_masks_flagged
-
-    return read_depth_masks_flagged(trial, camera_frames)
-
-
-def _depth_params() -> dict[str, Any]:
-    from walkintent.masks.source import source_params
-
-    return source_params()
-
-
-#: Masks computed from the depth frames (floor and background removed, corrupted frames all
-#: False: see :mod:`walkintent.masks`); works on real and synthetic data alike.
-register_mask_source(
-    MaskSource(
-        "depth",
-        _depth_masks,
-        "the trial has no depth frames, which masks='depth' needs",
-        version=1,
-        params=_depth_params(),
-        read_flagged=_depth_masks_flagged,
-    )
-)
-
-
-def get_mask_source(name: str | MaskSource) -> MaskSource:
-    """The registered source of that name (ConfigError naming the known ones otherwise)."""
-    if isinstance(name, MaskSource):
-        return name
-    source = MASK_SOURCES.get(name)
-    if source is None:
-        known = ", ".join(sorted(MASK_SOURCES))
-        raise ConfigError(f"unknown mask source {name!r}; expected one of {known}")
-    return source
+    return registered(source)
 
 
 def _source_masks(

@@ -6,7 +6,7 @@ only opens the cache.  Determinism: the training order comes from :class:`EpochS
 index), so two runs with the same seed see the same batches whatever ``num_workers`` is.
 
 ``masks`` (approach 3): None gives ``(image, label)`` batches for classification; the name of a
-mask source of :data:`walkintent.data.cache.MASK_SOURCES` (``"silhouette"``) gives
+mask source of :data:`walkintent.masks.registry.MASK_SOURCES` (``"silhouette"``) gives
 ``(image, label, mask)`` batches, mask float32 ``[B, 1, S, S]`` in {0, 1}: the union of the
 window's per-frame masks, cropped, resized and augmented like the image (see
 :mod:`walkintent.data.inputs` and :mod:`walkintent.data.augment`).  The masks are cached next
@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Sampler
 
+from walkintent.data.api import load_recordings
 from walkintent.data.augment import Augmenter, sample_seed
 from walkintent.data.cache import (
     CachedMasks,
@@ -36,7 +37,7 @@ from walkintent.data.cache import (
     get_mask_source,
 )
 from walkintent.data.datasets import TrialWindowDataset, WindowDataset
-from walkintent.data.format import Recordings, open_dataset
+from walkintent.data.format import Recordings
 from walkintent.data.inputs import check_form
 from walkintent.data.splits import PAPER_SPLIT, SPLIT_NAMES, Split
 from walkintent.data.summary import split_trials, summarize, trial_positions
@@ -106,7 +107,8 @@ def _coerce_split(split: Split | Mapping[str, Any] | None) -> Split:
 class WalkIntentDataModule(L.LightningDataModule):
     """Classification windows of the paper's preparation, split by participant.
 
-    ``data_dir`` None uses the default synthetic dataset.  ``cache_dir`` None uses
+    ``data_dir`` None uses the default synthetic dataset (generated on first use by the
+    registered generator: :func:`~walkintent.data.api.load_recordings`).  ``cache_dir`` None uses
     :func:`walkintent.data.cache.default_cache_dir`.  ``masks`` None: items ``(image, label)``;
     a mask source name (``"silhouette"``): items ``(image, label, mask)`` (module docstring).
     """
@@ -166,12 +168,7 @@ class WalkIntentDataModule(L.LightningDataModule):
     @property
     def recordings(self) -> Recordings:
         if self._recordings is None:
-            root = self.data_dir
-            if root is None:
-                from walkintent.data.default import default_dataset_dir
-
-                root = default_dataset_dir()
-            self._recordings = open_dataset(root)
+            self._recordings = load_recordings(self.data_dir)
             self.split.check(self._recordings.participant_ids())
         return self._recordings
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from walkintent.data import frames as frame_io
 from walkintent.data.schema import (
     CLASS_INDEX,
     CLASSES,
@@ -36,14 +37,8 @@ from walkintent.data.schema import (
 )
 from walkintent.errors import RecordingFormatError
 
-PNG_NAME_DIGITS = 6
 #: The dataset-level files, beside ``trials/``.
 DATASET_FILES = ("dataset.json", "participants.csv")
-
-
-def frame_file_name(index: int) -> str:
-    """Name of frame ``index`` in a PNG folder (``000042.png``)."""
-    return f"{index:0{PNG_NAME_DIGITS}d}.png"
 
 
 def _read_json(path: Path) -> dict[str, Any]:
@@ -320,8 +315,6 @@ class TrialRecording:
 
     def read_rgb(self, frames: Sequence[int] | None = None) -> np.ndarray:
         """RGB frames as uint8 ``[N, H, W, 3]`` in RGB order."""
-        from walkintent.data import frames as frame_io
-
         idx = self._indices(frames)
         if self.rgb_source.suffix.lower() == ".mp4":
             return frame_io.read_video(self.rgb_source, idx, self.meta.n_frames, self.camera)
@@ -331,8 +324,6 @@ class TrialRecording:
 
     def read_depth(self, frames: Sequence[int] | None = None) -> np.ndarray:
         """Depth frames as uint16 ``[N, H, W]`` in camera units (``depth_scale_mm`` mm each)."""
-        from walkintent.data import frames as frame_io
-
         idx = self._indices(frames)
         if self.depth_source.suffix.lower() == ".npz":
             array = frame_io.read_npz_array(self.depth_source, "depth", np.uint16)
@@ -346,8 +337,6 @@ class TrialRecording:
 
     def read_silhouette(self, frames: Sequence[int] | None = None) -> np.ndarray | None:
         """Rendered leg silhouettes (synthetic data only) as bool ``[N, H, W]``, else None."""
-        from walkintent.data import frames as frame_io
-
         if self.silhouette_source is None:
             return None
         packed = frame_io.read_npz_array(self.silhouette_source, "silhouette", np.uint8)

@@ -1,7 +1,8 @@
 """Frame files: MP4 video, PNG folders and NumPy archives, read and written.
 
 Kept apart from the metadata reader so that every codec detail (OpenCV's BGR order, 16-bit PNG
-flags, deterministic zip entries) lives in one place.
+flags, deterministic zip entries) lives in one place.  Imports go one way: :mod:`.format` uses
+this module, never the reverse.
 """
 
 from __future__ import annotations
@@ -22,10 +23,15 @@ _ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
 MP4_FOURCC = "mp4v"
 
 
-def _frame_name(index: int) -> str:
-    from walkintent.data.format import frame_file_name
+PNG_NAME_DIGITS = 6
 
-    return frame_file_name(index)
+
+def frame_file_name(index: int) -> str:
+    """Name of frame ``index`` in a PNG folder (``000042.png``)."""
+    return f"{index:0{PNG_NAME_DIGITS}d}.png"
+
+
+_frame_name = frame_file_name
 
 
 # --------------------------------------------------------------------------- checks

@@ -11,9 +11,9 @@ use), never the RGB frames.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from walkintent.data.cache import FrameCache, MaskSource, PrepParams, get_mask_source
+from walkintent.data.cache import FrameCache, PrepParams, get_mask_source
 from walkintent.data.format import Recordings, TrialRecording
 from walkintent.data.schema import CLASSES
 from walkintent.data.sequences import (
@@ -23,6 +23,9 @@ from walkintent.data.sequences import (
     windows_per_sequence,
 )
 from walkintent.data.splits import PAPER_SPLIT, SPLIT_NAMES, Split
+
+if TYPE_CHECKING:
+    from walkintent.masks.registry import MaskSource
 
 
 def trial_positions(recordings: Recordings) -> dict[str, int]:

@@ -2,8 +2,9 @@
 
 :mod:`walkintent.masks.depth` isolates the user (floor plane and background removed, central
 components kept), :mod:`walkintent.masks.quality` repairs minor defects and rejects corrupted
-frames, :mod:`walkintent.masks.source` combines both per trial (the ``"depth"`` mask source of
-:mod:`walkintent.data.cache`) and :mod:`walkintent.masks.report` summarises a dataset.
+frames, :mod:`walkintent.masks.source` combines both per trial (the ``"depth"`` mask source),
+:mod:`walkintent.masks.registry` names the mask sources the frame cache
+(:mod:`walkintent.data.cache`) can store and :mod:`walkintent.masks.report` summarises a dataset.
 """
 
 from walkintent.masks.depth import DepthMaskConfig, depth_masks, fit_floor_ransac, known_floor
