@@ -6,7 +6,7 @@ import pytest
 import torch
 from torch import Tensor, nn
 
-from walkintent.focus.gradcam import GradCAM, normalize_cam
+from walkintent.gradcam import GradCAM, normalize_cam
 from walkintent.models import get_model
 
 S = 12

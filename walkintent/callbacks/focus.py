@@ -8,7 +8,7 @@ from typing import Any
 import lightning as L
 import torch
 
-from walkintent.focus.gradcam import GradCAM
+from walkintent.gradcam import GradCAM
 from walkintent.metrics.focus import CamMaskFocus
 
 __all__ = ["FocusCallback"]

@@ -1,6 +1,6 @@
 """Grad-CAM heatmaps and the quantitative focus evaluation (heatmap vs the person's mask)."""
 
 from walkintent.focus.evaluate import evaluate_focus
-from walkintent.focus.gradcam import GradCAM, normalize_cam
+from walkintent.gradcam import GradCAM, normalize_cam
 
 __all__ = ["GradCAM", "evaluate_focus", "normalize_cam"]

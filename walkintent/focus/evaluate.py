@@ -25,8 +25,8 @@ import torch
 
 from walkintent.atomic import atomic_path
 from walkintent.errors import ConfigError
-from walkintent.focus.gradcam import GradCAM
 from walkintent.focus.plots import plot_focus_grid
+from walkintent.gradcam import GradCAM
 from walkintent.metrics.focus import CamMaskFocus
 from walkintent.metrics.functional.focus import cam_mask_scores, motion_intensity
 
