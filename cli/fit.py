@@ -17,6 +17,7 @@ from walkintent_cli.options import (
     Overrides,
     Preset,
     Quiet,
+    RunDataOption,
 )
 
 
@@ -105,7 +106,7 @@ def fit(
 @user_errors
 def test(
     run_dir: Annotated[Path, typer.Argument(help="A run folder written by walkintent fit.")],
-    data: DataOption = None,
+    data: RunDataOption = None,
     quiet: Quiet = False,
 ) -> None:
     """Re-evaluate a run's best checkpoint on the test participants (prints JSON)."""

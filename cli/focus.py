@@ -7,15 +7,14 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
+from walkintent_cli.options import RunDataOption
 
 
 @user_errors
 def focus(
     run_dir: Annotated[Path, typer.Argument(help="A run folder written by walkintent fit.")],
     split: Annotated[str, typer.Option(help="Participants to evaluate: val or test.")] = "val",
-    data: Annotated[
-        Path | None, typer.Option(help="Dataset folder (default: the run's / the synthetic).")
-    ] = None,
+    data: RunDataOption = None,
     threshold: Annotated[
         float, typer.Option(min=0.0, max=1.0, help="Heatmap binarisation threshold.")
     ] = 0.5,

@@ -30,6 +30,14 @@ Overrides = Annotated[
 DataOption = Annotated[
     Path | None, typer.Option("--data", help="Dataset folder (default: the synthetic default).")
 ]
+RunDataOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--data",
+        help="Dataset folder (default: the one the run was trained on, checked unchanged; the "
+        "synthetic default for a model file).",
+    ),
+]
 DataArgument = Annotated[
     Path | None,
     typer.Argument(

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
-from walkintent_cli.options import DataOption, Quiet, Threads
+from walkintent_cli.options import Quiet, RunDataOption, Threads
 
 
 @user_errors
@@ -19,7 +19,7 @@ def simulate_trials(
             "(model.ts, model.pt2, model.onnx)."
         ),
     ],
-    data: DataOption = None,
+    data: RunDataOption = None,
     out: Annotated[
         Path | None,
         typer.Option(help="Output folder (default: <run>/simulation, or beside a model file)."),
