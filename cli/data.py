@@ -57,6 +57,40 @@ def summary(
     _print_table(recordings.root, result)
 
 
+@app.command("check")
+@user_errors
+def check(
+    data_dir: Annotated[Path, typer.Argument(help="Dataset folder (docs/data-format.md).")],
+    as_json: AsJson = False,
+    quiet: Quiet = False,
+) -> None:
+    """Read every file and frame of a dataset and list every problem; exit 1 if any."""
+    from rich.progress import track
+
+    from walkintent.data.check import check_dataset
+
+    bar = None
+    if not quiet and not as_json:
+
+        def bar(folders):  # type: ignore[no-untyped-def]
+            return track(folders, description="checking trials", transient=True)
+
+    report = check_dataset(data_dir, progress=bar)
+    if as_json:
+        typer.echo(json.dumps(report.to_dict(), indent=2))
+    else:
+        for problem in report.problems:
+            typer.echo(str(problem))
+        frames = ", ".join(f"{n} {key}" for key, n in report.frames.items() if n)
+        verdict = "no problems" if report.ok else f"{len(report.problems)} problem(s)"
+        typer.echo(
+            f"{report.root}: {report.trials} trials checked, frames read: {frames or 'none'}; "
+            f"{verdict}"
+        )
+    if not report.ok:
+        raise typer.Exit(code=1)
+
+
 def _print_table(root: Path, result: dict) -> None:
     from rich.console import Console
     from rich.table import Table

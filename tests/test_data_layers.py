@@ -22,7 +22,7 @@ def _modules_after(code: str) -> list[str]:
 def test_data_imports_neither_synthetic_nor_masks() -> None:
     modules = _modules_after(
         "import walkintent.data, walkintent.data.api, walkintent.data.cache, "
-        "walkintent.data.datamodule, walkintent.data.summary"
+        "walkintent.data.datamodule, walkintent.data.summary, walkintent.data.check"
     )
     assert "walkintent.data.datamodule" in modules
     assert not [m for m in modules if m.startswith(("walkintent.synthetic", "walkintent.masks"))]

@@ -320,3 +320,172 @@ def test_corrupt_png(png_dataset: Path) -> None:
 def test_duplicate_trial_id(dataset: Path) -> None:
     shutil.copytree(dataset / "trials" / "P01_T01", dataset / "trials" / "copy")
     _expect_error(dataset, "repeats")
+
+
+# ----------------------------------------------------------------------------- text encodings
+
+TRIAL = Path("trials") / "P01_T01"
+
+
+def _edit_camera(root: Path, **changes: object) -> None:
+    data = json.loads((root / "dataset.json").read_text())
+    data["camera"].update(changes)
+    (root / "dataset.json").write_text(json.dumps(data))
+
+
+@pytest.mark.parametrize(
+    "name", ["participants.csv", "trials/P01_T01/labels.csv", "trials/P01_T01/contacts.csv"]
+)
+def test_non_utf8_csv_names_the_file_and_line(dataset: Path, name: str) -> None:
+    path = dataset / name
+    lines = path.read_bytes().split(b"\n")
+    lines[1] = lines[1] + b"\xe9"  # Latin-1 'é' on line 2
+    path.write_bytes(b"\n".join(lines))
+    error = _expect_error(dataset, name.rsplit("/", 1)[-1], "line 2", "0xe9", "not UTF-8")
+    assert error.path == path
+
+
+@pytest.mark.parametrize("name", ["dataset.json", "trials/P01_T01/trial.json"])
+def test_non_utf8_json_names_the_file(dataset: Path, name: str) -> None:
+    path = dataset / name
+    data = json.loads(path.read_text())
+    data["name" if name == "dataset.json" else "light"] = "caf\u00e9"
+    path.write_bytes(json.dumps(data, ensure_ascii=False).encode("latin-1"))
+    error = _expect_error(dataset, "not UTF-8")
+    assert error.path == path
+
+
+def test_utf8_bom_is_accepted(dataset: Path) -> None:
+    """Excel saves CSVs as UTF-8 with a byte-order mark; so do some JSON editors."""
+    before = open_dataset(dataset)
+    for name in ("dataset.json", "participants.csv", *(f"{TRIAL}/{n}" for n in (
+        "trial.json", "labels.csv", "contacts.csv"
+    ))):
+        path = dataset / name
+        path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    after = open_dataset(dataset)
+    assert after.info == before.info and after.trials[0].meta == before.trials[0].meta
+    np.testing.assert_array_equal(after.trials[0].joy, before.trials[0].joy)
+    assert after.trials[0].contacts == before.trials[0].contacts
+
+
+def test_nan_in_json_is_refused(dataset: Path) -> None:
+    text = (dataset / "dataset.json").read_text().replace('"fx": 30.0', '"fx": NaN')
+    (dataset / "dataset.json").write_text(text)
+    _expect_error(dataset, "dataset.json", "NaN is not a number")
+
+
+def test_short_csv_row_names_the_line(dataset: Path) -> None:
+    (dataset / TRIAL / "contacts.csv").write_text("time_s,foot,event\n0.1,left,toe_off\n0.3,left\n")
+    _expect_error(dataset, "contacts.csv", "line 3", "2 fields", "header has 3")
+
+
+def test_long_csv_row_names_the_line(dataset: Path) -> None:
+    path = dataset / "participants.csv"
+    path.write_text(path.read_text().rstrip("\n") + ",extra\n")
+    _expect_error(dataset, "participants.csv", "line 2", "6 fields")
+
+
+# ----------------------------------------------------------------------------- ranges
+
+
+@pytest.mark.parametrize(
+    ("changes", "fragments"),
+    [
+        ({"fx": -30.0}, ("'camera.fx' must be positive",)),
+        ({"fx": 0}, ("'camera.fx' must be positive",)),
+        ({"fy": -1}, ("'camera.fy' must be positive",)),
+        ({"fx": "30"}, ("'camera.fx' must be a number",)),
+        ({"cx": 40.0}, ("'camera.cx' must be at most 32",)),
+        ({"cy": -1.0}, ("'camera.cy' must be at least 0",)),
+        ({"depth_scale_mm": 0}, ("'camera.depth_scale_mm' must be positive",)),
+        ({"depth_scale_mm": -1.0}, ("'camera.depth_scale_mm' must be positive",)),
+        ({"depth_scale_mm": "1"}, ("'camera.depth_scale_mm' must be a number",)),
+        ({"fps": 25.0}, ("camera rate 25 fps is not a multiple of 15 Hz",)),
+        ({"fps": 0}, ("'camera.fps' must be positive",)),
+        ({"width": -32}, ("width and height must be positive",)),
+        ({"height": 0}, ("width and height must be positive",)),
+        ({"height_m": -0.4}, ("'camera.height_m' must be positive",)),
+        ({"pitch_deg": 120}, ("'camera.pitch_deg' must be at most 90",)),
+    ],
+)
+def test_camera_ranges_name_dataset_json(
+    dataset: Path, changes: dict[str, object], fragments: tuple[str, ...]
+) -> None:
+    _edit_camera(dataset, **changes)
+    error = _expect_error(dataset, *fragments)
+    assert error.path == dataset / "dataset.json"
+
+
+def test_synthetic_flag_must_be_a_boolean(dataset: Path) -> None:
+    _edit_json(dataset / "dataset.json", synthetic="no")
+    _expect_error(dataset, "dataset.json", "'synthetic' must be true or false")
+
+
+@pytest.mark.parametrize(
+    ("changes", "fragments"),
+    [
+        ({"sync_frame": -1}, ("sync_frame -1 is outside the trial's frames 0..23",)),
+        ({"sync_frame": 24}, ("sync_frame 24 is outside",)),
+        ({"sync_frame": "2"}, ("sync_frame must be an integer",)),
+        ({"sync_frame": 2.5}, ("sync_frame must be an integer",)),
+        ({"n_frames": 0}, ("n_frames must be positive",)),
+        ({"n_frames": -5}, ("n_frames must be positive",)),
+        ({"speed_mps": 0}, ("'speed_mps' must be positive",)),
+        ({"speed_mps": "fast"}, ("'speed_mps' must be a number",)),
+        ({"true_onsets": {"walk": 99}}, ("true_onsets.walk 99 is outside",)),
+        ({"true_onsets": {"walk": True}}, ("true_onsets.walk must be an integer",)),
+        ({"light": 3}, ("'light' must be a string",)),
+        ({"trial_id": " "}, ("'trial_id' must not be empty",)),
+        ({"contacts": "../contacts.csv"}, ("'contacts' must be a file or folder name",)),
+        ({"silhouette": 5}, ("'silhouette' must be a file or folder name",)),
+    ],
+)
+def test_trial_json_ranges_name_trial_json(
+    dataset: Path, changes: dict[str, object], fragments: tuple[str, ...]
+) -> None:
+    _edit_json(dataset / TRIAL / "trial.json", **changes)
+    error = _expect_error(dataset, *fragments)
+    assert error.path == dataset / TRIAL / "trial.json"
+
+
+@pytest.mark.parametrize(
+    ("row", "fragments"),
+    [
+        ("0.9,left,toe_off", ("line 2", "time_s 0.9 is camera frame 29", "outside", "0..23")),
+        ("-0.1,left,toe_off", ("line 2", "camera frame -1", "sync_frame 2")),
+        ("nan,left,toe_off", ("line 2", "'time_s' must be finite",)),
+        ("soon,left,toe_off", ("line 2", "'time_s' is not a number",)),
+    ],
+)
+def test_contact_times_inside_the_trial(
+    dataset: Path, row: str, fragments: tuple[str, ...]
+) -> None:
+    (dataset / TRIAL / "contacts.csv").write_text(f"time_s,foot,event\n{row}\n")
+    error = _expect_error(dataset, *fragments)
+    assert error.path == dataset / TRIAL / "contacts.csv"
+
+
+def test_contact_before_the_pulse_inside_the_trial_is_fine(dataset: Path) -> None:
+    (dataset / TRIAL / "contacts.csv").write_text("time_s,foot,event\n-0.05,left,toe_off\n")
+    assert open_dataset(dataset).trials[0].contact_frames().tolist() == [0]  # 2 + round(-1.5)
+
+
+@pytest.mark.parametrize("value", ["nan", "-3", "inf"])
+def test_participant_numbers_are_finite_and_positive(dataset: Path, value: str) -> None:
+    path = dataset / "participants.csv"
+    path.write_text(path.read_text().replace(",25,", f",{value},"))
+    error = _expect_error(dataset, "line 2", "'age'")
+    assert error.path == path
+
+
+def test_target_rate_mismatch_names_dataset_json(dataset: Path, tmp_path: Path) -> None:
+    from walkintent.data.cache import FrameCache, PrepParams
+    from walkintent.errors import ConfigError
+
+    trial = open_dataset(dataset).trials[0]
+    cache = FrameCache(tmp_path / "cache", PrepParams(target_fps=20.0))
+    with pytest.raises(ConfigError, match="dataset.json: camera rate 30 fps is not a multiple"):
+        cache.trial_frames(trial)
+    with pytest.raises(ConfigError, match="dataset.json: camera rate"):
+        cache.sequences(trial, 0)

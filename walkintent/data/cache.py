@@ -92,6 +92,7 @@ class PrepParams:
             position,
             target_fps=self.target_fps,
             seq_len=self.seq_len,
+            where=trial.dataset_file,
         )
 
 
@@ -381,7 +382,9 @@ class FrameCache:
         npy, meta = self.root / f"trial-{key}.npy", self.root / f"trial-{key}.json"
         entry = self._read_trial(npy, meta)
         if entry is None:
-            idx = downsample_indices(trial.meta.n_frames, trial.fps, self.params.target_fps)
+            idx = downsample_indices(
+                trial.meta.n_frames, trial.fps, self.params.target_fps, where=trial.dataset_file
+            )
             rgb = trial.read_rgb(idx.tolist())
             _save_npy(npy, rgb)
             atomic.write_json(
@@ -451,7 +454,9 @@ class FrameCache:
         npy, meta = self.root / f"trialmask-{key}.npy", self.root / f"trialmask-{key}.json"
         entry = self._read_masks(npy, meta, frame_axes=1)
         if entry is None:
-            idx = downsample_indices(trial.meta.n_frames, trial.fps, self.params.target_fps)
+            idx = downsample_indices(
+                trial.meta.n_frames, trial.fps, self.params.target_fps, where=trial.dataset_file
+            )
             entry = self._build_masks(trial, source, np.asarray(idx, np.int64), npy, meta, 1)
         return entry
 

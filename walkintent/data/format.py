@@ -2,13 +2,19 @@
 
 ``open_dataset`` checks every trial's metadata and labels up front, because a lab would rather
 hear about trial 213's typo before a two-hour preparation than during it. Frames are read only
-when asked for, and are checked then (size, type, frame count, decodability).
+when asked for, and are checked then (size, type, frame count, decodability);
+:func:`walkintent.data.check.check_dataset` reads all of them and reports every problem.
+
+Every error is a :class:`RecordingFormatError` naming the file at fault.  Text files are UTF-8
+(a byte-order mark, as Excel writes, is accepted); numbers must be finite and in range.
 """
 
 from __future__ import annotations
 
+import codecs
 import csv
 import hashlib
+import io
 import json
 import math
 from collections.abc import Sequence
@@ -39,15 +45,46 @@ from walkintent.errors import RecordingFormatError
 
 #: The dataset-level files, beside ``trials/``.
 DATASET_FILES = ("dataset.json", "participants.csv")
+#: The camera rate must be a multiple of this (the models see 15 Hz frames: 15, 30, 60 fps …).
+BASE_RATE_HZ = 15.0
 
 
-def _read_json(path: Path) -> dict[str, Any]:
+# --------------------------------------------------------------------------- text files
+
+
+def read_text(path: Path) -> str:
+    """A UTF-8 text file's content (a leading byte-order mark dropped)."""
     if not path.is_file():
         raise RecordingFormatError(path, "file is missing")
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise RecordingFormatError(path, f"cannot be read ({exc.strerror or exc})") from None
+    if raw.startswith(codecs.BOM_UTF8):
+        raw = raw[len(codecs.BOM_UTF8) :]
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise RecordingFormatError(
+            path,
+            f"line {line}: byte 0x{raw[exc.start]:02x} is not UTF-8 text "
+            "(save the file as UTF-8)",
+        ) from None
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a number (write a finite number, or leave the key out)")
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    text = read_text(path)
+    try:
+        data = json.loads(text, parse_constant=_no_constant)
+    except json.JSONDecodeError as exc:
         raise RecordingFormatError(path, f"is not valid JSON ({exc})") from None
+    except ValueError as exc:
+        raise RecordingFormatError(path, f"is not valid JSON: {exc}") from None
     if not isinstance(data, dict):
         raise RecordingFormatError(path, "must hold a JSON object")
     return data
@@ -64,6 +101,39 @@ def _require(data: dict[str, Any], key: str, path: Path, kind: type | tuple[type
     return value
 
 
+def _number(
+    data: dict[str, Any],
+    key: str,
+    path: Path,
+    *,
+    positive: bool = False,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    required: bool = True,
+    default: float | None = None,
+    label: str | None = None,
+) -> float | None:
+    """``data[key]`` as a finite float, checked against the bounds (None/default when absent)."""
+    label = label or key
+    if key not in data or (not required and data[key] is None):
+        if required:
+            raise RecordingFormatError(path, f"missing key '{label}'")
+        return default
+    value = data[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise RecordingFormatError(path, f"'{label}' must be a number, not {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise RecordingFormatError(path, f"'{label}' must be a finite number, not {value!r}")
+    if positive and value <= 0:
+        raise RecordingFormatError(path, f"'{label}' must be positive, got {value:g}")
+    if minimum is not None and value < minimum:
+        raise RecordingFormatError(path, f"'{label}' must be at least {minimum:g}, got {value:g}")
+    if maximum is not None and value > maximum:
+        raise RecordingFormatError(path, f"'{label}' must be at most {maximum:g}, got {value:g}")
+    return value
+
+
 def _choice(value: Any, allowed: Sequence[str], what: str, path: Path) -> str:
     if value not in allowed:
         raise RecordingFormatError(
@@ -72,30 +142,84 @@ def _choice(value: Any, allowed: Sequence[str], what: str, path: Path) -> str:
     return value
 
 
-def _optional_float(text: str, path: Path, line: int, column: str) -> float | None:
-    if text.strip() == "":
-        return None
+def _float_cell(text: str, path: Path, line: int, column: str) -> float:
     try:
-        return float(text)
+        value = float(text)
     except ValueError:
         raise RecordingFormatError(
             path, f"line {line}: '{column}' is not a number: {text!r}"
         ) from None
+    if not math.isfinite(value):
+        raise RecordingFormatError(path, f"line {line}: '{column}' must be finite, got {text!r}")
+    return value
 
 
-def _read_csv_rows(path: Path, columns: Sequence[str]) -> list[dict[str, str]]:
-    if not path.is_file():
-        raise RecordingFormatError(path, "file is missing")
-    with path.open(newline="", encoding="utf-8") as handle:
-        reader = csv.DictReader(handle)
+def _optional_float(text: str, path: Path, line: int, column: str) -> float | None:
+    if text.strip() == "":
+        return None
+    value = _float_cell(text, path, line, column)
+    if value <= 0:
+        raise RecordingFormatError(path, f"line {line}: '{column}' must be positive, got {text!r}")
+    return value
+
+
+def _read_csv_rows(path: Path, columns: Sequence[str]) -> list[tuple[int, dict[str, str]]]:
+    """``(line number, row)`` of each data row, every row holding each of ``columns``."""
+    text = read_text(path)
+    reader = csv.DictReader(io.StringIO(text, newline=""))
+    try:
         header = reader.fieldnames or []
         missing = [c for c in columns if c not in header]
         if missing:
             raise RecordingFormatError(path, f"missing column(s) {missing} (header: {header})")
-        return list(reader)
+        rows: list[tuple[int, dict[str, str]]] = []
+        for row in reader:
+            extra = row.pop(None, None)  # type: ignore[call-overload]
+            given = len(header) + len(extra) if extra else sum(v is not None for v in row.values())
+            if given != len(header):
+                raise RecordingFormatError(
+                    path,
+                    f"line {reader.line_num}: {given} fields, but the header has {len(header)}",
+                )
+            rows.append((reader.line_num, row))
+    except csv.Error as exc:
+        raise RecordingFormatError(path, f"line {reader.line_num}: not valid CSV ({exc})") from None
+    return rows
 
 
 # --------------------------------------------------------------------------- dataset level
+
+
+def _read_camera(cam: dict[str, Any], path: Path) -> CameraInfo:
+    def number(key: str, **bounds: Any) -> Any:
+        return _number(cam, key, path, label=f"camera.{key}", **bounds)
+
+    fps = number("fps", positive=True)
+    width = _require(cam, "width", path, int)
+    height = _require(cam, "height", path, int)
+    if width <= 0 or height <= 0:
+        raise RecordingFormatError(
+            path, f"camera width and height must be positive, got {width}x{height}"
+        )
+    steps = fps / BASE_RATE_HZ
+    if abs(steps - round(steps)) > 1e-6 * steps or round(steps) < 1:
+        raise RecordingFormatError(
+            path,
+            f"camera rate {fps:g} fps is not a multiple of {BASE_RATE_HZ:g} Hz (the models see "
+            f"{BASE_RATE_HZ:g} Hz frames: record at 15, 30, 60 … fps)",
+        )
+    return CameraInfo(
+        fps=fps,
+        width=width,
+        height=height,
+        fx=number("fx", positive=True),
+        fy=number("fy", positive=True),
+        cx=number("cx", minimum=0.0, maximum=float(width)),
+        cy=number("cy", minimum=0.0, maximum=float(height)),
+        depth_scale_mm=number("depth_scale_mm", positive=True, required=False, default=1.0),
+        height_m=number("height_m", positive=True, required=False),
+        pitch_deg=number("pitch_deg", minimum=-90.0, maximum=90.0, required=False),
+    )
 
 
 def read_dataset_info(root: Path) -> DatasetInfo:
@@ -111,25 +235,7 @@ def read_dataset_info(root: Path) -> DatasetInfo:
     labels = _require(data, "labels", path, list)
     if tuple(labels) != CLASSES:
         raise RecordingFormatError(path, f"'labels' must be exactly {list(CLASSES)}, got {labels}")
-    cam = _require(data, "camera", path, dict)
-    number = (int, float)
-    try:
-        camera = CameraInfo(
-            fps=float(_require(cam, "fps", path, number)),
-            width=int(_require(cam, "width", path, int)),
-            height=int(_require(cam, "height", path, int)),
-            fx=float(_require(cam, "fx", path, number)),
-            fy=float(_require(cam, "fy", path, number)),
-            cx=float(_require(cam, "cx", path, number)),
-            cy=float(_require(cam, "cy", path, number)),
-            depth_scale_mm=float(cam.get("depth_scale_mm", 1.0)),
-            height_m=None if cam.get("height_m") is None else float(cam["height_m"]),
-            pitch_deg=None if cam.get("pitch_deg") is None else float(cam["pitch_deg"]),
-        )
-    except (TypeError, ValueError) as exc:
-        raise RecordingFormatError(path, f"bad camera entry ({exc})") from None
-    if camera.fps <= 0 or camera.width <= 0 or camera.height <= 0:
-        raise RecordingFormatError(path, "camera fps, width and height must be positive")
+    camera = _read_camera(_require(data, "camera", path, dict), path)
     roi = _require(data, "crop_roi", path, list)
     if len(roi) != 4 or not all(isinstance(v, int) and not isinstance(v, bool) for v in roi):
         raise RecordingFormatError(
@@ -140,12 +246,18 @@ def read_dataset_info(root: Path) -> DatasetInfo:
         raise RecordingFormatError(
             path, f"'crop_roi' {roi} does not fit in the {camera.width}x{camera.height} frame"
         )
+    name = data.get("name", root.name)
+    if not isinstance(name, str):
+        raise RecordingFormatError(path, f"'name' must be a string, not {name!r}")
+    synthetic = data.get("synthetic", False)
+    if not isinstance(synthetic, bool):
+        raise RecordingFormatError(path, f"'synthetic' must be true or false, not {synthetic!r}")
     return DatasetInfo(
-        name=str(data.get("name", root.name)),
+        name=name,
         camera=camera,
         crop_roi=(x, y, w, h),
         participants=read_participants(root / "participants.csv"),
-        synthetic=bool(data.get("synthetic", False)),
+        synthetic=synthetic,
         format_version=version,
     )
 
@@ -154,7 +266,7 @@ def read_participants(path: Path) -> tuple[Participant, ...]:
     rows = _read_csv_rows(path, ["id", "sex", "age", "mass_kg", "height_cm"])
     participants: list[Participant] = []
     seen: set[int] = set()
-    for line, row in enumerate(rows, start=2):
+    for line, row in rows:
         try:
             pid = int(row["id"])
         except ValueError:
@@ -186,9 +298,33 @@ def read_participants(path: Path) -> tuple[Participant, ...]:
 # --------------------------------------------------------------------------- trial level
 
 
-def _read_trial_meta(folder: Path, participant_ids: set[int]) -> tuple[TrialMeta, dict[str, Any]]:
+def _frame_index(value: Any, what: str, n_frames: int, path: Path) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise RecordingFormatError(path, f"{what} must be an integer frame number, not {value!r}")
+    if not 0 <= value < n_frames:
+        raise RecordingFormatError(
+            path, f"{what} {value} is outside the trial's frames 0..{n_frames - 1}"
+        )
+    return value
+
+
+def _file_name(data: dict[str, Any], key: str, path: Path) -> str | None:
+    """``data[key]``: the name of a file of the trial folder, or None when absent."""
+    name = data.get(key)
+    if name is None:
+        return None
+    if not isinstance(name, str) or not name or "/" in name or "\\" in name or name[0] == ".":
+        raise RecordingFormatError(path, f"'{key}' must be a file or folder name, not {name!r}")
+    return name
+
+
+def read_trial_meta(folder: Path, participant_ids: set[int]) -> tuple[TrialMeta, dict[str, Any]]:
+    """``trial.json`` of a trial folder, checked, and its raw content."""
     path = folder / "trial.json"
     data = _require_trial_json(path)
+    trial_id = _require(data, "trial_id", path, str)
+    if not trial_id.strip():
+        raise RecordingFormatError(path, "'trial_id' must not be empty")
     circuit = _require(data, "circuit", path, dict)
     n_frames = _require(data, "n_frames", path, int)
     if n_frames <= 0:
@@ -196,27 +332,33 @@ def _read_trial_meta(folder: Path, participant_ids: set[int]) -> tuple[TrialMeta
     participant = _require(data, "participant", path, int)
     if participant not in participant_ids:
         raise RecordingFormatError(path, f"participant {participant} is not in participants.csv")
+    sync_frame = _frame_index(data.get("sync_frame", 0), "sync_frame", n_frames, path)
     onsets = data.get("true_onsets")
     if onsets is not None:
-        if not isinstance(onsets, dict) or not all(
-            k in TRANSITIONS and isinstance(v, int) for k, v in onsets.items()
-        ):
+        if not isinstance(onsets, dict) or not all(k in TRANSITIONS for k in onsets):
             raise RecordingFormatError(
                 path, f"'true_onsets' must map {list(TRANSITIONS)} to frame numbers: {onsets!r}"
             )
+        for key, value in onsets.items():
+            _frame_index(value, f"true_onsets.{key}", n_frames, path)
+    light = data.get("light", "")
+    if not isinstance(light, str):
+        raise RecordingFormatError(path, f"'light' must be a string, not {light!r}")
     meta = TrialMeta(
-        trial_id=str(_require(data, "trial_id", path, str)),
+        trial_id=trial_id,
         participant=participant,
         circuit=Circuit(
             turn=_choice(circuit.get("turn"), TURNS, "turn", path),
             radius=_choice(circuit.get("radius"), RADII, "radius", path),
         ),
-        speed_mps=float(_require(data, "speed_mps", path, (int, float))),
-        light=str(data.get("light", "")),
+        speed_mps=_number(data, "speed_mps", path, positive=True),  # type: ignore[arg-type]
+        light=light,
         n_frames=n_frames,
-        sync_frame=int(data.get("sync_frame", 0)),
+        sync_frame=sync_frame,
         true_onsets=None if onsets is None else dict(onsets),
     )
+    for key in ("rgb", "depth", "contacts", "silhouette"):
+        _file_name(data, key, path)
     return meta, data
 
 
@@ -226,7 +368,8 @@ def _require_trial_json(path: Path) -> dict[str, Any]:
     return _read_json(path)
 
 
-def _read_labels(path: Path, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
+def read_labels(path: Path, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """JOY and VEL class indices of ``labels.csv``, one per camera frame."""
     rows = _read_csv_rows(path, ["frame", "joy", "vel"])
     if len(rows) != n_frames:
         raise RecordingFormatError(
@@ -234,8 +377,7 @@ def _read_labels(path: Path, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
         )
     joy = np.empty(n_frames, dtype=np.int64)
     vel = np.empty(n_frames, dtype=np.int64)
-    for i, row in enumerate(rows):
-        line = i + 2
+    for i, (line, row) in enumerate(rows):
         if row["frame"].strip() != str(i):
             raise RecordingFormatError(
                 path, f"line {line}: expected frame {i}, got {row['frame']!r}"
@@ -252,24 +394,48 @@ def _read_labels(path: Path, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
     return joy, vel
 
 
-def _read_contacts(path: Path) -> list[FootContact]:
+def read_contacts(path: Path, meta: TrialMeta, fps: float) -> list[FootContact]:
+    """Foot contacts of ``contacts.csv``, each inside the trial (``sync_frame`` + time × fps)."""
     rows = _read_csv_rows(path, ["time_s", "foot", "event"])
     contacts: list[FootContact] = []
     last = -math.inf
-    for line, row in enumerate(rows, start=2):
-        try:
-            t = float(row["time_s"])
-        except ValueError:
-            raise RecordingFormatError(
-                path, f"line {line}: time_s {row['time_s']!r} is not a number"
-            ) from None
+    for line, row in rows:
+        t = _float_cell(row["time_s"], path, line, "time_s")
         if t < last:
             raise RecordingFormatError(path, f"line {line}: contacts are not in time order")
         last = t
+        frame = meta.sync_frame + round(t * fps)
+        if not 0 <= frame < meta.n_frames:
+            raise RecordingFormatError(
+                path,
+                f"line {line}: time_s {t:g} is camera frame {frame} (sync_frame "
+                f"{meta.sync_frame} + time_s × {fps:g} fps), outside the trial's frames "
+                f"0..{meta.n_frames - 1}",
+            )
         foot = _choice(row["foot"].strip(), FEET, f"foot (line {line})", path)
         event = _choice(row["event"].strip(), CONTACT_EVENTS, f"event (line {line})", path)
         contacts.append(FootContact(time_s=t, foot=foot, event=event))
     return contacts
+
+
+def contacts_path(folder: Path, data: dict[str, Any]) -> Path | None:
+    """The trial's contacts file (``trial.json``'s ``contacts``, else ``contacts.csv`` if it
+    exists), or None."""
+    name = _file_name(data, "contacts", folder / "trial.json")
+    if name is None and not (folder / "contacts.csv").is_file():
+        return None
+    return folder / (name or "contacts.csv")
+
+
+def silhouette_path(folder: Path, data: dict[str, Any]) -> Path | None:
+    """The trial's silhouette archive (checked to exist), or None when it has none."""
+    name = _file_name(data, "silhouette", folder / "trial.json")
+    if name is None:
+        return None
+    source = folder / name
+    if not source.is_file():
+        raise RecordingFormatError(source, "silhouette file is missing")
+    return source
 
 
 @dataclass
@@ -295,6 +461,11 @@ class TrialRecording:
     @property
     def trial_id(self) -> str:
         return self.meta.trial_id
+
+    @property
+    def dataset_file(self) -> Path:
+        """The ``dataset.json`` the trial's camera facts come from (``DATASET/trials/NAME``)."""
+        return self.path.parent.parent / "dataset.json"
 
     def contact_frames(self) -> np.ndarray:
         """Camera frame of each foot contact (``sync_frame + round(time_s * fps)``)."""
@@ -376,10 +547,9 @@ class TrialRecording:
         return digest.hexdigest()[:32]
 
 
-def _frame_source(folder: Path, data: dict[str, Any], key: str, default: str) -> Path:
-    name = data.get(key, default)
-    if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
-        raise RecordingFormatError(folder / "trial.json", f"'{key}' must be a file or folder name")
+def frame_source(folder: Path, data: dict[str, Any], key: str, default: str) -> Path:
+    """The RGB (``key="rgb"``) or depth frames of a trial: a file or a PNG folder, checked."""
+    name = _file_name(data, key, folder / "trial.json") or default
     source = folder / name
     if not source.exists():
         raise RecordingFormatError(source, f"{key} frames are missing")
@@ -408,18 +578,12 @@ def dataset_digest(info: DatasetInfo) -> str:
 
 def read_trial(folder: Path, info: DatasetInfo) -> TrialRecording:
     """Read one trial folder's metadata and labels (frames stay on disk)."""
-    meta, data = _read_trial_meta(folder, {p.id for p in info.participants})
-    joy, vel = _read_labels(folder / "labels.csv", meta.n_frames)
-    contacts_name = data.get("contacts")
+    meta, data = read_trial_meta(folder, {p.id for p in info.participants})
+    joy, vel = read_labels(folder / "labels.csv", meta.n_frames)
+    contacts_file = contacts_path(folder, data)
     contacts = None
-    if contacts_name is not None or (folder / "contacts.csv").is_file():
-        contacts = _read_contacts(folder / str(contacts_name or "contacts.csv"))
-    silhouette = data.get("silhouette")
-    silhouette_source = None
-    if silhouette is not None:
-        silhouette_source = folder / str(silhouette)
-        if not silhouette_source.is_file():
-            raise RecordingFormatError(silhouette_source, "silhouette file is missing")
+    if contacts_file is not None:
+        contacts = read_contacts(contacts_file, meta, info.camera.fps)
     return TrialRecording(
         path=folder,
         meta=meta,
@@ -427,9 +591,9 @@ def read_trial(folder: Path, info: DatasetInfo) -> TrialRecording:
         joy=joy,
         vel=vel,
         contacts=contacts,
-        rgb_source=_frame_source(folder, data, "rgb", "rgb.mp4"),
-        depth_source=_frame_source(folder, data, "depth", "depth.npz"),
-        silhouette_source=silhouette_source,
+        rgb_source=frame_source(folder, data, "rgb", "rgb.mp4"),
+        depth_source=frame_source(folder, data, "depth", "depth.npz"),
+        silhouette_source=silhouette_path(folder, data),
         dataset_digest=dataset_digest(info),
     )
 
@@ -464,19 +628,28 @@ class Recordings:
         return digest.hexdigest()[:32]
 
 
-def open_dataset(root: str | Path) -> Recordings:
-    """Open and validate the dataset at ``root`` (metadata and labels of every trial)."""
-    root = Path(root)
+def _dataset_root(root: Path) -> Path:
     if not root.is_dir():
         raise RecordingFormatError(root, "dataset folder does not exist")
-    info = read_dataset_info(root)
-    trials_dir = root / "trials"
+    return root
+
+
+def trial_folders(root: Path) -> list[Path]:
+    """The trial folders of the dataset at ``root``, sorted by name (``.*`` ones left out)."""
+    trials_dir = _dataset_root(root) / "trials"
     if not trials_dir.is_dir():
         raise RecordingFormatError(trials_dir, "folder is missing")
     folders = sorted(p for p in trials_dir.iterdir() if p.is_dir() and not p.name.startswith("."))
     if not folders:
         raise RecordingFormatError(trials_dir, "holds no trial folders")
-    trials = [read_trial(folder, info) for folder in folders]
+    return folders
+
+
+def open_dataset(root: str | Path) -> Recordings:
+    """Open and validate the dataset at ``root`` (metadata and labels of every trial)."""
+    root = Path(root)
+    info = read_dataset_info(_dataset_root(root))
+    trials = [read_trial(folder, info) for folder in trial_folders(root)]
     seen: dict[str, Path] = {}
     for trial in trials:
         if trial.meta.trial_id in seen:

@@ -8,8 +8,10 @@ this module, never the reverse.
 from __future__ import annotations
 
 import io
+import math
 import zipfile
-from collections.abc import Iterable
+import zlib
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import cv2
@@ -95,6 +97,39 @@ def read_video(path: Path, indices: np.ndarray, n_frames: int, camera: CameraInf
         capture.release()
 
 
+def iter_video(path: Path, n_frames: int, camera: CameraInfo) -> Iterator[np.ndarray]:
+    """Decode every frame of an MP4 in order (RGB), refusing a wrong count or size; for checks
+    that must see every frame without holding them all."""
+    capture = cv2.VideoCapture(str(path))
+    if not capture.isOpened():
+        raise RecordingFormatError(path, "cannot be opened as a video (corrupt or not an MP4)")
+    try:
+        frame = 0
+        while True:
+            ok, bgr = capture.read()
+            if not ok or bgr is None:
+                break
+            if frame >= n_frames:
+                raise RecordingFormatError(
+                    path, f"video has more than n_frames = {n_frames} frames"
+                )
+            if bgr.shape[:2] != (camera.height, camera.width):
+                raise RecordingFormatError(
+                    path,
+                    f"frames are {bgr.shape[1]}x{bgr.shape[0]}, expected "
+                    f"{camera.width}x{camera.height}",
+                )
+            yield cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            frame += 1
+        if frame < n_frames:
+            raise RecordingFormatError(
+                path,
+                f"video stops decoding at frame {frame} but trial.json says n_frames = {n_frames}",
+            )
+    finally:
+        capture.release()
+
+
 def write_video(path: Path, frames: Iterable[np.ndarray], fps: float, size: tuple[int, int]) -> int:
     """Write RGB uint8 frames as MP4 (``mp4v``); returns the number of frames written."""
     width, height = size
@@ -118,6 +153,20 @@ def read_png_folder(
     folder: Path, indices: np.ndarray, n_frames: int, camera: CameraInfo, *, depth: bool
 ) -> np.ndarray:
     """Read frames ``indices`` from a folder of PNGs named ``000000.png`` …"""
+    check_png_names(folder, n_frames)
+    shape = _png_shape(camera, depth)
+    out = np.empty((len(indices),) + shape, dtype=np.uint16 if depth else np.uint8)
+    for slot, frame in enumerate(indices.tolist()):
+        out[slot] = read_png_frame(folder / _frame_name(frame), camera, depth=depth)
+    return out
+
+
+def _png_shape(camera: CameraInfo, depth: bool) -> tuple[int, ...]:
+    return (camera.height, camera.width) if depth else (camera.height, camera.width, 3)
+
+
+def check_png_names(folder: Path, n_frames: int) -> None:
+    """Refuse a PNG folder that does not hold exactly ``000000.png`` … ``n_frames - 1``."""
     names = sorted(p.name for p in folder.glob("*.png"))
     if len(names) != n_frames:
         raise RecordingFormatError(
@@ -127,21 +176,22 @@ def read_png_folder(
         raise RecordingFormatError(
             folder, f"PNG frames must be named {_frame_name(0)} … without gaps"
         )
-    shape = (camera.height, camera.width) if depth else (camera.height, camera.width, 3)
-    out = np.empty((len(indices),) + shape, dtype=np.uint16 if depth else np.uint8)
-    for slot, frame in enumerate(indices.tolist()):
-        file = folder / _frame_name(frame)
-        image = cv2.imread(str(file), cv2.IMREAD_UNCHANGED)
-        if image is None:
-            raise RecordingFormatError(file, "cannot be read as a PNG image (missing or corrupt)")
-        if depth and image.dtype != np.uint16:
-            raise RecordingFormatError(file, f"depth PNG must be 16-bit, got {image.dtype}")
-        if not depth and (image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3):
-            raise RecordingFormatError(file, "RGB PNG must be 8-bit with 3 colour channels")
-        if image.shape != shape:
-            raise RecordingFormatError(file, f"frame is {image.shape}, expected {shape}")
-        out[slot] = image if depth else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
-    return out
+
+
+def read_png_frame(file: Path, camera: CameraInfo, *, depth: bool) -> np.ndarray:
+    """One PNG frame, checked: depth uint16 ``[H, W]``, RGB uint8 ``[H, W, 3]`` in RGB order
+    (OpenCV decodes to BGR; the file itself holds ordinary RGB, as any viewer shows it)."""
+    image = cv2.imread(str(file), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise RecordingFormatError(file, "cannot be read as a PNG image (missing or corrupt)")
+    if depth and image.dtype != np.uint16:
+        raise RecordingFormatError(file, f"depth PNG must be 16-bit, got {image.dtype}")
+    if not depth and (image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3):
+        raise RecordingFormatError(file, "RGB PNG must be 8-bit with 3 colour channels")
+    shape = _png_shape(camera, depth)
+    if image.shape != shape:
+        raise RecordingFormatError(file, f"frame is {image.shape}, expected {shape}")
+    return image if depth else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
 def write_png_folder(folder: Path, frames: np.ndarray, *, depth: bool) -> None:
@@ -173,6 +223,60 @@ def read_npz_array(path: Path, key: str, dtype: type) -> np.ndarray:
             path, f"array '{key}' must be {np.dtype(dtype)}, got {array.dtype}"
         )
     return array
+
+
+def iter_npz_frames(
+    path: Path,
+    key: str,
+    dtype: type,
+    frame_shape: tuple[int, ...],
+    n_frames: int,
+    chunk: int = 64,
+) -> Iterator[np.ndarray]:
+    """Stream array ``key`` of an ``.npz`` in chunks of ``chunk`` frames, checking its dtype,
+    shape, length and the archive's checksum, without loading it whole (a check of a long
+    trial's depth)."""
+    expected = (n_frames, *frame_shape)
+    try:
+        with zipfile.ZipFile(path) as archive:
+            name = f"{key}.npy"
+            if name not in archive.namelist():
+                names = [n.removesuffix(".npy") for n in archive.namelist()]
+                raise RecordingFormatError(path, f"has no array '{key}' (found {names})")
+            with archive.open(name) as member:
+                version = np.lib.format.read_magic(member)
+                if version == (1, 0):
+                    shape, fortran, found = np.lib.format.read_array_header_1_0(member)
+                else:
+                    shape, fortran, found = np.lib.format.read_array_header_2_0(member)
+                if found != np.dtype(dtype):
+                    raise RecordingFormatError(
+                        path, f"array '{key}' must be {np.dtype(dtype)}, got {found}"
+                    )
+                if len(shape) and shape[0] != n_frames:
+                    raise RecordingFormatError(
+                        path, f"holds {shape[0]} frames but trial.json says n_frames = {n_frames}"
+                    )
+                if tuple(shape) != expected:
+                    raise RecordingFormatError(
+                        path, f"frames are {tuple(shape[1:])}, expected {frame_shape}"
+                    )
+                if fortran:
+                    raise RecordingFormatError(path, f"array '{key}' must be in C order")
+                per_frame = math.prod(frame_shape) * found.itemsize
+                for start in range(0, n_frames, chunk):
+                    count = min(chunk, n_frames - start)
+                    data = member.read(count * per_frame)
+                    if len(data) != count * per_frame:
+                        raise RecordingFormatError(
+                            path, f"is truncated: array '{key}' ends in frame {start}"
+                        )
+                    yield np.frombuffer(data, dtype=found).reshape(count, *frame_shape)
+                member.read()  # to the end, so that zipfile checks the CRC
+    except RecordingFormatError:
+        raise
+    except (OSError, ValueError, zipfile.BadZipFile, zlib.error, EOFError) as exc:
+        raise RecordingFormatError(path, f"cannot be read as a NumPy archive ({exc})") from None
 
 
 def write_npz_array(path: Path, key: str, array: np.ndarray, compresslevel: int = 1) -> None:

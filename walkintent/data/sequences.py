@@ -87,21 +87,29 @@ class TrialPlan:
     skipped: tuple[SkippedSequence, ...] = field(default=())
 
 
-def downsample_step(fps: float, target_fps: float = 15.0) -> int:
-    """Keep every ``step``-th camera frame; ``fps`` must be a multiple of ``target_fps``."""
+def downsample_step(fps: float, target_fps: float = 15.0, *, where: object = None) -> int:
+    """Keep every ``step``-th camera frame; ``fps`` must be a multiple of ``target_fps``.
+
+    ``where``: the file the camera rate comes from (``dataset.json``), named in the error.
+    """
+    at = "" if where is None else f"{where}: "
     if target_fps <= 0 or fps <= 0:
-        raise ConfigError(f"frame rates must be positive (fps={fps}, target_fps={target_fps})")
+        raise ConfigError(
+            f"{at}frame rates must be positive (fps={fps}, target_fps={target_fps})"
+        )
     step = round(fps / target_fps)
     if step < 1 or abs(step * target_fps - fps) > 1e-6 * fps:
         raise ConfigError(
-            f"camera rate {fps:g} fps is not a multiple of the target rate {target_fps:g} fps"
+            f"{at}camera rate {fps:g} fps is not a multiple of the target rate {target_fps:g} fps"
         )
     return step
 
 
-def downsample_indices(n_frames: int, fps: float, target_fps: float = 15.0) -> np.ndarray:
+def downsample_indices(
+    n_frames: int, fps: float, target_fps: float = 15.0, *, where: object = None
+) -> np.ndarray:
     """Camera frame indices kept at the target rate: 0, step, 2*step, ..."""
-    return np.arange(0, n_frames, downsample_step(fps, target_fps), dtype=np.int64)
+    return np.arange(0, n_frames, downsample_step(fps, target_fps, where=where), dtype=np.int64)
 
 
 def label_runs(labels: np.ndarray) -> list[Run]:
@@ -202,9 +210,11 @@ def plan_trial(
     *,
     target_fps: float = 15.0,
     seq_len: int = 40,
+    where: object = None,
 ) -> TrialPlan:
-    """The classification sequences of one trial, from its camera-rate labels only."""
-    idx = downsample_indices(len(joy), fps, target_fps)
+    """The classification sequences of one trial, from its camera-rate labels only (``where``:
+    the file the camera rate comes from, named in an error)."""
+    idx = downsample_indices(len(joy), fps, target_fps, where=where)
     joy_t, vel_t = np.asarray(joy)[idx], np.asarray(vel)[idx]
     phases = circuit_phases(action_segments(joy_t, vel_t))
     wanted = set(selected_phases(position))

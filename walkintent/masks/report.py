@@ -40,7 +40,7 @@ def trial_row(
     quality_config: QualityConfig = DEFAULT_QUALITY,
 ) -> tuple[dict[str, Any], np.ndarray]:
     """One trial's row and the IoU of its non-rejected frames (empty without silhouettes)."""
-    idx = downsample_indices(trial.meta.n_frames, trial.fps, target_fps)
+    idx = downsample_indices(trial.meta.n_frames, trial.fps, target_fps, where=trial.dataset_file)
     result = trial_depth_masks(trial, idx, depth_config, quality_config)
     row: dict[str, Any] = {
         "trial_id": trial.trial_id,
