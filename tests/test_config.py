@@ -29,7 +29,7 @@ def test_every_shipped_config_and_preset_validates() -> None:
             assert config["approach"] == approach
             assert config["preset"] == preset
             assert "presets" not in config
-            assert (config["segmentation"] is not None) == (approach == 3)
+            assert ("segmentation" in config) == (approach == 3)
 
 
 def test_exponent_without_a_dot_is_a_float() -> None:

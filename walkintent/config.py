@@ -434,7 +434,11 @@ def _ids(value: Any) -> Any:
 
 
 def to_dict(config: ExperimentConfig) -> dict[str, Any]:
-    return dataclasses.asdict(config)
+    """The config as plain data; approaches 1 and 2 have no ``segmentation`` key at all."""
+    data = dataclasses.asdict(config)
+    if data["segmentation"] is None:
+        del data["segmentation"]
+    return data
 
 
 def validate(config: Mapping[str, Any], where: str = "config") -> dict[str, Any]:

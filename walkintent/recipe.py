@@ -34,8 +34,9 @@ NORMALISATION = "dif: (last - first + 255) / 510; add: sum / 1020; RGB, CHW, [0,
 def open_recordings(data_dir: str | Path | None, *, progress: bool = True) -> Recordings:
     """The dataset at ``data_dir``, or the synthetic default (generated on first use)."""
     from walkintent.data.api import load_recordings
+    from walkintent.synthetic import generate_default_dataset
 
-    return load_recordings(data_dir, progress=progress)
+    return load_recordings(data_dir, progress=progress, generate=generate_default_dataset)
 
 
 def config_split(config: dict[str, Any], recordings: Recordings) -> Split:

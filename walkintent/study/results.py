@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from walkintent.run_folder import RunFolder
 from walkintent.study.grid import Cell
 from walkintent.study.selection import Candidate, select_best
 
@@ -50,11 +51,10 @@ def finished_cells(out: Path, cells: Sequence[Cell]) -> list[CellResult]:
     """The finished cells among ``cells``, in their order."""
     results = []
     for cell in cells:
-        run_dir = run_dir_of(out, cell)
-        metrics = _read_json(run_dir / "metrics.json")
-        focus = _read_json(run_dir / "focus.json")
-        if metrics is not None and focus is not None:
-            results.append(CellResult(cell, run_dir, metrics, focus))
+        run = RunFolder(run_dir_of(out, cell))
+        focus = _read_json(run.focus_file)
+        if run.state() == "finished" and focus is not None:
+            results.append(CellResult(cell, run.path, run.metrics(), focus))
     return results
 
 

@@ -29,6 +29,7 @@ from walkintent import atomic
 from walkintent.errors import ConfigError
 from walkintent.focus import evaluate_focus
 from walkintent.replay.run import run_simulation
+from walkintent.run_folder import RunFolder
 from walkintent.study.grid import Cell, cell_config, override_scope, select_cells, study_grid
 from walkintent.study.markdown import Table
 from walkintent.study.report import environment, write_report
@@ -46,6 +47,8 @@ STARTING = {
     "new": "started",
     "interrupted": "resuming an interrupted run",
     "finished": "trained already; evaluating its focus",
+    "failed": "retrying a run that failed",
+    "running": "another process is training it",
 }
 
 
@@ -97,8 +100,9 @@ def _run_cell(
 ) -> None:
     """Train (or resume, or skip) one cell, then evaluate its focus when that is not current."""
     state = run_state(run_dir)
-    focus_file = run_dir / "focus.json"
-    if state == "finished" and _newer(focus_file, run_dir / "metrics.json"):
+    run = RunFolder(run_dir)
+    focus_file = run.focus_file
+    if state == "finished" and _newer(focus_file, run.metrics_file):
         check_same_config(run_dir, config)
         dice = 100 * json.loads(focus_file.read_text(encoding="utf-8"))["dice_mean"]
         say(f"skipped (finished: {_f1(read_metrics(run_dir))}, focus Dice {dice:.2f} %)")
@@ -120,7 +124,7 @@ def _simulate(
     if summary_file.is_file():
         summary = json.loads(summary_file.read_text(encoding="utf-8"))
         same_run = Path(summary.get("source", "")).resolve() == best.run_dir.resolve()
-        if same_run and _newer(summary_file, best.run_dir / "metrics.json"):
+        if same_run and _newer(summary_file, RunFolder(best.run_dir).metrics_file):
             say(f"simulation of {best.cell.name}: skipped (done)")
             return summary
     if not run:

@@ -7,7 +7,7 @@ from pathlib import Path
 from walkintent.data.default import register_default_generator
 
 
-def _generate_default(out_dir: Path, **options: object) -> object:
+def generate_default_dataset(out_dir: Path, **options: object) -> object:
     """The default dataset's generator, imported only when a generation is needed."""
     from walkintent.synthetic.generator import generate_dataset
 
@@ -15,4 +15,4 @@ def _generate_default(out_dir: Path, **options: object) -> object:
 
 
 # walkintent.data cannot import this package (it sits below it): hand it the generator.
-register_default_generator(_generate_default)
+register_default_generator(generate_default_dataset)
