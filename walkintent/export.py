@@ -43,7 +43,6 @@ import importlib.util
 import json
 import math
 import os
-import tempfile
 import warnings
 import zipfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -55,7 +54,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from walkintent import __version__
+from walkintent import __version__, atomic
 from walkintent.atomic import write_json
 from walkintent.errors import ConfigError, WalkIntentError
 
@@ -234,11 +233,7 @@ def read_contract(model_path: Path | str) -> PreprocessingContract:
 
 def _temp_beside(final: Path) -> Path:
     # keep the real suffix last: torch.export.save/load warn about names not ending in .pt2
-    handle, name = tempfile.mkstemp(
-        prefix=f".{final.stem}.", suffix=f".tmp{final.suffix}", dir=final.parent
-    )
-    os.close(handle)
-    return Path(name)
+    return atomic.temp_beside(final, keep_suffix=True)
 
 
 def _max_abs_diff(got: Any, want: Tensor) -> float:
@@ -326,6 +321,8 @@ def export_model(
         )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    # what a killed export left behind (``.model.<random>.tmp.ts`` ...)
+    atomic.remove_stale_temps(out, recursive=False, finals=[*FILE_NAMES.values(), CONTRACT_FILE])
 
     net = copy.deepcopy(net).cpu().eval()
     example = example.detach().cpu()
@@ -371,7 +368,10 @@ def export_model(
         raise
     for tmp, final in staged:
         os.chmod(tmp, 0o644)
+        atomic.fsync_file(tmp)
         os.replace(tmp, final)
+    if staged:
+        atomic.fsync_dir(out)
 
     record = {
         fmt: ({**r, "path": Path(r["path"]).name} if "path" in r else r)
