@@ -1,0 +1,134 @@
+"""Checkpoints that survive a kill or a full disk, and the choice of the one to resume from.
+
+* :class:`AtomicCheckpointIO` — a Lightning ``CheckpointIO`` (``Trainer(plugins=[...])``) that
+  writes each checkpoint to a temporary file in the checkpoint's own folder, fsyncs it and
+  renames it onto the final name (:mod:`walkintent.atomic`). Lightning's ``TorchCheckpointIO``
+  goes through ``fsspec``'s transaction instead, whose temporary file lies in ``$TMPDIR``: on
+  another file system the "move" is a copy into the final name, which a kill or a full disk
+  leaves truncated.
+* :class:`FlushLoggersOnCheckpoint` — writes the loggers' buffered rows (``CSVLogger`` keeps
+  them in memory for 100 steps) before each checkpoint, so a kill right after a checkpoint
+  loses none of the rows that checkpoint covers.
+* :func:`resumable_checkpoint` — the checkpoint ``--resume`` uses: ``last.ckpt`` when it loads,
+  else the newest one that does, with a :class:`ResumeWarning` naming what was skipped.
+"""
+
+from __future__ import annotations
+
+import io
+import pickle
+import warnings
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import lightning.pytorch as L
+import torch
+from lightning.fabric.plugins.io.torch_io import TorchCheckpointIO
+from lightning.fabric.utilities.cloud_io import _is_local_file_protocol
+
+from walkintent import atomic
+
+__all__ = [
+    "RESUME_KEYS",
+    "AtomicCheckpointIO",
+    "FlushLoggersOnCheckpoint",
+    "ResumeWarning",
+    "checkpoint_problem",
+    "resumable_checkpoint",
+]
+
+#: What Lightning reads from a checkpoint to resume a fit (a ``save_weights_only`` one lacks
+#: the optimizer and scheduler states).
+RESUME_KEYS = ("epoch", "global_step", "state_dict", "loops", "optimizer_states", "lr_schedulers")
+
+LAST = "last.ckpt"
+
+
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """``TorchCheckpointIO`` whose saves are atomic and durable on a local file system.
+
+    The checkpoint is serialised in memory first (as Lightning does), so a failure to pickle
+    writes nothing, and a full disk is an ``OSError`` naming the checkpoint. Remote paths
+    (``s3://`` …) keep Lightning's own save.
+    """
+
+    def save_checkpoint(
+        self, checkpoint: dict[str, Any], path: Any, storage_options: Any | None = None
+    ) -> None:
+        if storage_options is not None or not _is_local_file_protocol(path):
+            super().save_checkpoint(checkpoint, path, storage_options)
+            return
+        buffer = io.BytesIO()
+        torch.save(checkpoint, buffer)
+        atomic.write_bytes(Path(path), buffer.getbuffer())
+
+
+class FlushLoggersOnCheckpoint(L.Callback):
+    """Save every logger's buffered rows to disk just before a checkpoint is written."""
+
+    def on_save_checkpoint(
+        self, trainer: L.Trainer, pl_module: L.LightningModule, checkpoint: dict[str, Any]
+    ) -> None:
+        for logger in trainer.loggers:
+            logger.save()  # rank-zero only in Lightning's loggers
+
+
+class ResumeWarning(UserWarning):
+    """``--resume`` skips a checkpoint that does not load, or finds none that does."""
+
+
+def checkpoint_problem(path: Path) -> str | None:
+    """Why ``path`` cannot be resumed from (``None`` when it can).
+
+    Loads it with ``weights_only=True`` and checks it holds what Lightning needs to resume.
+    """
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    except (OSError, RuntimeError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile) as exc:
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        return f"does not load ({first})"
+    if not isinstance(checkpoint, dict):
+        return "is not a Lightning checkpoint"
+    missing = [key for key in RESUME_KEYS if key not in checkpoint]
+    if missing:
+        return f"lacks {', '.join(missing)} (not a full training checkpoint)"
+    return None
+
+
+def resumable_checkpoint(checkpoints_dir: Path) -> Path | None:
+    """The checkpoint to resume from in ``checkpoints_dir``, or ``None`` to start afresh.
+
+    ``last.ckpt`` when it loads; otherwise the most recently written ``*.ckpt`` that loads
+    (a best checkpoint holds the full training state too), with a :class:`ResumeWarning` that
+    names each unreadable file and the one used. With none that loads, the warning says the
+    fit starts from scratch. A folder without checkpoints (a run killed before its first one)
+    starts from scratch silently.
+    """
+    folder = Path(checkpoints_dir)
+    if not folder.is_dir():
+        return None
+    others = [p for p in folder.glob("*.ckpt") if p.name != LAST and p.is_file()]
+    others.sort(key=lambda p: (p.stat().st_mtime_ns, p.name), reverse=True)
+    last = folder / LAST
+    candidates = ([last] if last.is_file() else []) + others
+    skipped: list[str] = []
+    for path in candidates:
+        problem = checkpoint_problem(path)
+        if problem is None:
+            if skipped:
+                warnings.warn(
+                    f"{'; '.join(skipped)}; resuming from {path} instead",
+                    ResumeWarning,
+                    stacklevel=2,
+                )
+            return path
+        skipped.append(f"{path} {problem}")
+    if skipped:
+        warnings.warn(
+            f"{'; '.join(skipped)}; no checkpoint in {folder} can be resumed from: "
+            "training starts from scratch",
+            ResumeWarning,
+            stacklevel=2,
+        )
+    return None
