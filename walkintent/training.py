@@ -62,13 +62,18 @@ def _trainer(
 ) -> L.Trainer:
     from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 
+    from walkintent.callbacks.checkpoint_io import AtomicCheckpointIO, FlushLoggersOnCheckpoint
+
     callbacks = stage_callbacks(
         config, stage_dir, monitor=monitor, mode=mode, progress=progress, export=export
     )
     return L.Trainer(
         default_root_dir=stage_dir,
         max_epochs=max_epochs,
-        callbacks=[*callbacks, *extra_callbacks],
+        # checkpoints: temp file beside the final name, fsync, rename; the log rows they cover
+        # are on disk before they are
+        plugins=[AtomicCheckpointIO()],
+        callbacks=[*callbacks, FlushLoggersOnCheckpoint(), *extra_callbacks],
         logger=[
             CSVLogger(save_dir=stage_dir, name="logs", version=""),
             TensorBoardLogger(save_dir=stage_dir / "logs", name="tensorboard", version=""),
@@ -113,9 +118,13 @@ def _train_stage(
     extra_callbacks: Sequence[L.Callback] = (),
 ) -> StageResult:
     """Fit (or resume), then evaluate the best checkpoint on validation and test."""
+    from walkintent.callbacks.checkpoint_io import resumable_checkpoint
+
     stage_dir.mkdir(parents=True, exist_ok=True)
-    last = stage_dir / "checkpoints" / "last.ckpt"
-    ckpt_path = str(last) if resume and last.is_file() else None
+    atomic.remove_stale_temps(stage_dir)  # what a killed run left half-written
+    # last.ckpt, or the newest checkpoint that loads when it does not (a warning says so)
+    resumed = resumable_checkpoint(stage_dir / "checkpoints") if resume else None
+    ckpt_path = None if resumed is None else str(resumed)
     timing_file = stage_dir / "timing.json"
     trainer = _trainer(
         config,
@@ -132,7 +141,9 @@ def _train_stage(
     if not ckpt_path:
         history.unlink(missing_ok=True)  # a fresh start keeps nothing of an earlier run's log
     elif trainer.is_global_zero:
-        resumed_step = int(torch.load(last, map_location="cpu", weights_only=True)["global_step"])
+        resumed_step = int(
+            torch.load(resumed, map_location="cpu", weights_only=True)["global_step"]
+        )
         _save_log_history(log_csv, history, before_step=resumed_step)
     trainer.fit(module, datamodule=dm, ckpt_path=ckpt_path, weights_only=True)
     train_time = _timer(trainer).time_elapsed("train")
