@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 from pathlib import Path
 
 import cv2
@@ -20,6 +21,10 @@ from walkintent.errors import ConfigError
 from walkintent.export import export_model
 
 runner = CliRunner()
+# A --model run exports ONNX and measures it in ONNX Runtime when the onnx extra is installed
+# (dev includes it, so CI measures it); without it the row is missing and a note says why.
+HAS_ONNX = all(importlib.util.find_spec(m) for m in ("onnx", "onnxscript", "onnxruntime"))
+MODEL_ROWS = ["eager", "torchscript", *(["onnxruntime"] if HAS_ONNX else [])]
 
 
 def check_rows(report: LatencyReport, runtimes: list[str], decisions: int) -> None:
@@ -35,9 +40,11 @@ def resnet18_report() -> LatencyReport:
     return bench_latency(model="resnet18", image_size=32, decisions=20, warmup=2)
 
 
-def test_model_name_gives_eager_and_torchscript(resnet18_report: LatencyReport) -> None:
+def test_model_name_gives_eager_torchscript_and_onnx_runtime(
+    resnet18_report: LatencyReport,
+) -> None:
     report = resnet18_report
-    check_rows(report, ["eager", "torchscript"], 20)
+    check_rows(report, MODEL_ROWS, 20)
     assert report.gflops is not None and report.gflops > 0
     assert report.matmul_gflops_per_s > 0
     assert report.lower_bound_ms == pytest.approx(report.gflops / report.matmul_gflops_per_s * 1e3)
@@ -51,8 +58,14 @@ def test_onnx_runtime_is_measured_or_its_absence_noted(resnet18_report: LatencyR
     if importlib.util.find_spec("onnxruntime") is None:
         assert "onnxruntime" not in names
         assert any("onnxruntime not installed" in note for note in resnet18_report.notes)
-    elif all(importlib.util.find_spec(m) for m in ("onnx", "onnxscript")):
+    elif HAS_ONNX:
         assert "onnxruntime" in names
+        assert any("own thread pool" in note for note in resnet18_report.notes)
+        row = resnet18_report.rows[names.index("onnxruntime")]
+        assert row.source == "in memory"  # exported here, checked against eager first
+    else:  # onnxruntime without onnx/onnxscript: nothing can be exported to run in it
+        assert "onnxruntime" not in names
+        assert any("onnxruntime not measured" in note for note in resnet18_report.notes)
 
 
 def test_gflops_of_a_known_network() -> None:
@@ -75,6 +88,26 @@ def test_export_folder_and_file(tmp_path: Path) -> None:
 
     single = bench_latency(tmp_path / "model.ts", decisions=2, warmup=0)
     check_rows(single, ["torchscript"], 2)
+
+
+@pytest.mark.skipif(
+    not HAS_ONNX and not os.environ.get("CI"),  # CI installs the onnx extra: there it must run
+    reason="the onnx extra is not installed (pip install -e '.[onnx]')",
+)
+def test_export_folder_with_onnx(tmp_path: Path) -> None:
+    net = nn.Sequential(nn.Conv2d(3, 4, 3), nn.AdaptiveAvgPool2d(1), nn.Flatten())
+    results = export_model(
+        net, torch.rand(2, 3, 16, 16), tmp_path, {"image_size": 16}, ("torchscript", "onnx")
+    )
+    assert results["onnx"]["verified"] is True
+
+    folder = bench_latency(tmp_path, decisions=3, warmup=1, threads=1)
+    check_rows(folder, ["torchscript", "onnxruntime"], 3)
+    assert folder.rows[1].source == str(tmp_path / "model.onnx")
+    assert any("own thread pool" in note for note in folder.notes)
+
+    single = bench_latency(tmp_path / "model.onnx", decisions=2, warmup=0)
+    check_rows(single, ["onnxruntime"], 2)
 
 
 def test_frames_from_a_video(tmp_path: Path) -> None:
@@ -114,7 +147,7 @@ def test_cli_prints_the_table_and_writes_json(tmp_path: Path) -> None:
     for text in ("eager", "torchscript", "median ms", "GFLOP/s", "threads", torch.__version__):
         assert text in result.stdout
     saved = json.loads(out.read_text())
-    assert [row["runtime"] for row in saved["rows"]] == ["eager", "torchscript"]
+    assert [row["runtime"] for row in saved["rows"]] == MODEL_ROWS
     assert saved["decisions"] == 5
 
 

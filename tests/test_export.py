@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -29,6 +30,14 @@ from walkintent.export import (
 from walkintent.models import get_model
 
 SIZE = 32
+# model.onnx needs onnx + onnxscript, its verification onnxruntime: the onnx extra, which dev
+# includes. CI installs dev, so there a missing ONNX stack fails the ONNX tests instead of skipping.
+HAS_ONNX_EXPORT = all(importlib.util.find_spec(m) for m in ("onnx", "onnxscript"))
+HAS_ONNX = HAS_ONNX_EXPORT and importlib.util.find_spec("onnxruntime") is not None
+requires_onnx = pytest.mark.skipif(
+    not HAS_ONNX and not os.environ.get("CI"),
+    reason="the onnx extra is not installed (pip install -e '.[onnx]')",
+)
 CONTRACT = {
     "input_form": "add",
     "crop": True,
@@ -71,7 +80,10 @@ def exported(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
 def test_export_writes_and_verifies_both_formats(exported: SimpleNamespace) -> None:
     res, out = exported.results, exported.out
     assert set(res) == {"torchscript", "export", "onnx"}
-    assert res["onnx"] == {"skipped": "onnx and onnxscript not installed"} or "path" in res["onnx"]
+    if HAS_ONNX_EXPORT:
+        assert res["onnx"]["path"] == str(out / "model.onnx") and (out / "model.onnx").is_file()
+    else:
+        assert res["onnx"] == {"skipped": "onnx and onnxscript not installed"}
     for fmt, name in (("torchscript", "model.ts"), ("export", "model.pt2")):
         assert res[fmt]["path"] == str(out / name) and (out / name).is_file()
         assert res[fmt]["max_abs_diff"] <= 1e-4
@@ -164,6 +176,59 @@ def test_fresh_python_without_walkintent_reproduces_logits(exported: SimpleNames
     assert got["contract"]["classes"] == CONTRACT["classes"]
 
 
+_FRESH_ONNX = r"""
+import json, sys
+sys.modules["walkintent"] = None  # any import of walkintent would now fail
+import numpy as np
+import onnxruntime as ort
+import torch
+onnx_path, xp, yp = sys.argv[1:4]
+x, ref = torch.load(xp).numpy(), torch.load(yp).numpy()
+session = ort.InferenceSession(onnx_path, providers=["CPUExecutionProvider"])
+name = session.get_inputs()[0].name
+out = {
+    "onnx": float(np.abs(session.run(None, {name: x})[0] - ref).max()),
+    "onnx_batch1": float(np.abs(session.run(None, {name: x[:1]})[0] - ref[:1]).max()),
+    "input": [d if isinstance(d, int) else "dynamic" for d in session.get_inputs()[0].shape],
+}
+out["walkintent_modules"] = [k for k, v in sys.modules.items() if k.startswith("walkintent") and v]
+print(json.dumps(out))
+"""
+
+
+@requires_onnx
+def test_onnx_export_is_verified_in_onnx_runtime(exported: SimpleNamespace) -> None:
+    res, out = exported.results["onnx"], exported.out
+    assert res["verified"] is True and res["max_abs_diff"] <= 1e-4
+    record = json.loads((out / "contract.json").read_text())["exports"]["onnx"]
+    assert record["path"] == "model.onnx" and record["verified"] is True
+    loaded = load_exported(out / "model.onnx")
+    assert loaded.format == "onnx" and loaded.contract == read_contract(out / "model.ts")
+    for x, ref in ((exported.x, exported.logits), (exported.x[:1], exported.logits[:1])):
+        assert (loaded(x) - ref).abs().max().item() <= 1e-4  # batch 3 and 1: dynamic batch
+
+
+@requires_onnx
+def test_fresh_python_without_walkintent_runs_the_onnx_model(exported: SimpleNamespace) -> None:
+    out = exported.out
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    args = [str(out / n) for n in ("model.onnx", "x.pt", "logits.pt")]
+    proc = subprocess.run(
+        [sys.executable, "-c", _FRESH_ONNX, *args],
+        cwd=out,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert got["walkintent_modules"] == []
+    assert got["input"] == ["dynamic", 3, SIZE, SIZE]
+    for key in ("onnx", "onnx_batch1"):
+        assert got[key] <= 1e-4, (key, got[key])
+
+
 def test_torch_export_load_in_process(exported: SimpleNamespace) -> None:
     program = torch.export.load(str(exported.out / "model.pt2")).module()
     with torch.no_grad():
@@ -214,12 +279,29 @@ class _BatchDependent(nn.Module):
 
 @pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")  # the trace is wrong: expected
 def test_fallbacks_script_and_static_shapes(tmp_path: Path) -> None:
-    res = export_model(_BatchDependent(), torch.rand(2, 3, 8, 8), tmp_path, {"image_size": 8})
+    formats = ("torchscript", "export")  # ONNX: test_onnx_static_batch_fallback
+    res = export_model(
+        _BatchDependent(), torch.rand(2, 3, 8, 8), tmp_path, {"image_size": 8}, formats
+    )
     assert res["torchscript"]["method"] == "script"
     assert "trace: max abs diff" in res["torchscript"]["fallback_reason"]
     assert res["export"]["dynamic_batch"] is False
     assert res["export"]["static_reason"]
     assert res["export"]["max_abs_diff"] == 0.0
+
+
+@requires_onnx
+@pytest.mark.xfail(
+    strict=True,
+    reason="walkintent/export.py _stage_onnx checks a second batch size even when torch.onnx "
+    "specialised the batch (it does so silently): ONNX Runtime then raises InvalidArgument",
+)
+def test_onnx_static_batch_fallback(tmp_path: Path) -> None:
+    res = export_model(
+        _BatchDependent(), torch.rand(2, 3, 8, 8), tmp_path, {"image_size": 8}, ("onnx",)
+    )
+    assert res["onnx"]["max_abs_diff"] <= 1e-4
+    assert res["onnx"]["dynamic_batch"] is False and res["onnx"]["batch_sizes"] == [2]
 
 
 # ---------------------------------------------------------------------------------------------
