@@ -231,7 +231,8 @@ def test_interrupted_cell_is_completed_on_rerun(study: dict) -> None:
     assert study["first"][-1] == f"[2/2] {CELLS[1]}: started"
     assert study["second"][0].startswith("--set segmentation.max_epochs=1: approach 3 only")
     assert any(line.startswith(f"[1/2] {CELLS[0]}: skipped") for line in study["second"])
-    assert f"[2/2] {CELLS[1]}: resuming an interrupted run" in study["second"]
+    # the crash was an exception: the run is recorded as failed and resumed from its checkpoint
+    assert f"[2/2] {CELLS[1]}: resuming a run that failed" in study["second"]
     assert any(line.startswith(f"[2/2] {CELLS[1]}: finished: val F1") for line in study["second"])
     assert _mtimes(out / "runs" / CELLS[0]) == study["mtimes_before_rerun"]
     for cell in CELLS:

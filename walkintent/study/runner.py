@@ -47,9 +47,10 @@ STARTING = {
     "new": "started",
     "interrupted": "resuming an interrupted run",
     "finished": "trained already; evaluating its focus",
-    "failed": "retrying a run that failed",
+    "failed": "resuming a run that failed",
     "running": "another process is training it",
 }
+STARTED_AGAIN = "started again (it stopped before its first checkpoint)"
 
 
 @dataclass
@@ -107,7 +108,8 @@ def _run_cell(
         dice = 100 * json.loads(focus_file.read_text(encoding="utf-8"))["dice_mean"]
         say(f"skipped (finished: {_f1(read_metrics(run_dir))}, focus Dice {dice:.2f} %)")
         return
-    say(STARTING[state])
+    stopped_early = state in ("failed", "interrupted") and not run.checkpoints()
+    say(STARTED_AGAIN if stopped_early else STARTING[state])
     outcome = ensure_run(config, run_dir, data_dir=data_dir, progress=progress, callbacks=callbacks)
     focus = evaluate_focus(run_dir, split="val", data_dir=data_dir, max_images=focus_max_images)
     dice = 100 * focus["dice_mean"]
