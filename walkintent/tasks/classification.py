@@ -1,7 +1,9 @@
 """``IntentClassifier``: the paper's classification recipe around any 4-way network.
 
 Cross-entropy; SGD with Nesterov momentum (lr 1e-3, momentum 0.9); the learning rate halves when
-the training loss has not improved for 4 epochs, down to 1e-4. The best checkpoint is chosen by
+the training loss has not improved for 4 epochs, down to 1e-4 (the plateau scheduler is stepped
+at each epoch's last batch, before the epoch's checkpoints, so a resumed run keeps its learning
+rate: see :mod:`walkintent.tasks.base`). The best checkpoint is chosen by
 the validation F1 (the paper's: harmonic mean of macro precision and recall), which the training
 pipeline monitors as ``val/f1``.
 """
@@ -84,6 +86,7 @@ class IntentClassifier(StagedTask):
         scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
             optimizer, mode="min", factor=hp.lr_factor, patience=hp.lr_patience, min_lr=hp.min_lr
         )
+        # StagedTask steps it (not Lightning), on the epoch's train/loss, before any checkpoint.
         return {
             "optimizer": optimizer,
             "lr_scheduler": {"scheduler": scheduler, "monitor": "train/loss", "interval": "epoch"},
