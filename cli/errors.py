@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import functools
+import warnings
 from collections.abc import Callable
-from typing import ParamSpec, TypeVar
+from typing import Any, ParamSpec, TypeVar
 
 import typer
 
@@ -27,14 +28,28 @@ def os_error_message(exc: OSError) -> str:
     return f"{exc.filename}: {reason}"
 
 
+def _warning_lines(show: Callable[..., None]) -> Callable[..., None]:
+    """``showwarning`` that prints walkintent's own warning classes as ``warning: ...``."""
+
+    def show_warning(message: Any, category: type[Warning], *args: Any, **kwargs: Any) -> None:
+        if category.__module__.split(".")[0] == "walkintent":
+            typer.echo(f"warning: {message}", err=True)
+        else:
+            show(message, category, *args, **kwargs)
+
+    return show_warning
+
+
 def user_errors(command: Callable[P, R]) -> Callable[P, R]:
     """Wrap a command so a ``WalkIntentError`` or an ``OSError`` prints ``error: ...`` instead
-    of a traceback."""
+    of a traceback (and walkintent's warnings, e.g. a skipped checkpoint, ``warning: ...``)."""
 
     @functools.wraps(command)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
         try:
-            return command(*args, **kwargs)
+            with warnings.catch_warnings():
+                warnings.showwarning = _warning_lines(warnings.showwarning)
+                return command(*args, **kwargs)
         except WalkIntentError as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(code=exc.exit_code) from None
