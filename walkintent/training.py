@@ -298,7 +298,10 @@ def fit(
                 config, recordings, run, resume, progress, callbacks
             )
     except BaseException as error:
-        run.fail(error)
+        try:
+            run.fail(error)
+        except OSError:  # e.g. the same full disk: the original error is the one to report
+            pass
         raise
     metrics = {"approach": config["approach"], "model": config["model"]["name"], **metrics}
     run.finish(metrics)
