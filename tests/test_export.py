@@ -291,11 +291,6 @@ def test_fallbacks_script_and_static_shapes(tmp_path: Path) -> None:
 
 
 @requires_onnx
-@pytest.mark.xfail(
-    strict=True,
-    reason="walkintent/export.py _stage_onnx checks a second batch size even when torch.onnx "
-    "specialised the batch (it does so silently): ONNX Runtime then raises InvalidArgument",
-)
 def test_onnx_static_batch_fallback(tmp_path: Path) -> None:
     res = export_model(
         _BatchDependent(), torch.rand(2, 3, 8, 8), tmp_path, {"image_size": 8}, ("onnx",)

@@ -432,20 +432,7 @@ def _stage_program(
     torch.export.save(program, str(tmp), extra_files={CONTRACT_ENTRY: extra})
     model = _load_program(tmp)
     if static_reason:
-        # a static program accepts only the example's batch size: check a same-size random batch
-        same = second[: example.shape[0]]
-        if same.shape[0] < example.shape[0]:
-            same = torch.rand_like(example)
-        diff = max(
-            _max_abs_diff(_run(model, example), _run(net, example)),
-            _max_abs_diff(_run(model, same), _run(net, same)),
-        )
-        return {
-            "max_abs_diff": diff,
-            "dynamic_batch": False,
-            "static_reason": static_reason,
-            "batch_sizes": [example.shape[0]],
-        }
+        return _static_batch_check(net, model, example, second, static_reason)
     return {
         "max_abs_diff": check("export", model, (example, second)),
         "dynamic_batch": True,
@@ -453,12 +440,33 @@ def _stage_program(
     }
 
 
+def _static_batch_check(
+    net: nn.Module, model: Callable[[Tensor], Any], example: Tensor, second: Tensor, reason: str
+) -> dict[str, Any]:
+    """A file whose batch size was specialised accepts only the example's: check it on the
+    example and on a second random batch of the same size."""
+    same = second[: example.shape[0]]
+    if same.shape[0] < example.shape[0]:
+        same = torch.rand_like(example)
+    diff = max(
+        _max_abs_diff(_run(model, example), _run(net, example)),
+        _max_abs_diff(_run(model, same), _run(net, same)),
+    )
+    return {
+        "max_abs_diff": diff,
+        "dynamic_batch": False,
+        "static_reason": reason,
+        "batch_sizes": [example.shape[0]],
+    }
+
+
 def _stage_onnx(
     net: nn.Module, example: Tensor, second: Tensor, tmp: Path, check: Check
 ) -> dict[str, Any]:
-    """Dynamo ONNX exporter (``dynamic_shapes``, not ``dynamic_axes``); needs onnx + onnxscript.
+    """Dynamo ONNX exporter (``dynamic_shapes``, not ``dynamic_axes``); needs the ``onnx`` extra.
 
-    Not exercised by the test suite (the packages are not dependencies).
+    The exporter may specialise the batch dimension silently (batch-dependent control flow);
+    the graph's declared input shape says so, and such a file is checked at its own batch size.
     """
     batch = torch.export.Dim("batch", min=1, max=MAX_BATCH)
     torch.onnx.export(
@@ -484,7 +492,12 @@ def _stage_onnx(
     def run(x: Tensor) -> Tensor:
         return torch.from_numpy(session.run(None, {"input": x.numpy()})[0])
 
-    return {"max_abs_diff": check("onnx", run, (example, second)), "verified": True}
+    declared_batch = session.get_inputs()[0].shape[0]
+    if isinstance(declared_batch, int):
+        reason = f"the exporter fixed the batch size at {declared_batch}"
+        return {**_static_batch_check(net, run, example, second, reason), "verified": True}
+    info = {"max_abs_diff": check("onnx", run, (example, second)), "verified": True}
+    return {**info, "dynamic_batch": True, "batch_sizes": [example.shape[0], second.shape[0]]}
 
 
 # --------------------------------------------------------------------------------------------
