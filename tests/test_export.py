@@ -155,12 +155,12 @@ print(json.dumps(out))
 """
 
 
-def test_fresh_python_without_walkintent_reproduces_logits(exported: SimpleNamespace) -> None:
-    out = exported.out
+def _run_fresh_python(out: Path, script: str, files: tuple[str, ...]) -> dict:
+    """Run ``script`` in a new Python (no PYTHONPATH, so no walkintent) on ``files`` in ``out``;
+    its last stdout line is JSON."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    args = [str(out / n) for n in ("model.ts", "model.pt2", "x.pt", "logits.pt")]
     proc = subprocess.run(
-        [sys.executable, "-c", _FRESH, *args],
+        [sys.executable, "-c", script, *(str(out / n) for n in files)],
         cwd=out,
         env=env,
         capture_output=True,
@@ -168,7 +168,11 @@ def test_fresh_python_without_walkintent_reproduces_logits(exported: SimpleNames
         timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
-    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_fresh_python_without_walkintent_reproduces_logits(exported: SimpleNamespace) -> None:
+    got = _run_fresh_python(exported.out, _FRESH, ("model.ts", "model.pt2", "x.pt", "logits.pt"))
     assert got["walkintent_modules"] == []
     for key in ("ts", "ts_batch1", "pt2", "pt2_batch1"):
         assert got[key] <= 1e-5, (key, got[key])
@@ -210,19 +214,7 @@ def test_onnx_export_is_verified_in_onnx_runtime(exported: SimpleNamespace) -> N
 
 @requires_onnx
 def test_fresh_python_without_walkintent_runs_the_onnx_model(exported: SimpleNamespace) -> None:
-    out = exported.out
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    args = [str(out / n) for n in ("model.onnx", "x.pt", "logits.pt")]
-    proc = subprocess.run(
-        [sys.executable, "-c", _FRESH_ONNX, *args],
-        cwd=out,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert proc.returncode == 0, proc.stderr
-    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    got = _run_fresh_python(exported.out, _FRESH_ONNX, ("model.onnx", "x.pt", "logits.pt"))
     assert got["walkintent_modules"] == []
     assert got["input"] == ["dynamic", 3, SIZE, SIZE]
     for key in ("onnx", "onnx_batch1"):

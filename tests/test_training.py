@@ -15,6 +15,7 @@ import torch
 
 from walkintent.config import load_config, with_overrides
 from walkintent.errors import OutputExistsError
+from walkintent.run_folder import RunFolder
 from walkintent.training import (
     LOG_HISTORY,
     _restore_log_history,
@@ -22,7 +23,6 @@ from walkintent.training import (
     evaluate_run,
     fit,
 )
-from walkintent.run_folder import RunFolder
 
 TINY = {
     "seed": 3,
