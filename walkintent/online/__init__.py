@@ -1,12 +1,14 @@
 """Online decoding: frames in one at a time, intention decisions out, as on the walker."""
 
 from walkintent.online.decoder import Decision, FrameError, StreamingDecoder
+from walkintent.online.filter import FilterParams, ProbabilisticFilter
 from walkintent.online.postprocess import (
     PAPER_FORBIDDEN,
     PAPER_MIN_DURATION_S,
     PostProcessor,
     postprocess,
 )
+from walkintent.online.rules import RULES, DecisionRule, RawArgmax, decision_rule
 from walkintent.online.sources import (
     FrameSource,
     camera_frames,
@@ -25,14 +27,20 @@ from walkintent.online.stream import (
 __all__ = [
     "PAPER_FORBIDDEN",
     "PAPER_MIN_DURATION_S",
+    "RULES",
     "Decision",
+    "DecisionRule",
+    "FilterParams",
     "FrameError",
     "FrameSource",
     "PostProcessor",
+    "ProbabilisticFilter",
+    "RawArgmax",
     "StreamSummary",
     "StreamingDecoder",
     "camera_frames",
     "decision_record",
+    "decision_rule",
     "downsample",
     "open_source",
     "postprocess",

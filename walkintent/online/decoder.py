@@ -3,8 +3,10 @@
 :class:`StreamingDecoder` is the one online loop shared by the trial simulation, a video file
 and a live camera: frames arrive at the contract's rate (15 Hz), the last ``window`` (4) are
 kept, and each new frame gives a window → :func:`~walkintent.data.inputs.make_input` (the
-training preprocessing, byte for byte) → network → softmax → argmax → the paper's
-post-processing.  The first ``window - 1`` frames give no decision: there is no window yet.
+training preprocessing, byte for byte) → network → softmax → the decision rule
+(:mod:`walkintent.online.rules`: the paper's post-processing by default, the raw argmax, or
+the probabilistic filter), which receives the whole probability vector.  The first
+``window - 1`` frames give no decision: there is no window yet.
 
 The network may be an eager ``nn.Module``, a TorchScript module, a ``torch.export`` module, an
 :class:`~walkintent.export.ExportedModel` or any callable mapping a float batch
@@ -29,6 +31,7 @@ from walkintent.data.inputs import make_input
 from walkintent.errors import WalkIntentError
 from walkintent.export import ExportedModel, PreprocessingContract, load_exported
 from walkintent.online.postprocess import PostProcessor
+from walkintent.online.rules import DecisionRule, rule_decide
 
 __all__ = ["Decision", "FrameError", "StreamingDecoder", "torch_threads"]
 
@@ -72,13 +75,13 @@ class Decision:
     time_s: float
     #: argmax of the network's output.
     raw_class: int
-    #: The accepted class after post-processing.
+    #: The accepted class after the decision rule (post-processing).
     label: int
     #: ``contract.classes[label]``.
     label_name: str
     #: Softmax of the network's output, in the contract's class order.
     probabilities: tuple[float, ...]
-    #: Window build + preprocessing + network + post-processing, milliseconds.
+    #: Window build + preprocessing + network + decision rule, milliseconds.
     latency_ms: float
 
 
@@ -96,19 +99,30 @@ def _prepare(model: Model, device: torch.device) -> Model:
 
 
 class StreamingDecoder:
-    """Frames in (at the contract's rate), one :class:`Decision` out per full window."""
+    """Frames in (at the contract's rate), one :class:`Decision` out per full window.
+
+    ``rule`` is the decision rule (:func:`~walkintent.online.rules.decision_rule`; default the
+    paper's :class:`~walkintent.online.PostProcessor`).  Any object with ``decide(probabilities,
+    time_s)`` and ``reset()`` works, and so does an older one with only ``step(raw_class,
+    time_s)`` and ``reset()``; ``postprocessor=`` is the former keyword for the same argument.
+    """
 
     def __init__(
         self,
         model: Model,
         contract: PreprocessingContract,
-        postprocessor: PostProcessor | None = None,
+        rule: DecisionRule | PostProcessor | None = None,
         device: str | torch.device = "cpu",
+        *,
+        postprocessor: DecisionRule | PostProcessor | None = None,
     ) -> None:
+        if rule is not None and postprocessor is not None:
+            raise TypeError("pass the decision rule as rule= or postprocessor=, not both")
+        rule = rule if rule is not None else postprocessor
         self.contract = contract
         self.device = torch.device(device)
         self.model = _prepare(model, self.device)
-        self.postprocessor = postprocessor if postprocessor is not None else PostProcessor()
+        self.rule = rule if rule is not None else PostProcessor()
         self._roi = contract.crop_roi if contract.crop else None
         self._frames: deque[np.ndarray] = deque(maxlen=contract.window)
 
@@ -116,19 +130,19 @@ class StreamingDecoder:
     def from_exported(
         cls,
         exported: ExportedModel | Path | str,
-        postprocessor: PostProcessor | None = None,
+        rule: DecisionRule | PostProcessor | None = None,
         device: str | torch.device = "cpu",
     ) -> StreamingDecoder:
         """From ``model.ts`` / ``model.pt2`` / ``model.onnx``, an export folder or a loaded one."""
         if not isinstance(exported, ExportedModel):
             exported = load_exported(exported)
-        return cls(exported.model, exported.contract, postprocessor, device)
+        return cls(exported.model, exported.contract, rule, device)
 
     @classmethod
     def from_run(
         cls,
         run_dir: Path | str,
-        postprocessor: PostProcessor | None = None,
+        rule: DecisionRule | PostProcessor | None = None,
         device: str | torch.device = "cpu",
     ) -> StreamingDecoder:
         """The eager network of a run's best checkpoint, with the contract saved in it."""
@@ -136,13 +150,13 @@ class StreamingDecoder:
 
         module = RunFolder(run_dir).classifier()
         contract = PreprocessingContract.from_dict(dict(module.hparams.get("contract") or {}))
-        return cls(module.net, contract, postprocessor, device)
+        return cls(module.net, contract, rule, device)
 
     @classmethod
     def from_path(
         cls,
         path: Path | str,
-        postprocessor: PostProcessor | None = None,
+        rule: DecisionRule | PostProcessor | None = None,
         device: str | torch.device = "cpu",
     ) -> StreamingDecoder:
         """A model file, an export folder or a run folder.
@@ -155,17 +169,22 @@ class StreamingDecoder:
 
         if path.is_dir() and RunFolder.is_run(path):
             if not any((path / name).is_file() for name in ("model.pt2", "model.ts", "model.onnx")):
-                return cls.from_run(path, postprocessor, device)
-        return cls.from_exported(path, postprocessor, device)
+                return cls.from_run(path, rule, device)
+        return cls.from_exported(path, rule, device)
+
+    @property
+    def postprocessor(self) -> DecisionRule | PostProcessor:
+        """The decision rule (its former name)."""
+        return self.rule
 
     @property
     def classes(self) -> list[str]:
         return self.contract.classes
 
     def reset(self) -> None:
-        """Forget the frames and the post-processing state: a new stream starts."""
+        """Forget the frames and the decision rule's state: a new stream starts."""
         self._frames.clear()
-        self.postprocessor.reset()
+        self.rule.reset()
 
     def push(self, frame: np.ndarray, time_s: float) -> Decision | None:
         """Add one RGB frame taken at ``time_s``; a decision once ``window`` frames are in."""
@@ -176,7 +195,7 @@ class StreamingDecoder:
             return None
         probabilities = self._probabilities(np.stack(self._frames))
         raw = int(np.argmax(probabilities))
-        label = self.postprocessor.step(raw, time_s)
+        label = rule_decide(self.rule, probabilities, time_s)
         return Decision(
             time_s=float(time_s),
             raw_class=raw,

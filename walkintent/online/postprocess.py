@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -34,7 +35,12 @@ class PostProcessor:
     """Stateful form of the rule, for streams: ``accepted = pp.step(raw_class, time_s)``.
 
     ``min_duration_s = 0`` and ``forbidden = ()`` turn the rule off (output = input).
+
+    As a decision rule (:mod:`walkintent.online.rules`, name ``"paper"``) it is called as
+    ``rule.decide(probabilities, time_s)``, which is ``step(argmax(probabilities), time_s)``.
     """
+
+    name: ClassVar[str] = "paper"
 
     min_duration_s: float = PAPER_MIN_DURATION_S
     forbidden: Sequence[tuple[int, int]] = PAPER_FORBIDDEN
@@ -71,6 +77,15 @@ class PostProcessor:
         elif raw_class != self._current and self._allows(raw_class, time_s):
             self._current, self._since_s = raw_class, time_s
         return self._current
+
+    def decide(self, probabilities: Sequence[float] | np.ndarray, time_s: float) -> int:
+        """The decision-rule interface: :meth:`step` on the argmax of ``probabilities``."""
+        return self.step(int(np.argmax(np.asarray(probabilities))), time_s)
+
+    def config(self) -> dict[str, Any]:
+        """The parameters, JSON-ready (for summary.json)."""
+        forbidden = [list(pair) for pair in self.forbidden]
+        return {"min_duration_s": self.min_duration_s, "forbidden": forbidden}
 
     def _allows(self, proposed: int, time_s: float) -> bool:
         # a tiny tolerance so that 30 decisions at exactly 15 Hz count as 2 s despite float sums

@@ -1,0 +1,215 @@
+"""A probabilistic online decision rule: a causal HMM forward filter over the four classes.
+
+The paper's rule (:mod:`walkintent.online.postprocess`) accepts a change only after the
+accepted action has lasted 2 s and never lets turn right follow turn left: one brief wrong
+decision right after a real change is *locked in* for 2 s, and a wrong turn direction blocks
+the right one.  This rule instead keeps a belief over the current class and updates it with
+every window's probabilities, so evidence accumulates and an isolated wrong window is
+outvoted by the prior instead of being accepted.
+
+Model (hidden state ``s_t`` ∈ {stop, walk, turn_right, turn_left}, one step per decision):
+
+* **Transitions** ``A[i, j] = P(s_t = j | s_{t-1} = i)``: the circuit's grammar.  With
+  ``q = 1 / (dwell_s · rate_hz)`` the per-window switch probability,
+  ``A[i, i] = 1 - q`` and ``A[i, j] = q / n_i`` for each of the ``n_i`` classes ``j`` allowed
+  after ``i``; a forbidden pair (turn right ↔ turn left) has ``A[i, j] = 0``.  The time spent
+  in a class is then geometric with mean ``dwell_s`` seconds: the duration prior that replaces
+  the paper's hard 2 s lock.  When the decision times skip windows (dropped frames) the step
+  is ``A^k`` with ``k = round(Δt · rate_hz)`` (at least 1).
+* **Emissions**: the network's softmax ``p_t`` is a posterior, not a likelihood.  By Bayes
+  ``P(x_t | s_t = j) ∝ p_t(j) / π(j)`` with ``π`` the class prior of the training set
+  (``class_prior``; ``None`` = uniform, the paper's balanced training set, so ``p_t`` is used
+  directly).  The result is mixed with the uniform distribution,
+  ``e_t(j) = (1 - ε) · p̃_t(j) + ε / K`` with ``p̃_t`` the prior-corrected vector renormalised
+  and ``ε = emission_floor``: no single window can give a likelihood ratio above
+  ``((1 - ε) + ε/K) / (ε/K)`` (37 for the default ε = 0.1), so one over-confident wrong
+  window cannot beat a self-transition prior ratio of ``(1 - q) / (q / n)`` (87 for the
+  defaults) and is never accepted, while two or three consistent windows are.
+* **Forward recursion** (causal, normalised each step): ``α_1 ∝ π_0 ⊙ e_1`` with ``π_0``
+  uniform, ``α_t ∝ (α_{t-1} A) ⊙ e_t``; ``α_t(j) = P(s_t = j | x_1..x_t)``.
+* **Decision**: the argmax of ``α_t`` among the classes allowed after the previous decision
+  (so a decision never jumps turn right ↔ turn left directly, even when the filter's mass
+  moved through walk within one window).  With ``switch_threshold`` > 0 (hysteresis) the
+  decision changes only when the new class's posterior is at least that value, else the
+  previous decision is kept.  The first decision is the argmax of ``α_1``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from walkintent.errors import ConfigError
+from walkintent.online.postprocess import PAPER_FORBIDDEN
+
+__all__ = ["FilterParams", "ProbabilisticFilter", "transition_matrix"]
+
+
+@dataclass(frozen=True)
+class FilterParams:
+    """The filter's parameters (see the module doc for the equations)."""
+
+    #: Expected time in one action, seconds: the per-window switch probability is
+    #: ``1 / (dwell_s * rate_hz)``.
+    dwell_s: float = 2.0
+    #: Decision rate, Hz (the contract's 15 Hz).
+    rate_hz: float = 15.0
+    #: Weight ε of the uniform distribution mixed into each window's likelihood, in (0, 1].
+    emission_floor: float = 0.1
+    #: Class prior of the training set the softmax was trained under (None: uniform).
+    class_prior: tuple[float, ...] | None = None
+    #: Hysteresis: the decision changes only when the new class's posterior reaches this
+    #: (0: plain argmax).
+    switch_threshold: float = 0.0
+    #: Impossible direct changes (previous class, next class): turn right ↔ turn left.
+    forbidden: tuple[tuple[int, int], ...] = PAPER_FORBIDDEN
+    #: Number of classes.
+    num_classes: int = 4
+
+    def __post_init__(self) -> None:
+        def bad(name: str, why: str) -> ConfigError:
+            return ConfigError(f"filter {name} {why}, got {getattr(self, name)!r}")
+
+        if not (np.isfinite(self.dwell_s) and self.dwell_s > 0):
+            raise bad("dwell_s", "must be > 0 seconds")
+        if not (np.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise bad("rate_hz", "must be > 0")
+        if self.dwell_s * self.rate_hz <= 1:
+            raise ConfigError(
+                f"filter dwell_s must last more than one window (1 / rate_hz = "
+                f"{1 / self.rate_hz:g} s), got {self.dwell_s!r}"
+            )
+        if not 0 < self.emission_floor <= 1:
+            raise bad("emission_floor", "must be in (0, 1]")
+        if not 0 <= self.switch_threshold < 1:
+            raise bad("switch_threshold", "must be in [0, 1)")
+        if isinstance(self.num_classes, bool) or not isinstance(self.num_classes, int) or (
+            self.num_classes < 2
+        ):
+            raise bad("num_classes", "must be an integer >= 2")
+        k = self.num_classes
+        if self.class_prior is not None:
+            prior = tuple(float(v) for v in self.class_prior)
+            if len(prior) != k or not all(np.isfinite(v) and v > 0 for v in prior):
+                raise bad("class_prior", f"must be {k} positive numbers")
+            object.__setattr__(self, "class_prior", prior)
+        try:
+            pairs = tuple((int(a), int(b)) for a, b in self.forbidden)
+        except (TypeError, ValueError):
+            raise bad("forbidden", "must be pairs of class indices") from None
+        if any(not (0 <= a < k and 0 <= b < k) or a == b for a, b in pairs):
+            raise bad("forbidden", f"must pair two different classes in 0..{k - 1}")
+        object.__setattr__(self, "forbidden", pairs)
+
+    @property
+    def switch_probability(self) -> float:
+        """``q``: the probability of leaving the current class at the next window."""
+        return 1.0 / (self.dwell_s * self.rate_hz)
+
+
+def transition_matrix(params: FilterParams) -> np.ndarray:
+    """``A[i, j] = P(s_t = j | s_{t-1} = i)``, ``float64 [K, K]``, rows summing to 1."""
+    k, q = params.num_classes, params.switch_probability
+    forbidden = set(params.forbidden)
+    a = np.zeros((k, k))
+    for i in range(k):
+        allowed = [j for j in range(k) if j != i and (i, j) not in forbidden]
+        a[i, i] = 1.0 if not allowed else 1.0 - q
+        for j in allowed:
+            a[i, j] = q / len(allowed)
+    return a
+
+
+class ProbabilisticFilter:
+    """The decision rule: ``label = rule.decide(probabilities, time_s)``; ``reset()`` per trial."""
+
+    name: ClassVar[str] = "filter"
+
+    def __init__(self, params: FilterParams | None = None, **kwargs: Any) -> None:
+        if params is not None and kwargs:
+            raise ConfigError("give the filter FilterParams or keyword parameters, not both")
+        self.params = params if params is not None else FilterParams(**kwargs)
+        self.transition = transition_matrix(self.params)
+        k = self.params.num_classes
+        self._allowed = np.ones((k, k), dtype=bool)
+        for a, b in self.params.forbidden:
+            self._allowed[a, b] = False
+        prior = self.params.class_prior
+        self._inv_prior = None if prior is None else 1.0 / np.asarray(prior, dtype=np.float64)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream (a new trial): the belief returns to uniform."""
+        self._belief: np.ndarray | None = None
+        self._current: int | None = None
+        self._last_time_s: float | None = None
+
+    @property
+    def current(self) -> int | None:
+        """The decided class (``None`` before the first window)."""
+        return self._current
+
+    @property
+    def posterior(self) -> np.ndarray | None:
+        """``α_t``: the filtered posterior after the last window (``None`` before the first)."""
+        return None if self._belief is None else self._belief.copy()
+
+    def config(self) -> dict[str, Any]:
+        """The parameters, JSON-ready (for summary.json)."""
+        d = asdict(self.params)
+        d["forbidden"] = [list(p) for p in self.params.forbidden]
+        d["class_prior"] = None if self.params.class_prior is None else list(d["class_prior"])
+        return d
+
+    def emission(self, probabilities: Sequence[float] | np.ndarray) -> np.ndarray:
+        """``e_t``: the window's likelihood vector (see the module doc), summing to 1."""
+        p = np.asarray(probabilities, dtype=np.float64).reshape(-1)
+        k = self.params.num_classes
+        if p.size != k:
+            raise ValueError(f"the filter expects {k} probabilities, got {p.size}")
+        if not np.all(np.isfinite(p)) or np.any(p < 0):
+            raise ValueError(f"probabilities must be finite and >= 0, got {p.tolist()}")
+        if self._inv_prior is not None:
+            p = p * self._inv_prior
+        total = p.sum()
+        p = p / total if total > 0 else np.full(k, 1.0 / k)
+        eps = self.params.emission_floor
+        return (1.0 - eps) * p + eps / k
+
+    def update(self, probabilities: Sequence[float] | np.ndarray, time_s: float) -> np.ndarray:
+        """One forward step; returns ``α_t`` (a copy)."""
+        time_s = float(time_s)
+        if self._last_time_s is not None and time_s < self._last_time_s:
+            raise ValueError(
+                f"decision times must not go back ({time_s} after {self._last_time_s})"
+            )
+        e = self.emission(probabilities)
+        if self._belief is None:
+            alpha = e / e.sum()  # uniform initial distribution
+        else:
+            steps = 1
+            if self._last_time_s is not None:
+                steps = max(1, int(round((time_s - self._last_time_s) * self.params.rate_hz)))
+            a = self.transition if steps == 1 else np.linalg.matrix_power(self.transition, steps)
+            alpha = (self._belief @ a) * e
+            alpha /= alpha.sum()
+        self._belief, self._last_time_s = alpha, time_s
+        return alpha.copy()
+
+    def decide(self, probabilities: Sequence[float] | np.ndarray, time_s: float) -> int:
+        """The decided class after the window whose softmax is ``probabilities``."""
+        alpha = self.update(probabilities, time_s)
+        if self._current is None:
+            self._current = int(np.argmax(alpha))
+            return self._current
+        masked = np.where(self._allowed[self._current], alpha, -1.0)
+        best = int(np.argmax(masked))
+        if best != self._current and alpha[best] >= self.params.switch_threshold:
+            self._current = best
+        return self._current
+
+    def __repr__(self) -> str:
+        return f"ProbabilisticFilter({self.params!r})"
