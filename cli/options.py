@@ -51,3 +51,11 @@ Threads = Annotated[
     int | None,
     typer.Option(min=1, help="torch threads (default: torch's; 1 is steadiest on a busy CPU)."),
 ]
+Rule = Annotated[
+    str,
+    typer.Option(
+        help="Decision rule: paper (the paper's post-processing, --min-duration), filter (the "
+        "probabilistic online filter: an HMM forward filter, TR<->TL impossible) or none (raw "
+        "argmax)."
+    ),
+]

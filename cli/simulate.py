@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
-from walkintent_cli.options import Quiet, RunDataOption, Threads
+from walkintent_cli.options import Quiet, Rule, RunDataOption, Threads
 
 
 @user_errors
@@ -36,9 +36,10 @@ def simulate_trials(
         typer.Option(
             min=0.0,
             help="Post-processing: minimum duration (s) of an action before a change is "
-            "accepted (0 turns the rule off; TR<->TL stays forbidden).",
+            "accepted (0 turns the rule off; TR<->TL stays forbidden). Only for --rule paper.",
         ),
     ] = 2.0,
+    rule: Rule = "paper",
     plots: Annotated[
         bool, typer.Option("--plots/--no-plots", help="Write a PNG per trial and delays.png.")
     ] = True,
@@ -66,6 +67,7 @@ def simulate_trials(
         out=out,
         test=test,
         min_duration_s=min_duration,
+        rule=rule,
         plots=plots,
         force=force,
         progress=None if quiet else bar,
@@ -78,7 +80,8 @@ def simulate_trials(
     )
     typer.echo(
         f"{s['trials']} trials: IA {s['ia']:.4f}, wIA {s['wia']:.4f}, IP {s['ip']:.4f}, "
-        f"cIP {s['cip']:.4f} (acc {s['acc_raw']:.4f} raw, {s['acc_post']:.4f} post-processed)\n"
+        f"cIP {s['cip']:.4f} (acc {s['acc_raw']:.4f} raw, {s['acc_post']:.4f} after the "
+        f"{s['rule']} rule)\n"
         f"median delays: {medians}; within {s['budget_s']:g} s: {_pct(s['within_budget'])}"
     )
 

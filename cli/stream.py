@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
-from walkintent_cli.options import Threads
+from walkintent_cli.options import Rule, Threads
 
 
 @user_errors
@@ -28,9 +28,10 @@ def stream(
         typer.Option(
             min=0.0,
             help="Post-processing: minimum action duration, s (the paper: 2). 0 turns "
-            "post-processing off.",
+            "post-processing off. Only for --rule paper.",
         ),
     ] = 2.0,
+    rule: Rule = "paper",
     max_decisions: Annotated[
         int | None, typer.Option(min=1, help="Stop after this many decisions.")
     ] = None,
@@ -45,17 +46,18 @@ def stream(
 ) -> None:
     """Decode intention online from a video or a camera: one JSON line per decision on stdout.
 
-    Keys: time_s, class (post-processed), raw_class, probabilities, latency_ms.
+    Keys: time_s, class (after the decision rule), raw_class, probabilities, latency_ms.
 
     Frames are down-sampled to the model's rate (15 Hz) as in training.
 
     Ctrl-C or the end of the video stops the stream; a summary line goes to stderr.
     """
-    from walkintent.online import StreamingDecoder, open_source, postprocessor_for, run_stream
+    from walkintent.online import StreamingDecoder, open_source, rule_for, run_stream
     from walkintent.online.decoder import torch_threads
 
+    decider = rule_for(rule, min_duration)
     with torch_threads(threads):
-        decoder = StreamingDecoder.from_path(model_file, postprocessor_for(min_duration), device)
+        decoder = StreamingDecoder.from_path(model_file, decider, device)
         summary = run_stream(
             decoder,
             open_source(source, source_fps),

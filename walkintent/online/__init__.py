@@ -20,6 +20,7 @@ from walkintent.online.stream import (
     StreamSummary,
     decision_record,
     postprocessor_for,
+    rule_for,
     run_stream,
     stream_decisions,
 )
@@ -45,6 +46,7 @@ __all__ = [
     "open_source",
     "postprocess",
     "postprocessor_for",
+    "rule_for",
     "run_stream",
     "stream_decisions",
     "video_frames",

@@ -86,8 +86,10 @@ class FilterParams:
             raise bad("emission_floor", "must be in (0, 1]")
         if not 0 <= self.switch_threshold < 1:
             raise bad("switch_threshold", "must be in [0, 1)")
-        if isinstance(self.num_classes, bool) or not isinstance(self.num_classes, int) or (
-            self.num_classes < 2
+        if (
+            isinstance(self.num_classes, bool)
+            or not isinstance(self.num_classes, int)
+            or (self.num_classes < 2)
         ):
             raise bad("num_classes", "must be an integer >= 2")
         k = self.num_classes

@@ -15,12 +15,14 @@ import numpy as np
 
 from walkintent.online.decoder import Decision, StreamingDecoder
 from walkintent.online.postprocess import PostProcessor
+from walkintent.online.rules import DecisionRule, decision_rule
 from walkintent.online.sources import Frame, FrameSource, downsample
 
 __all__ = [
     "StreamSummary",
     "decision_record",
     "postprocessor_for",
+    "rule_for",
     "run_stream",
     "stream_decisions",
 ]
@@ -32,6 +34,15 @@ def postprocessor_for(min_duration_s: float) -> PostProcessor:
     if min_duration_s == 0:
         return PostProcessor(min_duration_s=0.0, forbidden=())
     return PostProcessor(min_duration_s=min_duration_s)
+
+
+def rule_for(rule: str, min_duration_s: float = 2.0, **params: Any) -> DecisionRule:
+    """The decision rule called ``rule`` (``paper``, ``filter``, ``none``) for a stream: the
+    paper's rule takes ``min_duration_s`` (see :func:`postprocessor_for`), the others their
+    keyword ``params``."""
+    if rule == "paper" and not params:
+        return postprocessor_for(min_duration_s)
+    return decision_rule(rule, **params)
 
 
 def stream_decisions(

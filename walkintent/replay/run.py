@@ -7,6 +7,10 @@ participants: the run's test split, ``test`` when given, else the paper's (8, 11
 
 Writes into ``out`` (default ``<run>/simulation``, or ``simulation/`` beside a model file):
 ``summary.json``, ``trials.csv``, ``decisions.csv``, ``delays.png`` and ``trials/<id>.png``.
+
+The decision rule (``rule``: ``paper`` by default, ``filter`` or ``none``, or a rule object, see
+:mod:`walkintent.online.rules`) turns each window's probabilities into the accepted class;
+``summary.json`` records its name (``rule``) and parameters (``rule_params``).
 """
 
 from __future__ import annotations
@@ -21,7 +25,8 @@ from walkintent.data.format import Recordings
 from walkintent.data.splits import PAPER_SPLIT, parse_ids
 from walkintent.errors import ConfigError, OutputExistsError
 from walkintent.online.decoder import StreamingDecoder, torch_threads
-from walkintent.online.postprocess import PAPER_FORBIDDEN, PAPER_MIN_DURATION_S, PostProcessor
+from walkintent.online.postprocess import PAPER_FORBIDDEN, PAPER_MIN_DURATION_S
+from walkintent.online.rules import DecisionRule, decision_rule, rule_config, rule_name
 from walkintent.replay.plots import plot_delays, plot_trial
 from walkintent.replay.report import (
     summarize_results,
@@ -85,6 +90,8 @@ def run_simulation(
     out: str | Path | None = None,
     test: str | None = None,
     min_duration_s: float = PAPER_MIN_DURATION_S,
+    rule: str | DecisionRule = "paper",
+    rule_params: dict[str, Any] | None = None,
     plots: bool = True,
     force: bool = False,
     progress: Progress | None = None,
@@ -96,11 +103,28 @@ def run_simulation(
     ``threads`` sets torch's intra-op threads for the run (restored after): one decision is a
     batch of one, and on a busy CPU torch's default pool thrashed (p95 latency of hundreds of
     ms, measured) where one thread stays steady.
+
+    ``rule`` names the decision rule (``paper``, ``filter``, ``none``) built with
+    ``rule_params`` (``min_duration_s`` is the paper rule's minimum duration), or is a rule
+    object used as it is.
     """
+    decider = _rule(rule, rule_params, min_duration_s)
     with torch_threads(threads):
-        return _run_simulation(
-            source, data_dir, out, test, min_duration_s, plots, force, progress, device
-        )
+        return _run_simulation(source, data_dir, out, test, decider, plots, force, progress, device)
+
+
+def _rule(
+    rule: str | DecisionRule, params: dict[str, Any] | None, min_duration_s: float
+) -> DecisionRule:
+    if not isinstance(rule, str):
+        if params:
+            raise ConfigError("rule_params apply to a rule given by name, not to a rule object")
+        return rule
+    params = dict(params or {})
+    if rule == "paper":
+        params.setdefault("min_duration_s", min_duration_s)
+        params.setdefault("forbidden", PAPER_FORBIDDEN)
+    return decision_rule(rule, **params)
 
 
 def _run_simulation(
@@ -108,7 +132,7 @@ def _run_simulation(
     data_dir: str | Path | None,
     out: str | Path | None,
     test: str | None,
-    min_duration_s: float,
+    rule: DecisionRule,
     plots: bool,
     force: bool,
     progress: Progress | None,
@@ -129,9 +153,7 @@ def _run_simulation(
     run_config = run.config() if run is not None else None
     if run is not None:
         data_dir = run.dataset(data_dir)  # the run's own recordings unless --data is given
-    decoder = StreamingDecoder.from_path(
-        source, PostProcessor(min_duration_s, PAPER_FORBIDDEN), device=device
-    )
+    decoder = StreamingDecoder.from_path(source, rule, device=device)
     recordings = load_recordings(data_dir, progress=progress is not None)
     participants = _participants(recordings, test, run_config)
     cache_dir = run_config["data"]["cache_dir"] if run_config is not None else None
@@ -139,6 +161,7 @@ def _run_simulation(
     streams = trial_streams(recordings, participants, decoder, cache)
     results = simulate_trials(decoder, streams, progress)
     classes = decoder.classes
+    name, params = rule_name(rule), rule_config(rule)
     info = {
         "source": str(source),
         "data": str(recordings.root),
@@ -146,7 +169,10 @@ def _run_simulation(
         "model": decoder.contract.model,
         "input_form": decoder.contract.input_form,
         "crop": decoder.contract.crop,
-        "min_duration_s": min_duration_s,
+        "rule": name,
+        "rule_params": params,
+        # the paper rule's minimum duration (None for the other rules)
+        "min_duration_s": params.get("min_duration_s") if name == "paper" else None,
         "ground_truth": "JOY labels snapped to the nearest foot contact (within 0.5 s)",
     }
     summary = summarize_results(results, info)
