@@ -17,7 +17,7 @@ from walkintent.data.datasets import TrialWindowDataset
 from walkintent.data.format import open_dataset
 from walkintent.errors import ConfigError, OutputExistsError
 from walkintent.export import PreprocessingContract, export_model
-from walkintent.online import PostProcessor, StreamingDecoder
+from walkintent.online import PostProcessor, StreamingDecoder, decision_rule
 from walkintent.replay.run import run_simulation, trial_streams
 from walkintent.replay.simulate import simulate_trial
 
@@ -142,3 +142,35 @@ def test_cli(tiny_synthetic: Path, model_file: Path, tmp_path: Path) -> None:
     assert not (out / "trials").exists()
     again = CliRunner().invoke(app, [*args, "--test", "3", "--quiet"])
     assert again.exit_code == 2 and again.output.startswith("error:") and "--force" in again.output
+
+
+def test_rules_filter_and_none(tiny_synthetic: Path, model_file: Path, tmp_path: Path) -> None:
+    """--rule filter on the tiny data: the summary records the rule; the raw decisions are the
+    paper rule's (only the accepted class differs); rule none gives post == raw; the CLI too."""
+    from walkintent_cli.main import app
+
+    summary = run_simulation(
+        model_file, data_dir=tiny_synthetic, out=tmp_path / "f", test="3", rule="filter",
+        rule_params={"dwell_s": 1.0}, plots=False,
+    )  # fmt: skip
+    assert summary["rule"] == "filter" and summary["min_duration_s"] is None
+    assert summary["rule_params"]["dwell_s"] == 1.0 and summary["trials"] == 12
+    assert 0.0 <= summary["acc_post"] <= 1.0
+    stream = _stream(tiny_synthetic)
+    raw = simulate_trial(StreamingDecoder(TinyNet(), contract(), decision_rule("none")), stream)
+    np.testing.assert_array_equal(raw.post, raw.raw)
+    filtered = simulate_trial(
+        StreamingDecoder(TinyNet(), contract(), rule=decision_rule("filter")), stream
+    )
+    np.testing.assert_array_equal(filtered.raw, raw.raw)
+    pairs = set(zip(filtered.post[:-1].tolist(), filtered.post[1:].tolist(), strict=True))
+    assert not pairs & {(2, 3), (3, 2)}
+    out = tmp_path / "cli"
+    args = ["simulate-trials", str(model_file), "--data", str(tiny_synthetic), "--out", str(out)]
+    opts = ["--test", "3", "--quiet", "--no-plots", "--rule", "none"]
+    result = CliRunner().invoke(app, [*args, *opts])
+    assert result.exit_code == 0, result.output
+    saved = json.loads((out / "summary.json").read_text())
+    assert saved["rule"] == "none" and saved["acc_post"] == saved["acc_raw"]
+    bad = CliRunner().invoke(app, [*args, "--test", "3", "--rule", "viterbi", "--force"])
+    assert bad.exit_code != 0 and "unknown decision rule 'viterbi'" in bad.output
