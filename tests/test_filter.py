@@ -218,3 +218,28 @@ def test_filter_config_is_json_ready() -> None:
     config = decision_rule("filter", dwell_s=1.5).config()
     assert json.loads(json.dumps(config))["dwell_s"] == 1.5
     assert config["forbidden"] == [[TR, TL], [TL, TR]] and config["switch_threshold"] == 0.0
+
+
+def test_decoder_takes_a_rule_object_and_the_old_keyword() -> None:
+    from walkintent.export import PreprocessingContract
+    from walkintent.online import StreamingDecoder, rule_for
+
+    contract = PreprocessingContract(input_form="dif", image_size=16, model="tiny")
+    net = lambda batch: np.zeros((1, 4))  # noqa: E731  (never called here)
+    filt = decision_rule("filter")
+    assert StreamingDecoder(net, contract, filt).rule is filt
+    old = PostProcessor(0.0, ())
+    decoder = StreamingDecoder(net, contract, postprocessor=old)
+    assert decoder.rule is old and decoder.postprocessor is old
+    assert isinstance(StreamingDecoder(net, contract).rule, PostProcessor)
+    with pytest.raises(TypeError, match="not both"):
+        StreamingDecoder(net, contract, filt, postprocessor=old)
+    assert rule_for("paper", 0.0).config() == {"min_duration_s": 0.0, "forbidden": []}
+    assert isinstance(rule_for("filter"), ProbabilisticFilter)
+    assert isinstance(rule_for("none"), RawArgmax)
+
+    class StepOnly:  # an older rule object: step(raw_class, time_s) only
+        def step(self, raw_class: int, time_s: float) -> int:
+            return raw_class + 10
+
+    assert rule_decide(StepOnly(), np.array([0.1, 0.7, 0.1, 0.1]), 0.0) == 11
