@@ -286,6 +286,19 @@ def test_stream_command_to_the_end_of_the_video(export_dir: Path, ramp_video: Pa
     assert "end of stream" in result.stderr
 
 
+def test_stream_command_rules(export_dir: Path, ramp_video: Path) -> None:
+    args = ["stream", str(export_dir / "model.ts"), "--source", str(ramp_video)]
+    for rule in ("filter", "none"):
+        result = runner.invoke(app, [*args, "--rule", rule])
+        assert result.exit_code == 0, result.output
+        records = [json.loads(line) for line in result.stdout.strip().splitlines()]
+        assert len(records) == 7 and all(r["class"] in CONTRACT.classes for r in records)
+        if rule == "none":
+            assert all(r["class"] == r["raw_class"] for r in records)
+    bad = runner.invoke(app, [*args, "--rule", "viterbi"])
+    assert bad.exit_code == 2 and "unknown decision rule 'viterbi'" in bad.output
+
+
 def test_stream_command_bad_model_is_one_line(tmp_path: Path, ramp_video: Path) -> None:
     result = runner.invoke(app, ["stream", str(tmp_path / "nope.ts"), "--source", str(ramp_video)])
     assert result.exit_code == 2
