@@ -68,14 +68,14 @@ def study(
     from walkintent.study.grid import select_cells, study_grid
 
     if list_cells:
+        from walkintent.run_folder import RunFolder
         from walkintent.study.results import run_dir_of
         from walkintent.study.runner import default_study_dir
-        from walkintent.study.runs import run_state
 
         chosen = preset or default_preset()
         folder = out if out is not None else default_study_dir(chosen)
         for cell in select_cells(study_grid(chosen), only):
-            typer.echo(f"{cell.name}  {run_state(run_dir_of(folder, cell))}")
+            typer.echo(f"{cell.name}  {RunFolder(run_dir_of(folder, cell)).state()}")
         return
 
     from walkintent.study.runner import run_study

@@ -31,11 +31,21 @@ from walkintent.config import with_overrides
 from walkintent.data.splits import Split, loso_fold, parse_ids
 from walkintent.errors import ConfigError
 from walkintent.experiment import FitOptions, resolve_config
+from walkintent.run_folder import RunFolder
 from walkintent.study.grid import cell_of_config
 from walkintent.study.markdown import Table, pct
-from walkintent.study.runs import ensure_run, read_metrics, run_state
+from walkintent.study.runs import ensure_run
 
 __all__ = ["CV_METRICS", "default_cv_dir", "fold_config", "run_cv", "summarize_folds"]
+
+#: What a fold's line says as it starts, by the state of its run folder.
+FOLD_STARTING = {
+    "new": "started",
+    "interrupted": "resuming",
+    "failed": "resuming a run that failed",
+    "running": "another process is training it",
+    "finished": "skipped",
+}
 
 #: The test figures averaged over folds.
 CV_METRICS = ("acc", "f1", "precision", "recall")
@@ -133,9 +143,9 @@ def run_cv(
     for i, p in enumerate(held_out, start=1):
         run_dir = fold_dir(out, p)
         split = splits[p]
-        state = run_state(run_dir)
+        state = RunFolder(run_dir).state()
         prefix = f"[{i}/{len(held_out)}] fold test={p} val={split.val[0]}: "
-        echo(prefix + {"new": "started", "interrupted": "resuming", "finished": "skipped"}[state])
+        echo(prefix + FOLD_STARTING[state])
         fold = fold_config(config, split)
         outcome = ensure_run(
             fold, run_dir, data_dir=data_dir, progress=progress, callbacks=callbacks
@@ -143,8 +153,8 @@ def run_cv(
         if outcome.status != "skipped":
             echo(prefix + f"finished: test F1 {100 * float(outcome.metrics['test']['f1']):.2f} %")
 
-    done = [p for p in participants if run_state(fold_dir(out, p)) == "finished"]
-    rows = [_row(splits[p], read_metrics(fold_dir(out, p))) for p in done]
+    done = [p for p in participants if RunFolder(fold_dir(out, p)).state() == "finished"]
+    rows = [_row(splits[p], RunFolder(fold_dir(out, p)).metrics()) for p in done]
     summary = summarize_folds(rows) if rows else {}
     result: dict[str, Any] = {
         "cell": cell,

@@ -34,7 +34,7 @@ from walkintent.study.grid import Cell, cell_config, override_scope, select_cell
 from walkintent.study.markdown import Table
 from walkintent.study.report import environment, write_report
 from walkintent.study.results import CellResult, best_cell, finished_cells, run_dir_of
-from walkintent.study.runs import check_same_config, ensure_run, read_metrics, run_state
+from walkintent.study.runs import check_same_config, ensure_run
 from walkintent.study.selection import F1_TIE
 from walkintent.study.tables import write_study_tables
 
@@ -100,13 +100,13 @@ def _run_cell(
     say: Echo,
 ) -> None:
     """Train (or resume, or skip) one cell, then evaluate its focus when that is not current."""
-    state = run_state(run_dir)
     run = RunFolder(run_dir)
+    state = run.state()
     focus_file = run.focus_file
     if state == "finished" and _newer(focus_file, run.metrics_file):
         check_same_config(run_dir, config)
         dice = 100 * json.loads(focus_file.read_text(encoding="utf-8"))["dice_mean"]
-        say(f"skipped (finished: {_f1(read_metrics(run_dir))}, focus Dice {dice:.2f} %)")
+        say(f"skipped (finished: {_f1(run.metrics())}, focus Dice {dice:.2f} %)")
         return
     stopped_early = state in ("failed", "interrupted") and not run.checkpoints()
     say(STARTED_AGAIN if stopped_early else STARTING[state])

@@ -25,10 +25,10 @@ import lightning as L
 
 from walkintent.config import validate
 from walkintent.errors import ConfigError, OutputExistsError
-from walkintent.run_folder import RunFolder, RunState
+from walkintent.run_folder import RunFolder
 from walkintent.training import fit
 
-__all__ = ["RunOutcome", "ensure_run", "read_metrics", "run_state"]
+__all__ = ["RunOutcome", "ensure_run"]
 
 Status = Literal["skipped", "resumed", "trained"]
 
@@ -38,14 +38,6 @@ class RunOutcome:
     run_dir: Path
     status: Status
     metrics: dict[str, Any]
-
-
-def run_state(run_dir: Path) -> RunState:
-    return RunFolder(run_dir).state()
-
-
-def read_metrics(run_dir: Path) -> dict[str, Any]:
-    return RunFolder(run_dir).metrics()
 
 
 def _flatten(node: Any, prefix: str = "") -> dict[str, Any]:
