@@ -8,7 +8,9 @@ from typing import Annotated
 
 import typer
 
-Approach = Annotated[int, typer.Option(min=1, max=3, help="The paper's approach: 1, 2 or 3.")]
+Approach = Annotated[
+    int, typer.Option(min=1, max=4, help="The approach: the paper's 1, 2 or 3, or 4 (temporal).")
+]
 Preset = Annotated[
     str | None,
     typer.Option(

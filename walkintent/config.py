@@ -184,6 +184,93 @@ class SegmentationConfig:
         _at_least("segmentation.max_epochs", self.max_epochs, 1)
 
 
+RULE_NAMES = ("paper", "filter", "none")
+TEMPORAL_HEADS = ("tcn", "gru")
+LABEL_SOURCES = ("joy_snapped", "vel", "later", "onsets")
+TEMPORAL_LOSSES = ("ce", "anticipation")
+
+
+@dataclass
+class FilterConfig:
+    """The probabilistic online filter (:class:`walkintent.online.filter.FilterParams`)."""
+
+    dwell_s: float = 2.0  # expected time in one action: the duration prior
+    emission_floor: float = 0.1  # uniform weight mixed into each window's likelihood
+    switch_threshold: float = 0.0  # hysteresis: posterior a new class needs (0 = argmax)
+    class_prior: list[float] | None = None  # the training set's class prior (None: uniform)
+
+    def __post_init__(self) -> None:
+        _positive("online.filter.dwell_s", self.dwell_s)
+        _between("online.filter.emission_floor", self.emission_floor, 0.0, 1.0, low_open=True)
+        _between("online.filter.switch_threshold", self.switch_threshold, 0.0, 1.0)
+        if self.class_prior is not None:
+            if len(self.class_prior) != 4 or not all(p > 0 for p in self.class_prior):
+                raise ConfigError("online.filter.class_prior must be 4 positive numbers, got "
+                                  f"{self.class_prior!r}")
+
+
+@dataclass
+class OnlineConfig:
+    """The decision rule of ``simulate-trials`` and ``stream`` (their ``--rule`` wins)."""
+
+    rule: str = "paper"  # paper (the paper's post-processing), filter or none (raw argmax)
+    min_duration_s: float = 2.0  # the paper rule's lock after an accepted change
+    filter: FilterConfig = field(default_factory=FilterConfig)
+
+    def __post_init__(self) -> None:
+        _choice("online.rule", self.rule, RULE_NAMES)
+        _at_least("online.min_duration_s", self.min_duration_s, 0.0)
+
+
+@dataclass
+class TemporalConfig:
+    """Approach 4: a per-window encoder (``model.name``) and a causal head over whole-trial clips.
+
+    Clips are ``clip_len`` consecutive 15 Hz windows of a whole train/val trial, started every
+    ``clip_stride`` windows; the first ``warmup`` windows of a clip that does not start at the
+    trial's beginning give the head its context and carry no loss (None: the TCN's receptive
+    field minus one, or 8 windows for the GRU).
+    """
+
+    head: str = "tcn"  # tcn (causal dilated convolution) or gru (carries its state)
+    hidden: int = 128
+    layers: int = 3  # tcn: dilations 1, 2, 4 ...; gru: stacked layers
+    kernel: int = 3  # tcn only
+    dropout: float = 0.1
+    clip_len: int = 24
+    clip_stride: int = 8
+    eval_clip_len: int = 96  # val/test clips cover each trial once
+    warmup: int | None = None
+    tbptt_steps: int = 8  # gru: back-propagate through at most this many steps
+    label_source: str = "joy_snapped"  # joy_snapped, vel, later (of JOY and VEL), onsets
+    anticipation_s: float = 0.0  # label each window with the class this many seconds ahead
+    balanced: bool = True  # class-balanced clip sampling (stop dominates whole trials)
+    loss: str = "ce"  # ce, or anticipation (a wrong class costs more as the action goes on)
+    anticipation_ramp_s: float = 0.64  # anticipation loss: full weight this long after a change
+    init_from: str | None = None  # an approach 1/2 run folder or checkpoint for the encoder
+
+    def __post_init__(self) -> None:
+        _choice("temporal.head", self.head, TEMPORAL_HEADS)
+        _choice("temporal.label_source", self.label_source, LABEL_SOURCES)
+        _choice("temporal.loss", self.loss, TEMPORAL_LOSSES)
+        _at_least("temporal.hidden", self.hidden, 1)
+        _at_least("temporal.layers", self.layers, 1)
+        _at_least("temporal.kernel", self.kernel, 2)
+        _between("temporal.dropout", self.dropout, 0.0, 1.0, high_open=True)
+        _at_least("temporal.clip_len", self.clip_len, 2)
+        _at_least("temporal.clip_stride", self.clip_stride, 1)
+        _at_least("temporal.eval_clip_len", self.eval_clip_len, 2)
+        _at_least("temporal.tbptt_steps", self.tbptt_steps, 1)
+        _at_least("temporal.anticipation_s", self.anticipation_s, 0.0)
+        _positive("temporal.anticipation_ramp_s", self.anticipation_ramp_s)
+        if self.warmup is not None:
+            _at_least("temporal.warmup", self.warmup, 0)
+            for key in ("clip_len", "eval_clip_len"):
+                if self.warmup >= getattr(self, key):
+                    raise ConfigError(f"temporal.warmup ({self.warmup}) must be below "
+                                      f"temporal.{key} ({getattr(self, key)})")
+
+
 @dataclass
 class ExperimentConfig:
     """One run of one approach: every section, typed."""
@@ -200,10 +287,12 @@ class ExperimentConfig:
     callbacks: CallbacksConfig = field(default_factory=CallbacksConfig)
     focus: FocusConfig = field(default_factory=FocusConfig)
     export: ExportConfig = field(default_factory=ExportConfig)
+    online: OnlineConfig = field(default_factory=OnlineConfig)
     segmentation: SegmentationConfig | None = None  # approach 3 only
+    temporal: TemporalConfig | None = None  # approach 4 only
 
     def __post_init__(self) -> None:
-        _choice("approach", self.approach, (1, 2, 3))
+        _choice("approach", self.approach, (1, 2, 3, 4))
         if not self.name or "/" in self.name:
             raise ConfigError(f"name must be a non-empty folder name, got {self.name!r}")
         if self.approach == 3 and self.segmentation is None:
@@ -211,6 +300,10 @@ class ExperimentConfig:
         if self.approach != 3 and self.segmentation is not None:
             raise ConfigError("segmentation.* is approach 3's first stage; this is approach "
                               f"{self.approach}")
+        if self.approach == 4 and self.temporal is None:
+            self.temporal = TemporalConfig()
+        if self.approach != 4 and self.temporal is not None:
+            raise ConfigError(f"temporal.* is approach 4's; this is approach {self.approach}")
 
 
 # --------------------------------------------------------------------------- range checks
@@ -393,6 +486,8 @@ def _schema(approach: int | None) -> DictConfig:
     schema = OmegaConf.structured(ExperimentConfig)
     if approach == 3:
         schema.segmentation = SegmentationConfig()
+    if approach == 4:
+        schema.temporal = TemporalConfig()
     return schema
 
 
@@ -434,10 +529,12 @@ def _ids(value: Any) -> Any:
 
 
 def to_dict(config: ExperimentConfig) -> dict[str, Any]:
-    """The config as plain data; approaches 1 and 2 have no ``segmentation`` key at all."""
+    """The config as plain data; only approach 3 has a ``segmentation`` key, only approach 4 a
+    ``temporal`` one."""
     data = dataclasses.asdict(config)
-    if data["segmentation"] is None:
-        del data["segmentation"]
+    for key in ("segmentation", "temporal"):
+        if data[key] is None:
+            del data[key]
     return data
 
 
@@ -498,11 +595,14 @@ __all__ = [
     "DataConfig",
     "ExperimentConfig",
     "ExportConfig",
+    "FilterConfig",
     "FocusConfig",
     "ModelConfig",
+    "OnlineConfig",
     "OptimConfig",
     "SegmentationConfig",
     "SplitConfig",
+    "TemporalConfig",
     "TrainerConfig",
     "dump",
     "get_dotted",

@@ -43,3 +43,11 @@ focus:                   # Grad-CAM focus vs the person's masks (walkintent focu
   max_batches: 10        # validation batches per focus evaluation during fit (null = all)
 export:
   formats: [torchscript, export, onnx]   # onnx only when the onnx extra is installed
+online:                  # the decision rule of simulate-trials and stream (--rule wins)
+  rule: paper            # paper (the paper's post-processing), filter or none (the raw argmax)
+  min_duration_s: 2.0    # paper: a new action is accepted only after the last lasted this long
+  filter:                # the probabilistic online filter (walkintent/online/filter.py)
+    dwell_s: 2.0         # expected time in one action, s (duration prior; no hard lock)
+    emission_floor: 0.1  # uniform weight mixed into each window's probabilities
+    switch_threshold: 0.0  # hysteresis: posterior a new class needs (0 = plain argmax)
+    class_prior: null    # the training set's class prior (null: uniform, the balanced set)
