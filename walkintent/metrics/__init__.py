@@ -5,6 +5,7 @@ recall, f1`` (the paper's F1 = harmonic mean of macro P and R), ``macro_f1, wron
 confusion``. Grad-CAM focus: :class:`CamMaskDice`, :class:`CamMaskIoU`, :class:`CamMaskFocus`.
 Segmentation: :class:`BinaryIoU`, :class:`BinaryDice`, :class:`SegmentationMetrics`.
 Online detection over a trial stream: :class:`OnlineIntentMetrics` gives ``ia, wia, ip, cip``.
+Per-frame ranking of the probabilities: :class:`FrameMeanAveragePrecision` gives ``map, ap``.
 """
 
 from walkintent.metrics import functional
@@ -17,6 +18,7 @@ from walkintent.metrics.classification import (
     MacroRecall,
     PaperF1,
 )
+from walkintent.metrics.detection import FrameMeanAveragePrecision
 from walkintent.metrics.focus import CamMaskDice, CamMaskFocus, CamMaskIoU
 from walkintent.metrics.online import OnlineIntentMetrics
 from walkintent.metrics.segmentation import BinaryDice, BinaryIoU, SegmentationMetrics
@@ -27,6 +29,7 @@ __all__ = [
     "CamMaskDice",
     "CamMaskFocus",
     "CamMaskIoU",
+    "FrameMeanAveragePrecision",
     "IntentAccuracy",
     "IntentConfusionMatrix",
     "IntentMetrics",

@@ -8,6 +8,10 @@ from walkintent.metrics.functional.classification import (
     macro_recall,
     paper_f1,
 )
+from walkintent.metrics.functional.detection import (
+    average_precision,
+    frame_average_precision,
+)
 from walkintent.metrics.functional.focus import (
     cam_mask_scores,
     motion_intensity,
@@ -30,10 +34,12 @@ from walkintent.metrics.functional.segmentation import (
 __all__ = [
     "OnlineCounts",
     "accuracy",
+    "average_precision",
     "binarize",
     "cam_mask_scores",
     "confusion_matrix",
     "dice_score",
+    "frame_average_precision",
     "iou_score",
     "macro_f1",
     "macro_precision",
