@@ -15,6 +15,7 @@ from walkintent.replay import (
     transition_delays,
     within_budget,
 )
+from walkintent.replay.delays import detection_indices, false_switches, within_window
 
 HZ = 15.0
 # Ground truth: stop 0-14, walk 15-44, turn right 45-59, walk 60-89, stop 90-104.
@@ -128,6 +129,64 @@ def test_within_budget_counts_missing_as_failures() -> None:
     assert within_budget({"walk": DELAY_BUDGET_S}) == 1.0  # the budget itself is within
     assert DELAY_BUDGET_S == 0.64
     assert math.isnan(within_budget({}))
+
+
+def test_within_window_refuses_detections_earlier_than_the_budget() -> None:
+    delays = {"walk": -0.7, "turn": -0.6, "walk_after_turn": DELAY_BUDGET_S, "stop": None}
+    assert within_window(delays) == pytest.approx(2 / 4)  # -0.7 is out, -0.6 and +0.64 in
+    assert within_budget(delays) == pytest.approx(3 / 4)  # any early one counts there
+    assert within_window({"walk": -DELAY_BUDGET_S}) == 1.0  # the bound itself is within
+    assert within_window({"walk": 0.65}) == 0.0
+    assert within_window(delays, budget_s=1.0) == pytest.approx(3 / 4)
+    assert math.isnan(within_window({}))
+    # from decision streams: the stop 9 decisions early (-0.6 s) is within, 11 early is not
+    for early, inside in ((9, True), (11, False)):
+        decisions = stream((0, 15), (1, 30), (2, 15), (1, 30 - early), (0, 15 + early))
+        delays = delays_of(decisions)
+        assert delays["stop"] == pytest.approx(-early / HZ)
+        assert within_window(delays) == (1.0 if inside else 3 / 4)
+        assert within_budget(delays) == 1.0
+
+
+def switches_of(decisions: np.ndarray) -> int:
+    return false_switches(decisions, LABELS, TIMES, gt())
+
+
+def test_false_switches_of_hand_made_streams() -> None:
+    assert switches_of(LABELS) == 0
+    # late by three decisions: every change happens where the labels already changed
+    assert switches_of(np.concatenate([LABELS[:1].repeat(3), LABELS[:-3]])) == 0
+    # an early stop (decision 85, labels still walk) is the stop's detection, not a false switch
+    early = stream((0, 15), (1, 30), (2, 15), (1, 25), (0, 20))
+    assert detection_indices(early, TIMES, gt())["stop"] == 85
+    assert switches_of(early) == 0
+    # an early turn too
+    assert switches_of(stream((0, 15), (1, 28), (2, 17), (1, 30), (0, 15))) == 0
+    # a flicker to turn left inside the first walk: one false switch; back to walk: none
+    flicker = LABELS.copy()
+    flicker[30:32] = 3
+    assert switches_of(flicker) == 1
+    # a second flicker, to turn right inside the walk after the turn: two
+    flicker[70] = 2
+    assert switches_of(flicker) == 2
+    # a flicker to stop there instead is, by the delay rule, the stop's (early) detection:
+    # not a false switch, but 1.33 s early, so outside the window
+    flicker[70] = 0
+    assert delays_of(flicker)["stop"] == pytest.approx(70 / HZ - 6.0)
+    assert switches_of(flicker) == 1 and within_window(delays_of(flicker)) == 3 / 4
+    flicker[70] = 2
+    # the wrong turn direction first, then the right one: only the wrong one counts
+    wrong_turn = stream((0, 15), (1, 30), (3, 3), (2, 12), (1, 30), (0, 15))
+    assert switches_of(wrong_turn) == 1
+    # a stray stop right after the turn (labels walk), then the walk detected 0.2 s late
+    stray = stream((0, 15), (1, 30), (2, 16), (0, 2), (1, 27), (0, 15))
+    assert switches_of(stray) == 1
+    # the first decision is no change, even when it is wrong
+    assert switches_of(stream((1, 45), (2, 15), (1, 30), (0, 15))) == 0
+    # the transitions default to the ground truth of the targets
+    assert false_switches(flicker, LABELS, TIMES) == 2
+    with pytest.raises(ValueError, match="targets"):
+        false_switches(LABELS, LABELS[:-1], TIMES)
 
 
 def test_onset_transitions_from_camera_frames() -> None:

@@ -28,7 +28,12 @@ last). ``delay = start time - t_k`` seconds (negative: early). No such run: the 
 simply continues past the turn's end is not a detection of the walk after the turn.
 
 The budget (:data:`DELAY_BUDGET_S`, 0.64 s) is the paper's mean duration of one healthy step at
-1 m/s.
+1 m/s. :func:`within_budget` counts every detection no later than the budget, however early;
+:func:`within_window` only those inside ``[-budget, +budget]`` (a decision 2 s before the real
+change is a guess, not an early detection).
+
+**False switches** (:func:`false_switches`): the accepted changes that are neither correct nor a
+detection. See its docstring for the exact rule.
 """
 
 from __future__ import annotations
@@ -42,10 +47,13 @@ from walkintent.data.sequences import Run, label_runs
 
 __all__ = [
     "DELAY_BUDGET_S",
+    "detection_indices",
+    "false_switches",
     "ground_truth_transitions",
     "onset_transitions",
     "transition_delays",
     "within_budget",
+    "within_window",
 ]
 
 #: The paper's delay budget: the mean duration of one healthy step at 1 m/s, seconds.
@@ -152,12 +160,33 @@ def _run_starts(decisions: np.ndarray) -> np.ndarray:
 
 def _first_start(
     decisions: np.ndarray, times: np.ndarray, cls: int, lo: float, hi: float
-) -> float | None:
-    """Time of the first run start of ``cls`` strictly inside ``(lo, hi)``, or None."""
+) -> int | None:
+    """Index of the first run start of ``cls`` with time strictly inside ``(lo, hi)``, or None."""
     starts = _run_starts(decisions)
-    t = times[starts[decisions[starts] == cls]]
-    inside = t[(t > lo) & (t < hi)]
-    return float(inside[0]) if inside.size else None
+    starts = starts[decisions[starts] == cls]
+    t = times[starts]
+    inside = starts[(t > lo) & (t < hi)]
+    return int(inside[0]) if inside.size else None
+
+
+def detection_indices(
+    decisions: Sequence[int] | np.ndarray,
+    times_s: Sequence[float] | np.ndarray,
+    transitions: Mapping[str, tuple[float, int]],
+) -> dict[str, int | None]:
+    """Index of the decision (a run start) that detects each ground-truth transition present,
+    in circuit order, by the delay rule of the module doc; None when missed."""
+    decisions, times = _as_arrays(decisions, times_s)
+    names = [n for n in TRANSITIONS if n in transitions]
+    found: dict[str, int | None] = {}
+    lo = -np.inf  # the trial start, inclusive
+    for k, name in enumerate(names):
+        t_k, cls = transitions[name]
+        hi = transitions[names[k + 1]][0] if k + 1 < len(names) else np.inf
+        index = _first_start(decisions, times, int(cls), lo, hi)
+        found[name] = index
+        lo = float(t_k) if index is None else float(times[index])
+    return found
 
 
 def transition_delays(
@@ -170,16 +199,43 @@ def transition_delays(
     ``decisions`` are the post-processed online decisions and ``times_s`` their times.
     """
     decisions, times = _as_arrays(decisions, times_s)
-    names = [n for n in TRANSITIONS if n in transitions]
-    delays: dict[str, float | None] = {}
-    lo = -np.inf  # the trial start, inclusive
-    for k, name in enumerate(names):
-        t_k, cls = transitions[name]
-        hi = transitions[names[k + 1]][0] if k + 1 < len(names) else np.inf
-        detected = _first_start(decisions, times, int(cls), lo, hi)
-        delays[name] = None if detected is None else detected - float(t_k)
-        lo = float(t_k) if detected is None else detected
-    return delays
+    found = detection_indices(decisions, times, transitions)
+    return {
+        name: None if i is None else float(times[i]) - float(transitions[name][0])
+        for name, i in found.items()
+    }
+
+
+def false_switches(
+    decisions: Sequence[int] | np.ndarray,
+    target: Sequence[int] | np.ndarray,
+    times_s: Sequence[float] | np.ndarray,
+    transitions: Mapping[str, tuple[float, int]] | None = None,
+) -> int:
+    """How many accepted changes of one trial went wrong: the false switches.
+
+    A decision ``i >= 1`` with ``decisions[i] != decisions[i - 1]`` (a run start after the
+    first decision) is a false switch when both
+
+    * ``decisions[i] != target[i]``: the new class is not the ground truth at that decision, and
+    * ``i`` is not the detection of a ground-truth transition (:func:`detection_indices` with
+      ``transitions``, default :func:`ground_truth_transitions` of ``target``), so an early
+      detection (before the labels change) is not counted.
+
+    So a flicker to a wrong class is one false switch and the change back to the correct class
+    is none; a late detection is none (the labels already changed). The first decision is not a
+    change. Why: IA/IP reward the right class on average, but every wrong change is a command
+    the walker would act on.
+    """
+    decisions, times = _as_arrays(decisions, times_s)
+    target = np.asarray(target, dtype=np.int64).reshape(-1)
+    if target.shape != decisions.shape:
+        raise ValueError(f"{decisions.size} decisions but {target.size} targets")
+    if transitions is None:
+        transitions = ground_truth_transitions(target, times)
+    detections = {i for i in detection_indices(decisions, times, transitions).values()}
+    changes = _run_starts(decisions)[1:]
+    return sum(1 for i in changes.tolist() if decisions[i] != target[i] and i not in detections)
 
 
 def within_budget(
@@ -190,4 +246,16 @@ def within_budget(
     if not delays:
         return float("nan")
     ok = sum(1 for d in delays.values() if d is not None and d <= budget_s)
+    return ok / len(delays)
+
+
+def within_window(delays: Mapping[str, float | None], budget_s: float = DELAY_BUDGET_S) -> float:
+    """Share of the transitions detected with ``-budget_s <= delay <= budget_s`` (a detection
+    earlier than the budget is not within; missed ones are not); NaN when there is none.
+
+    The bounds have a 1e-9 s tolerance, so a delay of exactly ±``budget_s`` computed from
+    float times counts."""
+    if not delays:
+        return float("nan")
+    ok = sum(1 for d in delays.values() if d is not None and abs(d) <= budget_s + 1e-9)
     return ok / len(delays)
