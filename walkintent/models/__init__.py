@@ -3,10 +3,10 @@
 >>> from walkintent.models import get_model, list_models
 >>> model = get_model("resnet50_ca", num_classes=4, weights="none")
 
-Importing this package registers every builder (``backbones`` and ``unet``).
+Importing this package registers every builder (``backbones``, ``temporal`` and ``unet``).
 """
 
-from walkintent.models import backbones, unet  # noqa: F401  (registers the builders)
+from walkintent.models import backbones, temporal, unet  # noqa: F401  (registers the builders)
 from walkintent.models.attention import ChannelAttention
 from walkintent.models.backbones import (
     mobilenet_v3_small,
@@ -19,6 +19,12 @@ from walkintent.models.backbones import (
 )
 from walkintent.models.classifier import BackboneClassifier
 from walkintent.models.registry import get_model, get_model_builder, list_models, register_model
+from walkintent.models.temporal import (
+    StatefulModel,
+    TemporalDecoder,
+    TemporalStep,
+    temporal_decoder,
+)
 from walkintent.models.unet import (
     UNet,
     UNetClassifier,
@@ -32,6 +38,9 @@ from walkintent.models.weights import adapt_input_conv, imagenet_cache_file
 __all__ = [
     "ChannelAttention",
     "BackboneClassifier",
+    "StatefulModel",
+    "TemporalDecoder",
+    "TemporalStep",
     "UNet",
     "UNetClassifier",
     "UNetEncoder",
@@ -50,5 +59,6 @@ __all__ = [
     "resnet50_ca",
     "unet_classifier",
     "unet_model",
+    "temporal_decoder",
     "vgg16_bn",
 ]
