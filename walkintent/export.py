@@ -539,6 +539,8 @@ def load_exported(path: Path | str) -> ExportedModel:
     if not path.is_file():
         raise WalkIntentError(f"{path}: no such model file")
     contract = read_contract(path)
+    if contract.extra.get("stateful"):
+        return _load_stateful(path, contract)
     if path.suffix == ".ts":
         return ExportedModel(_load_torchscript(path), contract, path, "torchscript")
     if path.suffix == ".pt2":
@@ -556,3 +558,21 @@ def load_exported(path: Path | str) -> ExportedModel:
 
         return ExportedModel(run, contract, path, "onnx")
     raise WalkIntentError(f"{path}: unknown model file type (expected .ts, .pt2 or .onnx)")
+
+
+def _load_stateful(path: Path, contract: PreprocessingContract) -> ExportedModel:
+    """An approach-4 per-step file (``(window, state) → (logits, state)``), wrapped so that it is
+    called like the others (window → logits) and carries its state (``reset()``: a new stream)."""
+    from walkintent.export_step import onnx_step, wrap_stateful
+
+    if path.suffix == ".ts":
+        step, fmt = _load_torchscript(path), "torchscript"
+    elif path.suffix == ".pt2":
+        step, fmt = _load_program(path), "export"
+    elif path.suffix == ".onnx":
+        if importlib.util.find_spec("onnxruntime") is None:
+            raise WalkIntentError(f"{path}: loading ONNX needs onnxruntime, which is not installed")
+        step, fmt = onnx_step(path), "onnx"
+    else:
+        raise WalkIntentError(f"{path}: unknown model file type (expected .ts, .pt2 or .onnx)")
+    return ExportedModel(wrap_stateful(step, contract), contract, path, fmt)

@@ -2,7 +2,8 @@
 
 Attach :class:`ExportCallback` next to a ``ModelCheckpoint``; in ``on_fit_end`` it reloads the
 best checkpoint's weights into a copy of ``pl_module.net`` and writes ``model.ts``,
-``model.pt2`` (and ``model.onnx`` when possible) with their preprocessing contract.
+``model.pt2`` (and ``model.onnx`` when possible) with their preprocessing contract. An
+approach-4 network is exported as its per-step module (:mod:`walkintent.export_step`).
 
 **Where the contract comes from.**  Sources are merged; a later one overrides an earlier one
 key by key:
@@ -39,6 +40,7 @@ from torch import Tensor, nn
 
 from walkintent.errors import ConfigError, WalkIntentError
 from walkintent.export import DEFAULT_FORMATS, PreprocessingContract, export_model
+from walkintent.models.temporal import is_stateful
 
 try:
     from typing_extensions import override
@@ -191,9 +193,16 @@ class ExportCallback(L.Callback):
             self.source = "current weights"
         contract, example = self.resolve_contract(trainer, pl_module)
         assert self.dirpath is not None, "setup() resolves the output folder"
-        self.results = export_model(
-            net, example, self.dirpath, contract, formats=self.formats, atol=self.atol
-        )
+        if is_stateful(net):  # approach 4: the per-step module, state in and out
+            from walkintent.export_step import export_step_model
+
+            self.results = export_step_model(
+                net, self.dirpath, contract, formats=self.formats, atol=self.atol
+            )
+        else:
+            self.results = export_model(
+                net, example, self.dirpath, contract, formats=self.formats, atol=self.atol
+            )
         for fmt, info in self.results.items():
             if "skipped" in info:
                 message = f"export {fmt}: skipped ({info['skipped']})"

@@ -1,0 +1,234 @@
+"""Export approach 4 as a **per-step** model: ``(window, state) → (logits, state)``.
+
+A temporal decoder streams: each new 15 Hz window is encoded once and the head's state moves
+on by one step. What the walker runs is therefore :class:`~walkintent.models.temporal.TemporalStep`,
+written in the same files as the other approaches' exports (``model.ts``, ``model.pt2``,
+``model.onnx`` with inputs ``window`` and ``state`` and outputs ``logits`` and ``state_out``),
+batch 1, the contract inside the TorchScript and ``torch.export`` archives and in
+``contract.json``. The contract adds ``stateful: true`` and ``state_shape``: a client starts a
+stream with a zero tensor of that shape and feeds every returned state back in::
+
+    files = {"walkintent.json": ""}
+    step = torch.jit.load("model.ts", _extra_files=files)
+    contract = json.loads(files["walkintent.json"])
+    state = torch.zeros(contract["state_shape"])
+    logits, state = step(window, state)      # once per new frame
+
+**Verification.** Before a file is kept, it is run step by step over a random clip of
+``verify_steps`` windows from the zero state, and its logits are compared with the eager
+*clip* forward (:meth:`TemporalDecoder.forward`) at every window: the per-step file must compute
+what training computed, within ``atol``. As for :func:`walkintent.export.export_model`, every
+file is written under a temporary name and renamed only when all requested formats agree.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib.util
+import os
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from walkintent import atomic
+from walkintent.atomic import write_json
+from walkintent.errors import ConfigError, WalkIntentError
+from walkintent.export import (
+    CONTRACT_ENTRY,
+    CONTRACT_FILE,
+    FILE_NAMES,
+    PreprocessingContract,
+    _load_program,
+    _load_torchscript,
+    _onnx_missing,
+    _temp_beside,
+    silence_torchscript_deprecation,
+)
+from walkintent.models.temporal import StatefulModel, TemporalDecoder, TemporalStep
+
+__all__ = ["export_step_model", "onnx_step", "stateful_contract", "wrap_stateful"]
+
+StepFn = Callable[[Tensor, Tensor], Any]
+
+
+def stateful_contract(
+    decoder: TemporalDecoder, contract: Mapping[str, Any] | PreprocessingContract
+) -> PreprocessingContract:
+    """``contract`` plus what a per-step client needs: ``stateful``, ``state_shape``, the
+    head and its receptive field."""
+    data = PreprocessingContract.from_dict(contract).to_dict()
+    data.update(
+        stateful=True,
+        state_shape=list(decoder.head.state_shape(1)),
+        inputs=["window", "state"],
+        outputs=["logits", "state_out"],
+        temporal_head=type(decoder.head).__name__,
+        receptive_field=decoder.receptive_field,
+    )
+    return PreprocessingContract.from_dict(data)
+
+
+def _steps(step: StepFn, clip: Tensor, state: Tensor) -> Tensor:
+    """Run ``step`` over ``clip [1, L, 3, S, S]`` from ``state``: logits ``[L, C]``."""
+    out = []
+    with torch.no_grad():
+        for t in range(clip.shape[1]):
+            logits, state = step(clip[:, t], state)
+            out.append(torch.as_tensor(logits).float().reshape(1, -1))
+    return torch.cat(out)
+
+
+def _diff(got: Tensor, want: Tensor) -> float:
+    if got.shape != want.shape:
+        raise WalkIntentError(
+            f"per-step export returns {tuple(got.shape)}, eager {tuple(want.shape)}"
+        )
+    value = (got - want.float()).abs().max().item()
+    return value if value == value else float("inf")  # NaN → inf
+
+
+def onnx_step(path: Path) -> StepFn:
+    """A per-step ONNX file as ``(window, state) → (logits, state)`` on ONNX Runtime's CPU."""
+    import onnxruntime as ort
+
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    names = [i.name for i in session.get_inputs()]
+
+    def run(window: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
+        feeds = {names[0]: window.cpu().numpy(), names[1]: state.cpu().numpy()}
+        logits, new_state = session.run(None, feeds)
+        return torch.from_numpy(logits), torch.from_numpy(new_state)
+
+    return run
+
+
+def _stage(
+    fmt: str, step: TemporalStep, window: Tensor, state: Tensor, tmp: Path, extra: str
+) -> str:
+    """Write one format to ``tmp``; returns how (for the record)."""
+    if fmt == "torchscript":
+        with silence_torchscript_deprecation(), torch.no_grad(), warnings.catch_warnings():
+            # nn.GRU's shape check warns while tracing; the step is checked below anyway
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            module = torch.jit.trace(step, (window, state), check_trace=False)
+            torch.jit.save(module, str(tmp), _extra_files={CONTRACT_ENTRY: extra})
+        return "trace"
+    if fmt == "export":
+        program = torch.export.export(step, (window, state))
+        torch.export.save(program, str(tmp), extra_files={CONTRACT_ENTRY: extra})
+        return "torch.export (static batch 1)"
+    torch.onnx.export(
+        step,
+        (window, state),
+        str(tmp),
+        dynamo=True,
+        input_names=["window", "state"],
+        output_names=["logits", "state_out"],
+        external_data=False,
+    )
+    return "dynamo (static batch 1)"
+
+
+def _reload(fmt: str, tmp: Path) -> StepFn | None:
+    if fmt == "torchscript":
+        return _load_torchscript(tmp)
+    if fmt == "export":
+        return _load_program(tmp)
+    if importlib.util.find_spec("onnxruntime") is None:
+        return None
+    return onnx_step(tmp)
+
+
+def export_step_model(
+    decoder: TemporalDecoder,
+    out_dir: Path | str,
+    contract: Mapping[str, Any] | PreprocessingContract,
+    formats: Sequence[str] = ("torchscript", "export", "onnx"),
+    atol: float = 1e-4,
+    verify_steps: int = 12,
+) -> dict[str, dict[str, Any]]:
+    """Export ``decoder``'s step (a CPU eval copy) in ``formats`` to ``out_dir``; each file is
+    verified against the eager clip forward before any is kept (see the module)."""
+    unknown = [f for f in formats if f not in FILE_NAMES]
+    if unknown or not formats:
+        raise ConfigError(
+            f"unknown export format(s) {unknown}; choose from {', '.join(FILE_NAMES)}"
+        )
+    spec = stateful_contract(decoder, contract)
+    size, channels = spec.image_size, spec.in_channels
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic.remove_stale_temps(out, recursive=False, finals=[*FILE_NAMES.values(), CONTRACT_FILE])
+    decoder = copy.deepcopy(decoder).cpu().eval()
+    step = TemporalStep(decoder).eval()
+    generator = torch.Generator().manual_seed(0)
+    clip = torch.rand((1, verify_steps, channels, size, size), generator=generator)
+    with torch.no_grad():
+        want = decoder(clip)[0]
+    state0 = decoder.initial_state(1)
+    extra = spec.to_json()
+    results: dict[str, dict[str, Any]] = {}
+    staged: list[tuple[Path, Path]] = []
+    try:
+        for fmt in dict.fromkeys(formats):
+            if fmt == "onnx" and (reason := _onnx_missing()):
+                results[fmt] = {"skipped": reason}
+                continue
+            final = out / FILE_NAMES[fmt]
+            tmp = _temp_beside(final)
+            staged.append((tmp, final))
+            method = _stage(fmt, step, clip[:, 0], state0, tmp, extra)
+            loaded = _reload(fmt, tmp)
+            info: dict[str, Any] = {"method": method, "per_step": True, "batch_sizes": [1]}
+            if loaded is None:
+                info.update(
+                    max_abs_diff=None,
+                    verified=False,
+                    reason="onnxruntime not installed: written but not verified",
+                )
+            else:
+                diff = _diff(_steps(loaded, clip, state0), want)
+                if not diff <= atol:
+                    raise WalkIntentError(
+                        f"{fmt} per-step export differs from the eager clip forward by "
+                        f"{diff:.3g} (> atol {atol:g}); nothing was written to {out}"
+                    )
+                info.update(max_abs_diff=diff, verified=True, verified_steps=verify_steps)
+            results[fmt] = {"path": str(final), **info}
+    except BaseException:
+        for tmp, _ in staged:
+            tmp.unlink(missing_ok=True)
+        raise
+    for tmp, final in staged:
+        os.chmod(tmp, 0o644)
+        atomic.fsync_file(tmp)
+        os.replace(tmp, final)
+    if staged:
+        atomic.fsync_dir(out)
+    record = {
+        f: ({**r, "path": Path(r["path"]).name} if "path" in r else r) for f, r in results.items()
+    }
+    write_json(
+        out / CONTRACT_FILE,
+        {
+            "contract": spec.to_dict(),
+            "input_shape": [1, channels, size, size],
+            "state_shape": spec.extra["state_shape"],
+            "atol": atol,
+            "exports": record,
+        },
+    )
+    return results
+
+
+def wrap_stateful(step: StepFn, contract: PreprocessingContract) -> StatefulModel:
+    """A loaded per-step file as the window → logits callable the online decoder calls, its
+    state starting at zeros of the contract's ``state_shape``."""
+    shape = contract.extra.get("state_shape")
+    if not isinstance(shape, list) or not all(isinstance(v, int) and v > 0 for v in shape):
+        raise WalkIntentError(f"a stateful model's contract needs a state_shape, got {shape!r}")
+    return StatefulModel(step, torch.zeros(shape))
