@@ -10,7 +10,10 @@ the probabilistic filter), which receives the whole probability vector.  The fir
 
 The network may be an eager ``nn.Module``, a TorchScript module, a ``torch.export`` module, an
 :class:`~walkintent.export.ExportedModel` or any callable mapping a float batch
-``[1, 3, S, S]`` to logits ``[1, classes]``.
+``[1, 3, S, S]`` to logits ``[1, classes]``.  An approach-4 network (eager
+:class:`~walkintent.models.temporal.TemporalDecoder`, or its per-step export) decodes with a
+state: it is wrapped in a :class:`~walkintent.models.temporal.StatefulModel`, which encodes the
+new window once, updates the head's state and keeps it until :meth:`StreamingDecoder.reset`.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from torch import Tensor, nn
 from walkintent.data.inputs import make_input
 from walkintent.errors import WalkIntentError
 from walkintent.export import ExportedModel, PreprocessingContract, load_exported
+from walkintent.models.temporal import StatefulModel, is_stateful, stateful_model
 from walkintent.online.postprocess import PostProcessor
 from walkintent.online.rules import DecisionRule, rule_decide
 
@@ -89,6 +93,11 @@ def _prepare(model: Model, device: torch.device) -> Model:
     """Move an ``nn.Module`` to ``device`` in eval mode; other callables are used as they are."""
     if isinstance(model, ExportedModel):
         model = model.model
+    if isinstance(model, StatefulModel):
+        return model.to(device).eval()
+    if is_stateful(model):  # an eager approach-4 network: stream it step by step
+        model = stateful_model(model)
+        return model.to(device).eval()
     if isinstance(model, nn.Module):
         model = model.to(device)
         try:
@@ -182,9 +191,13 @@ class StreamingDecoder:
         return self.contract.classes
 
     def reset(self) -> None:
-        """Forget the frames and the decision rule's state: a new stream starts."""
+        """Forget the frames, the model's state (approach 4) and the decision rule's state: a new
+        stream starts."""
         self._frames.clear()
         self.rule.reset()
+        reset_model = getattr(self.model, "reset", None)
+        if callable(reset_model):
+            reset_model()
 
     def push(self, frame: np.ndarray, time_s: float) -> Decision | None:
         """Add one RGB frame taken at ``time_s``; a decision once ``window`` frames are in."""
