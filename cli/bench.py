@@ -65,6 +65,13 @@ def latency(
         float,
         typer.Option(min=0.0, help="Post-processing minimum duration, s (0: off)."),
     ] = 2.0,
+    temporal: Annotated[
+        str | None,
+        typer.Option(
+            help="With --model: also approach 4 (tcn or gru head) around the same backbone, "
+            "streamed step by step, in the same run."
+        ),
+    ] = None,
     json_path: Annotated[
         Path | None, typer.Option("--json", help="Also write the results to this JSON file.")
     ] = None,
@@ -90,6 +97,7 @@ def latency(
         threads=threads,
         device=device,
         min_duration_s=min_duration,
+        temporal=temporal,
     )
     _print_report(report)
     if json_path is not None:

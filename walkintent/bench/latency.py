@@ -214,20 +214,26 @@ def bench_latency(
     threads: int | None = None,
     device: str = "cpu",
     min_duration_s: float = PAPER_MIN_DURATION_S,
+    temporal: str | None = None,
 ) -> LatencyReport:
-    """Measure every runtime of ``target`` (a file or folder) or of the registered ``model``.
+    """Measure every runtime of ``target`` (a file or folder) or of the registered ``model``
+    (with ``temporal``, approach 4 around the same backbone too: rows ``eager+tcn`` ...).
 
     ``frame_size`` is (width, height) of synthetic frames (default: the contract's
     ``frame_size``, else 160x160); ``source`` uses a video's frames instead.
     """
     if (target is None) == (model is None):
         raise ConfigError("give either a model file/folder or a registered model name, not both")
+    if temporal is not None and model is None:
+        raise ConfigError("--temporal adds approach 4 around a --model backbone")
+    if temporal not in (None, "tcn", "gru"):
+        raise ConfigError(f"--temporal must be tcn or gru, got {temporal!r}")
     if decisions < 1 or warmup < 0:
         raise ConfigError(f"need decisions >= 1 and warmup >= 0, got {decisions} and {warmup}")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     with torch_threads(threads) as used, tempfile.TemporaryDirectory() as workdir:
         if model is not None:
-            runtimes = runtimes_for_model(model, image_size, input_form, Path(workdir))
+            runtimes = runtimes_for_model(model, image_size, input_form, Path(workdir), temporal)
         else:
             runtimes = runtimes_for_path(Path(target), Path(workdir))
         contract = runtimes.contract

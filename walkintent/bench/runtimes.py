@@ -79,27 +79,54 @@ def _add_exports(runtimes: Runtimes, folder: Path) -> None:
         runtimes.items.append(Runtime(RUNTIME_NAMES[fmt], exported, exported.contract, str(path)))
 
 
-def _export_here(runtimes: Runtimes, net: nn.Module, workdir: Path, formats: list[str]) -> None:
-    """Export ``net`` into ``workdir`` (checked against eager) and add each export."""
-    contract = runtimes.contract
-    size = contract.image_size
-    generator = torch.Generator().manual_seed(0)
-    example = torch.rand(2, contract.in_channels, size, size, generator=generator)
-    results = export_model(net, example, workdir, contract, formats=formats)
+def _export_here(
+    runtimes: Runtimes,
+    net: nn.Module,
+    workdir: Path,
+    formats: list[str],
+    contract: PreprocessingContract | None = None,
+    suffix: str = "",
+) -> None:
+    """Export ``net`` into ``workdir`` (checked against eager) and add each export; an
+    approach-4 network is exported as its per-step module (its state carried by the decoder)."""
+    from walkintent.models.temporal import is_stateful
+
+    contract = contract or runtimes.contract
+    if is_stateful(net):
+        from walkintent.export_step import export_step_model
+
+        results = export_step_model(net, workdir, contract, formats=formats)  # type: ignore[arg-type]
+    else:
+        size = contract.image_size
+        generator = torch.Generator().manual_seed(0)
+        example = torch.rand(2, contract.in_channels, size, size, generator=generator)
+        results = export_model(net, example, workdir, contract, formats=formats)
     for fmt, info in results.items():
+        name = RUNTIME_NAMES[fmt] + suffix
         if "skipped" in info:
-            runtimes.notes.append(f"{RUNTIME_NAMES[fmt]} not measured: {info['skipped']}")
+            runtimes.notes.append(f"{name} not measured: {info['skipped']}")
             continue
         exported = load_exported(info["path"])
-        runtimes.items.append(Runtime(RUNTIME_NAMES[fmt], exported, contract, "in memory"))
+        runtimes.items.append(Runtime(name, exported, exported.contract, "in memory"))
 
 
 def _formats_to_make() -> list[str]:
     return ["torchscript", "onnx"] if _has_ort() else ["torchscript"]
 
 
-def runtimes_for_model(name: str, image_size: int, input_form: str, workdir: Path) -> Runtimes:
-    """A registered network with random weights: eager, TorchScript (and ONNX Runtime)."""
+def runtimes_for_model(
+    name: str,
+    image_size: int,
+    input_form: str,
+    workdir: Path,
+    temporal: str | None = None,
+) -> Runtimes:
+    """A registered network with random weights: eager, TorchScript (and ONNX Runtime).
+
+    ``temporal`` (``tcn`` or ``gru``) adds approach 4 around the same backbone, in the same run:
+    its eager decoder streamed step by step (``eager+tcn``) and its per-step exports
+    (``torchscript+tcn`` ...), the head's default size (``temporal_decoder``'s defaults).
+    """
     from walkintent.models import get_model
 
     contract = PreprocessingContract(input_form=input_form, image_size=image_size, model=name)
@@ -108,6 +135,14 @@ def runtimes_for_model(name: str, image_size: int, input_form: str, workdir: Pat
     if not _has_ort():
         runtimes.notes.append(_NO_ORT)
     _export_here(runtimes, net, workdir, _formats_to_make())
+    if temporal is not None:
+        decoder = get_model("temporal_decoder", backbone=name, head=temporal,
+                            num_classes=len(contract.classes), weights="none").eval()  # fmt: skip
+        suffix = f"+{temporal}"
+        runtimes.items.append(Runtime("eager" + suffix, decoder, contract, "in memory"))
+        folder = workdir / f"temporal-{temporal}"
+        _export_here(runtimes, decoder, folder, _formats_to_make(), contract, suffix)
+        runtimes.model_name = f"{name} (+ approach 4, {temporal} head)"
     return runtimes
 
 
