@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 from walkintent.data.schema import CLASSES
 from walkintent.data.splits import Split
+from walkintent.errors import ConfigError
 
 if TYPE_CHECKING:
     import lightning as L
@@ -22,7 +23,12 @@ if TYPE_CHECKING:
 
     from walkintent.data.datamodule import WalkIntentDataModule
     from walkintent.data.format import Recordings
-    from walkintent.tasks import EncoderClassifier, IntentClassifier, LegSegmenter
+    from walkintent.tasks import (
+        EncoderClassifier,
+        IntentClassifier,
+        LegSegmenter,
+        TemporalClassifier,
+    )
 
 #: The normalisation of the network inputs, in words (walkintent.data.inputs).
 NORMALISATION = "dif: (last - first + 255) / 510; add: sum / 1020; RGB, CHW, [0, 1]"
@@ -71,21 +77,55 @@ def build_datamodule(
     batch_size: int | None = None,
     recordings: Recordings | None = None,
 ) -> WalkIntentDataModule:
-    """The DataModule a config asks for (``masks`` for approach 3's segmentation stage)."""
+    """The DataModule a config asks for (``masks`` for approach 3's segmentation stage; the
+    whole-trial clips of :class:`~walkintent.data.clip_datamodule.ClipDataModule` for approach
+    4)."""
     from walkintent.data.datamodule import WalkIntentDataModule
 
     recordings = recordings or open_recordings(data_dir)
     data = dict(config["data"])
     if batch_size is not None:
         data["batch_size"] = batch_size
-    extra = {} if masks is None else {"masks": masks}
-    return WalkIntentDataModule(
+    extra: dict[str, Any] = {} if masks is None else {"masks": masks}
+    module_class: type[WalkIntentDataModule] = WalkIntentDataModule
+    if config["approach"] == 4 and masks is None:
+        from walkintent.data.clip_datamodule import ClipDataModule
+
+        module_class = ClipDataModule
+        extra.update(clip_options(config))
+    return module_class(
         data_dir=str(recordings.root),
         split=config_split(config, recordings),
         seed=int(config["seed"]),
         **data,
         **extra,
     )
+
+
+def clip_warmup(config: dict[str, Any]) -> int:
+    """Approach 4's warm-up windows per clip: ``temporal.warmup``, else the TCN's receptive field
+    minus one, or 8 for the GRU (its state needs some history; it sees all of it)."""
+    temporal = config["temporal"]
+    if temporal["warmup"] is not None:
+        return int(temporal["warmup"])
+    if temporal["head"] == "tcn":
+        return (temporal["kernel"] - 1) * (2 ** temporal["layers"] - 1)
+    return 8
+
+
+def clip_options(config: dict[str, Any]) -> dict[str, Any]:
+    """The ``temporal`` keys that describe approach 4's clips, as ClipDataModule arguments."""
+    temporal = config["temporal"]
+    warmup = clip_warmup(config)
+    if warmup >= temporal["clip_len"] or warmup >= temporal["eval_clip_len"]:
+        raise ConfigError(
+            f"temporal.clip_len ({temporal['clip_len']}) and temporal.eval_clip_len "
+            f"({temporal['eval_clip_len']}) must exceed the warm-up ({warmup} windows: the "
+            "head's receptive field - 1); lengthen them or set temporal.warmup"
+        )
+    keys = ("clip_len", "clip_stride", "eval_clip_len", "label_source", "anticipation_s",
+            "balanced")  # fmt: skip
+    return {**{k: temporal[k] for k in keys}, "warmup": warmup}
 
 
 def preprocessing_contract(config: dict[str, Any], dm: WalkIntentDataModule) -> dict[str, Any]:
@@ -107,7 +147,20 @@ def preprocessing_contract(config: dict[str, Any], dm: WalkIntentDataModule) -> 
         "classes": list(CLASSES),
         "model": config["model"]["name"],
         "approach": config["approach"],
+        **_temporal_contract(config),
         "walkintent_version": __version__,
+    }
+
+
+def _temporal_contract(config: dict[str, Any]) -> dict[str, Any]:
+    """What approach 4's decisions mean: the label source and the anticipation horizon."""
+    if config["approach"] != 4:
+        return {}
+    temporal = config["temporal"]
+    return {
+        "temporal_head": temporal["head"],
+        "label_source": temporal["label_source"],
+        "anticipation_s": temporal["anticipation_s"],
     }
 
 
@@ -115,8 +168,20 @@ def preprocessing_contract(config: dict[str, Any], dm: WalkIntentDataModule) -> 
 
 
 def model_spec(config: dict[str, Any]) -> dict[str, Any]:
-    """The registry call that builds the config's network (kept in checkpoints)."""
+    """The registry call that builds the config's network (kept in checkpoints); approach 4's
+    is the ``temporal_decoder`` around the config's backbone."""
     model = config["model"]
+    if config["approach"] == 4:
+        temporal = config["temporal"]
+        head = {k: temporal[k] for k in ("head", "hidden", "layers", "kernel", "dropout",
+                                         "tbptt_steps")}  # fmt: skip
+        return {
+            "name": "temporal_decoder",
+            "backbone": model["name"],
+            "weights": model["weights"],
+            "backbone_options": dict(model["options"]),
+            **head,
+        }
     return {"name": model["name"], "weights": model["weights"], **model["options"]}
 
 
@@ -136,6 +201,27 @@ def classifier_module(config: dict[str, Any], contract: dict[str, Any]) -> Inten
 
     spec = model_spec(config)
     return IntentClassifier(build_net(spec), contract=contract, model_spec=spec, **config["optim"])
+
+
+def temporal_module(config: dict[str, Any], contract: dict[str, Any]) -> TemporalClassifier:
+    """Approach 4: the temporal decoder in the paper's optimiser recipe, its encoder initialised
+    from ``temporal.init_from`` (an approach-1/2 run) when given."""
+    from walkintent.models.temporal import load_encoder_from_run
+    from walkintent.tasks import TemporalClassifier
+
+    spec = model_spec(config)
+    net = build_net(spec)
+    temporal = config["temporal"]
+    if temporal["init_from"]:
+        spec["encoder_from"] = str(load_encoder_from_run(net, temporal["init_from"]))
+    return TemporalClassifier(
+        net,
+        loss=temporal["loss"],
+        anticipation_ramp_s=temporal["anticipation_ramp_s"],
+        contract=contract,
+        model_spec=spec,
+        **config["optim"],
+    )
 
 
 def unet_spec(config: dict[str, Any]) -> dict[str, Any]:
@@ -262,6 +348,8 @@ __all__: Sequence[str] = [
     "build_datamodule",
     "build_net",
     "classifier_module",
+    "clip_options",
+    "clip_warmup",
     "config_split",
     "encoder_module",
     "focus_callbacks",
@@ -271,6 +359,7 @@ __all__: Sequence[str] = [
     "resolve_data",
     "segmenter_module",
     "stage_callbacks",
+    "temporal_module",
     "trainer_options",
     "unet_spec",
 ]

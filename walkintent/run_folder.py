@@ -301,14 +301,16 @@ class RunFolder:
         import torch
 
         from walkintent.recipe import build_net
-        from walkintent.tasks import IntentClassifier
+        from walkintent.tasks import IntentClassifier, TemporalClassifier
 
         checkpoint = torch.load(self.best_checkpoint(), map_location="cpu", weights_only=True)
         hparams = dict(checkpoint["hyper_parameters"])
         spec = dict(hparams["model_spec"])
         spec.pop("unet_weights", None)
+        spec.pop("encoder_from", None)  # a record of where approach 4's encoder started
         spec["weights"] = "none"  # the checkpoint holds every weight
-        module = IntentClassifier(build_net(spec), **hparams)
+        task = TemporalClassifier if spec["name"] == "temporal_decoder" else IntentClassifier
+        module = task(build_net(spec), **hparams)
         module.load_state_dict(checkpoint["state_dict"])
         return module.eval()
 

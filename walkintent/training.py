@@ -26,6 +26,7 @@ from walkintent.errors import ConfigError, OutputExistsError, WalkIntentError
 from walkintent.recipe import (
     build_datamodule,
     classifier_module,
+    clip_warmup,
     config_split,
     encoder_module,
     focus_callbacks,
@@ -33,11 +34,13 @@ from walkintent.recipe import (
     preprocessing_contract,
     segmenter_module,
     stage_callbacks,
+    temporal_module,
     trainer_options,
 )
 from walkintent.run_folder import SEGMENTATION_STAGE, RunFolder
 
 CLASSIFICATION_APPROACHES = (1, 2)
+TEMPORAL_APPROACH = 4
 
 
 @dataclass
@@ -293,6 +296,8 @@ def fit(
         L.seed_everything(config["seed"], workers=True, verbose=False)
         if config["approach"] in CLASSIFICATION_APPROACHES:
             metrics = _fit_classifier(config, recordings, run, resume, progress, callbacks)
+        elif config["approach"] == TEMPORAL_APPROACH:
+            metrics = _fit_temporal(config, recordings, run, resume, progress, callbacks)
         else:
             metrics = _fit_segmentation_then_classifier(
                 config, recordings, run, resume, progress, callbacks
@@ -351,6 +356,27 @@ def _fit_classifier(
     dm = build_datamodule(config, None, recordings=recordings)
     module = classifier_module(config, preprocessing_contract(config, dm))
     return _train_classifier_stage(config, module, dm, run, resume, progress, callbacks)
+
+
+def _fit_temporal(
+    config: dict[str, Any],
+    recordings: Recordings,
+    run: RunFolder,
+    resume: bool,
+    progress: bool,
+    callbacks: Sequence[L.Callback],
+) -> dict[str, Any]:
+    """Approach 4: whole-trial clips, a loss at every window, window-level val/test metrics."""
+    if config["focus"]["every_n_epochs"] > 0:
+        raise ConfigError("focus.every_n_epochs: the Grad-CAM focus is not computed for "
+                          "approach 4 (clips); set it to 0")
+    dm = build_datamodule(config, None, recordings=recordings)
+    module = temporal_module(config, preprocessing_contract(config, dm))
+    summary = _train_classifier_stage(config, module, dm, run, resume, progress, callbacks)
+    temporal = dict(config["temporal"])
+    temporal["warmup"] = clip_warmup(config)
+    temporal["receptive_field"] = module.net.receptive_field
+    return {**summary, "temporal": temporal, "evaluated_on": "every window of the val/test trials"}
 
 
 def _fit_segmentation_then_classifier(
@@ -437,6 +463,12 @@ def export_run(
     run = RunFolder(run_dir)
     module = run.classifier()
     contract = dict(module.hparams.get("contract") or {})
+    from walkintent.models.temporal import is_stateful
+
+    if is_stateful(module.net):  # approach 4: the per-step module
+        from walkintent.export_step import export_step_model
+
+        return export_step_model(module.net, run.path, contract, formats=tuple(formats))
     size = int(contract.get("image_size", 224))
     example = torch.rand(2, 3, size, size, generator=torch.Generator().manual_seed(0))
     return export_model(module.net, example, run.path, contract, formats=tuple(formats))

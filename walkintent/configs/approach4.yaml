@@ -20,7 +20,7 @@ temporal:
   layers: 3               # tcn: dilations 1, 2, 4 (receptive field 15 windows = 1 s)
   kernel: 3
   dropout: 0.1
-  clip_len: 24            # windows per training clip (1.6 s at 15 Hz)
+  clip_len: 40            # windows per training clip (2.7 s at 15 Hz)
   clip_stride: 8
   eval_clip_len: 96
   warmup: null            # null: the head's receptive field - 1 (tcn), 8 (gru)
@@ -34,11 +34,13 @@ temporal:
 online:
   rule: filter
 presets:
-  quick:                  # a 2-core CPU in minutes
-    data.image_size: 64
-    trainer.limit_train_batches: 150
+  quick:                  # a 2-core CPU: fine-tune an approach-2 quick run's encoder
+    data.image_size: 64   # (--set temporal.init_from=runs/approach2; see docs/training.md)
+    temporal.layers: 2    # receptive field 7 windows (0.47 s), warm-up 6 of 24 per clip
+    temporal.clip_len: 24
+    trainer.limit_train_batches: 120   # 120 batches of 4 clips x 24 windows per epoch
     trainer.limit_val_batches: 40
-    trainer.max_epochs: 4
-    optim.lr: 0.01
+    trainer.max_epochs: 2
+    optim.lr: 0.005
   paper:
     model.weights: imagenet
