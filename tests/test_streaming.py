@@ -299,6 +299,40 @@ def test_stream_command_rules(export_dir: Path, ramp_video: Path) -> None:
     assert bad.exit_code == 2 and "unknown decision rule 'viterbi'" in bad.output
 
 
+def _run_with_online(tmp_path: Path, online: str) -> Path:
+    """A fake run folder (random resnet18, CONTRACT) whose config has this ``online`` section."""
+    run = make_fake_run(tmp_path / "run", CONTRACT.to_dict())
+    (run / "config.yaml").write_text(f"name: fake\nonline:\n{online}")
+    return run
+
+
+def test_configured_rule_from_a_run_folder_and_overrides(tmp_path: Path, export_dir: Path) -> None:
+    from walkintent.errors import ConfigError
+    from walkintent.online import ProbabilisticFilter
+    from walkintent.online.rules import online_section
+    from walkintent.online.stream import configured_rule
+
+    run = _run_with_online(tmp_path, "  rule: filter\n  min_duration_s: 1.0\n  filter:\n"
+                                     "    dwell_s: 1.5\n")  # fmt: skip
+    section = online_section(run)
+    assert online_section(export_dir / "model.ts") is None and online_section(export_dir) is None
+    rule = configured_rule(None, section)  # the config's rule and parameters
+    assert isinstance(rule, ProbabilisticFilter) and rule.params.dwell_s == 1.5
+    assert configured_rule(None, section, {"dwell_s": "3"}).params.dwell_s == 3.0
+    paper = configured_rule("paper", section)  # --rule wins, the config's min_duration_s stays
+    assert paper.config() == {"min_duration_s": 1.0, "forbidden": [[2, 3], [3, 2]]}
+    # --min-duration 0 turns post-processing off entirely, as it always did
+    assert configured_rule("paper", section, min_duration_s=0.0).config()["forbidden"] == []
+    both = configured_rule("paper", section, {"forbidden": "none"}, min_duration_s=0.5)
+    assert both.config() == {"min_duration_s": 0.5, "forbidden": []}
+    # a model file: the schema's defaults
+    assert configured_rule(None, None).config()["min_duration_s"] == 2.0
+    with pytest.raises(ConfigError, match="--min-duration is the paper rule's"):
+        configured_rule(None, section, min_duration_s=1.0)
+    with pytest.raises(ConfigError, match="has no parameter 'min_duration_s'"):
+        configured_rule(None, section, {"min_duration_s": "1"})
+
+
 def test_stream_command_bad_model_is_one_line(tmp_path: Path, ramp_video: Path) -> None:
     result = runner.invoke(app, ["stream", str(tmp_path / "nope.ts"), "--source", str(ramp_video)])
     assert result.exit_code == 2

@@ -15,11 +15,12 @@ import numpy as np
 
 from walkintent.online.decoder import Decision, StreamingDecoder
 from walkintent.online.postprocess import PostProcessor
-from walkintent.online.rules import DecisionRule, decision_rule
+from walkintent.online.rules import DecisionRule, decision_rule, resolve_rule
 from walkintent.online.sources import Frame, FrameSource, downsample
 
 __all__ = [
     "StreamSummary",
+    "configured_rule",
     "decision_record",
     "postprocessor_for",
     "rule_for",
@@ -40,9 +41,25 @@ def rule_for(rule: str, min_duration_s: float = 2.0, **params: Any) -> DecisionR
     """The decision rule called ``rule`` (``paper``, ``filter``, ``none``) for a stream: the
     paper's rule takes ``min_duration_s`` (see :func:`postprocessor_for`), the others their
     keyword ``params``."""
-    if rule == "paper" and not params:
-        return postprocessor_for(min_duration_s)
+    if rule == "paper":
+        if not params:
+            return postprocessor_for(min_duration_s)
+        return decision_rule(rule, min_duration_s=min_duration_s, **params)
     return decision_rule(rule, **params)
+
+
+def configured_rule(
+    rule: str | None,
+    online: dict[str, Any] | None,
+    overrides: dict[str, Any] | None = None,
+    min_duration_s: float | None = None,
+) -> DecisionRule:
+    """The stream's rule: ``rule`` or else the config's ``online.rule``, with the ``online``
+    section's parameters (None: the schema's), ``min_duration_s`` and ``overrides``
+    (:func:`~walkintent.online.rules.resolve_rule`), built by :func:`rule_for` (so a paper
+    minimum duration of 0 turns post-processing off, as ``--min-duration 0`` always did)."""
+    name, params = resolve_rule(rule, online, overrides, min_duration_s)
+    return rule_for(name, **params)
 
 
 def stream_decisions(
