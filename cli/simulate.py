@@ -7,11 +7,40 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
-from walkintent_cli.options import Quiet, Rule, RunDataOption, Threads
+from walkintent_cli.options import Quiet, RunDataOption, Threads
+
+# The two rule options of simulate-trials and stream (here until cli/options.py takes them).
+RuleChoice = Annotated[
+    str | None,
+    typer.Option(
+        "--rule",
+        help="Decision rule: paper (the paper's post-processing), filter (the probabilistic "
+        "online filter: an HMM forward filter, TR<->TL impossible) or none (raw argmax). "
+        "Default: the run config's online.rule; paper for a model file.",
+    ),
+]
+RuleParams = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--rule-param",
+        help="Override one parameter of the rule, key=value; repeatable. paper: "
+        "min_duration_s, forbidden (e.g. 2-3,3-2 or none); filter: dwell_s, emission_floor, "
+        "switch_threshold, class_prior (4 numbers, comma-separated, or none), rate_hz, "
+        "forbidden, num_classes. The others come from the run config's online section (the "
+        "schema's defaults for a model file).",
+    ),
+]
+
+
+def given(ctx: typer.Context, name: str) -> bool:
+    """Whether the option ``name`` was on the command line, not left at its shown default."""
+    source = ctx.get_parameter_source(name)
+    return source is not None and source.name == "COMMANDLINE"
 
 
 @user_errors
 def simulate_trials(
+    ctx: typer.Context,
     source: Annotated[
         Path,
         typer.Argument(
@@ -36,10 +65,13 @@ def simulate_trials(
         typer.Option(
             min=0.0,
             help="Post-processing: minimum duration (s) of an action before a change is "
-            "accepted (0 turns the rule off; TR<->TL stays forbidden). Only for --rule paper.",
+            "accepted (0 turns the rule off; TR<->TL stays forbidden). Only for the paper rule; "
+            "when not given, the run config's online.min_duration_s (2.0 unless it says "
+            "otherwise).",
         ),
     ] = 2.0,
-    rule: Rule = "paper",
+    rule: RuleChoice = None,
+    rule_param: RuleParams = None,
     plots: Annotated[
         bool, typer.Option("--plots/--no-plots", help="Write a PNG per trial and delays.png.")
     ] = True,
@@ -52,10 +84,13 @@ def simulate_trials(
 ) -> None:
     """Decide an intention at every new window of every test trial, as the walker would.
 
-    Writes summary.json, trials.csv, decisions.csv and the figures, then prints the means.
+    Writes summary.json, trials.csv, decisions.csv, rules.csv and the figures, then prints the
+    means and the three decision rules side by side on the same probabilities.
     """
     from rich.progress import track
 
+    from walkintent.online.rules import parse_rule_params
+    from walkintent.replay.report import rules_text
     from walkintent.replay.run import run_simulation
 
     def bar(streams):  # type: ignore[no-untyped-def]
@@ -66,8 +101,9 @@ def simulate_trials(
         data_dir=data,
         out=out,
         test=test,
-        min_duration_s=min_duration,
+        min_duration_s=min_duration if given(ctx, "min_duration") else None,
         rule=rule,
+        rule_params=parse_rule_params(rule_param),
         plots=plots,
         force=force,
         progress=None if quiet else bar,
@@ -82,9 +118,17 @@ def simulate_trials(
         f"{s['trials']} trials: IA {s['ia']:.4f}, wIA {s['wia']:.4f}, IP {s['ip']:.4f}, "
         f"cIP {s['cip']:.4f} (acc {s['acc_raw']:.4f} raw, {s['acc_post']:.4f} after the "
         f"{s['rule']} rule)\n"
-        f"median delays: {medians}; within {s['budget_s']:g} s: {_pct(s['within_budget'])}"
+        f"median delays: {medians}; within {s['budget_s']:g} s: {_pct(s['within_budget'])}, "
+        f"within ±{s['budget_s']:g} s: {_pct(s['within_window'])}; "
+        f"{_num(s['false_switches_per_trial'], '.2f')} false switches per trial; "
+        f"frame mAP {_num(s['frame_map'], '.4f')}\n"
+        f"the rules on the same probabilities:\n{rules_text(s['by_rule'], s['budget_s'])}"
     )
 
 
 def _pct(value: float | None) -> str:
     return "—" if value is None else f"{value:.1%}"
+
+
+def _num(value: float | None, spec: str) -> str:
+    return "—" if value is None else format(value, spec)

@@ -8,11 +8,13 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
-from walkintent_cli.options import Rule, Threads
+from walkintent_cli.options import Threads
+from walkintent_cli.simulate import RuleChoice, RuleParams, given
 
 
 @user_errors
 def stream(
+    ctx: typer.Context,
     model_file: Annotated[
         Path,
         typer.Argument(
@@ -28,10 +30,12 @@ def stream(
         typer.Option(
             min=0.0,
             help="Post-processing: minimum action duration, s (the paper: 2). 0 turns "
-            "post-processing off. Only for --rule paper.",
+            "post-processing off. Only for the paper rule; when not given, a run folder's "
+            "online.min_duration_s (2.0 unless its config says otherwise).",
         ),
     ] = 2.0,
-    rule: Rule = "paper",
+    rule: RuleChoice = None,
+    rule_param: RuleParams = None,
     max_decisions: Annotated[
         int | None, typer.Option(min=1, help="Stop after this many decisions.")
     ] = None,
@@ -52,10 +56,17 @@ def stream(
 
     Ctrl-C or the end of the video stops the stream; a summary line goes to stderr.
     """
-    from walkintent.online import StreamingDecoder, open_source, rule_for, run_stream
+    from walkintent.online import StreamingDecoder, open_source, run_stream
     from walkintent.online.decoder import torch_threads
+    from walkintent.online.rules import online_section, parse_rule_params
+    from walkintent.online.stream import configured_rule
 
-    decider = rule_for(rule, min_duration)
+    decider = configured_rule(
+        rule,
+        online_section(model_file),
+        parse_rule_params(rule_param),
+        min_duration if given(ctx, "min_duration") else None,
+    )
     with torch_threads(threads):
         decoder = StreamingDecoder.from_path(model_file, decider, device)
         summary = run_stream(

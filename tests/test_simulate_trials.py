@@ -9,17 +9,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from sklearn.metrics import average_precision_score
 from torch import nn
 from typer.testing import CliRunner
 
 from walkintent.data.cache import FrameCache
 from walkintent.data.datasets import TrialWindowDataset
 from walkintent.data.format import open_dataset
+from walkintent.data.schema import CLASSES
 from walkintent.errors import ConfigError, OutputExistsError
 from walkintent.export import PreprocessingContract, export_model
 from walkintent.online import PostProcessor, StreamingDecoder, decision_rule
-from walkintent.replay.run import run_simulation, trial_streams
-from walkintent.replay.simulate import simulate_trial
+from walkintent.replay.delays import false_switches, within_window
+from walkintent.replay.report import rule_summary, summarize_results
+from walkintent.replay.run import compare_rules, run_simulation, trial_streams
+from walkintent.replay.simulate import reapply_rule, simulate_trial
 
 SIZE = 32  # tiny_synthetic's frames
 
@@ -53,6 +57,24 @@ class Oracle(nn.Module):
         out[0, self.labels[self.i]] = 10.0
         self.i += 1
         return out
+
+
+class NoisyOracle(nn.Module):
+    """The ground truth of each successive window plus seeded noise: decisions that flicker,
+    so the decision rules disagree (the same seed gives the same probabilities)."""
+
+    def __init__(self, labels: np.ndarray, seed: int = 0, noise: float = 1.6) -> None:
+        super().__init__()
+        self.labels = [int(v) for v in labels]
+        self.rng = np.random.default_rng(seed)
+        self.noise = noise
+        self.i = 0
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        logits = self.rng.normal(0.0, self.noise, size=(1, 4))
+        logits[0, self.labels[self.i]] += 2.5
+        self.i += 1
+        return torch.from_numpy(logits).float()
 
 
 @pytest.fixture(scope="module")
@@ -174,3 +196,189 @@ def test_rules_filter_and_none(tiny_synthetic: Path, model_file: Path, tmp_path:
     assert saved["rule"] == "none" and saved["acc_post"] == saved["acc_raw"]
     bad = CliRunner().invoke(app, [*args, "--test", "3", "--rule", "viterbi", "--force"])
     assert bad.exit_code != 0 and "unknown decision rule 'viterbi'" in bad.output
+
+
+RULE_CASES = [
+    ("none", {}),
+    ("paper", {}),
+    ("paper", {"min_duration_s": 0.5}),
+    ("filter", {}),
+    ("filter", {"dwell_s": 1.0, "switch_threshold": 0.6, "class_prior": (0.4, 0.3, 0.15, 0.15)}),
+]
+
+
+def _noisy(stream: TrialWindowDataset, name: str, params: dict) -> object:
+    rule = decision_rule(name, **params)
+    return simulate_trial(StreamingDecoder(NoisyOracle(stream.labels), contract(), rule), stream)
+
+
+def test_reapplying_a_rule_offline_gives_the_live_decisions(tiny_synthetic: Path) -> None:
+    """Every rule re-applied to the stored probabilities of a raw simulation gives exactly what
+    the live simulation with that rule gave, and every figure computed from it."""
+    streams = [_stream(tiny_synthetic, i) for i in (0, 5)]
+    for stream in streams:
+        base = _noisy(stream, "none", {})
+        posts = []
+        for name, params in RULE_CASES:
+            live = _noisy(stream, name, params)
+            np.testing.assert_array_equal(live.probabilities, base.probabilities)
+            again = reapply_rule(base, decision_rule(name, **params))
+            np.testing.assert_array_equal(again.post, live.post)
+            np.testing.assert_array_equal(again.raw, live.raw)
+            assert again.delays == live.delays and again.onset_delays == live.onset_delays
+            assert again.false_switches == live.false_switches
+            assert again.means == live.means
+            for key in live.curves:
+                np.testing.assert_array_equal(again.curves[key], live.curves[key])
+            posts.append(live.post)
+        # the rules do disagree on these flickering decisions (the test is not vacuous)
+        assert len({p.tobytes() for p in posts}) == len(RULE_CASES)
+        assert base.false_switches > 0
+
+
+def test_summary_figures_by_rule_and_frame_map(tiny_synthetic: Path) -> None:
+    streams = [_stream(tiny_synthetic, i) for i in range(4)]
+    params = {"dwell_s": 1.0}
+    live_rule = decision_rule("filter", **params)
+    live = [_noisy(s, "filter", params) for s in streams]
+    summary = summarize_results(live, {"rule": "filter"})
+    # false switches: per trial from the decisions, summed and averaged
+    per_trial = [false_switches(r.post, r.target, r.times_s) for r in live]
+    assert [r.false_switches for r in live] == per_trial
+    assert summary["false_switches"] == sum(per_trial)
+    assert summary["false_switches_per_trial"] == pytest.approx(sum(per_trial) / len(live))
+    # within the window over every transition of every trial
+    delays = [d for r in live for d in r.delays.values()]
+    inside = sum(1 for d in delays if d is not None and abs(d) <= 0.64 + 1e-9)
+    assert summary["within_window"] == pytest.approx(inside / len(delays))
+    assert summary["missed"] == sum(1 for d in delays if d is None)
+    assert summary["within_window"] <= summary["within_budget"]
+    # per-frame mAP over every decision pooled, as sklearn computes it
+    probs = np.concatenate([r.probabilities for r in live]).astype(np.float64)
+    target = np.concatenate([r.target for r in live])
+    want = {c: average_precision_score(target == k, probs[:, k]) for k, c in enumerate(CLASSES)}
+    assert summary["frame_ap"] == pytest.approx(want, abs=1e-9)
+    assert summary["frame_map"] == pytest.approx(np.mean(list(want.values())), abs=1e-9)
+    # by_rule: the live rule as simulated, the others re-applied with their defaults
+    by_rule = compare_rules(live, live_rule)
+    assert list(by_rule) == ["none", "paper", "filter"]
+    assert by_rule["filter"]["params"]["dwell_s"] == 1.0
+    assert by_rule["paper"]["params"]["min_duration_s"] == 2.0
+    for key in ("within_window", "within_budget", "missed", "false_switches_per_trial", "ia"):
+        assert by_rule["filter"][key] == summary[key], key
+    assert by_rule["filter"]["acc"] == summary["acc_post"]
+    assert by_rule["none"]["acc"] == pytest.approx(summary["acc_raw"])
+    assert by_rule["none"]["ia"] == pytest.approx(summary["raw"]["ia"])
+    paper = [_noisy(s, "paper", {}) for s in streams]
+    assert by_rule["paper"] == {"params": decision_rule("paper").config(), **rule_summary(paper)}
+    assert set(by_rule["paper"]["delays"]["turn"]) == {
+        "median_s", "detected", "missed", "within_window", "within_budget"
+    }  # fmt: skip
+    assert by_rule["paper"]["within_window"] == pytest.approx(
+        np.mean([within_window(r.delays) for r in paper])  # 4 transitions in every trial
+    )
+
+
+def test_run_simulation_writes_the_new_figures(
+    tiny_synthetic: Path, model_file: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "sim"
+    summary = run_simulation(model_file, data_dir=tiny_synthetic, out=out, test="3", plots=False)
+    saved = json.loads((out / "summary.json").read_text())
+    for key in ("within_window", "missed", "false_switches", "false_switches_per_trial"):
+        assert saved[key] == summary[key] is not None, key
+    assert set(saved["frame_ap"]) == set(CLASSES) and 0.0 <= saved["frame_map"] <= 1.0
+    assert all("within_window" in d for d in saved["delays"].values())
+    assert list(saved["by_rule"]) == ["none", "paper", "filter"]
+    assert saved["by_rule"]["paper"]["acc"] == saved["acc_post"]  # the default rule is paper
+    with open(out / "trials.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert sum(int(r["false_switches"]) for r in rows) == saved["false_switches"]
+    with open(out / "rules.csv", newline="") as f:
+        rules = list(csv.DictReader(f))
+    assert [r["rule"] for r in rules] == ["none", "paper", "filter"]
+    for row in rules:
+        figures = saved["by_rule"][row["rule"]]
+        assert float(row["acc"]) == pytest.approx(figures["acc"], rel=1e-5)
+        assert int(row["missed"]) == figures["missed"]
+        assert json.loads(row["params"]) == figures["params"]
+
+
+def _run_with_online(tmp_path: Path, online: str, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A run folder with only a config.yaml whose ``online`` section is given; its network is
+    TinyNet (a real run's would cost minutes on the tiny data: the rule is what is tested)."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.yaml").write_text(f"name: fake\nonline:\n{online}")
+
+    def from_path(source: Path, rule: object = None, device: str = "cpu") -> StreamingDecoder:
+        assert Path(source) == run
+        return StreamingDecoder(TinyNet(), contract(), rule)
+
+    monkeypatch.setattr(StreamingDecoder, "from_path", staticmethod(from_path))
+    return run
+
+
+def test_run_folder_config_gives_the_default_rule_and_parameters(
+    tiny_synthetic: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    online = "  rule: filter\n  min_duration_s: 1.0\n  filter:\n    dwell_s: 1.5\n"
+    online += "    class_prior: [0.4, 0.3, 0.15, 0.15]\n"
+    run = _run_with_online(tmp_path, online, monkeypatch)
+    common = {"data_dir": tiny_synthetic, "test": "3", "plots": False, "force": True}
+    summary = run_simulation(run, out=tmp_path / "a", **common)
+    assert summary["rule"] == "filter" and summary["min_duration_s"] is None
+    assert summary["rule_params"]["dwell_s"] == 1.5
+    assert summary["rule_params"]["class_prior"] == [0.4, 0.3, 0.15, 0.15]
+    assert summary["by_rule"]["paper"]["params"]["min_duration_s"] == 1.0  # the config's
+    # --rule wins over the config; the config still gives its parameters; --rule-param wins
+    paper = run_simulation(run, out=tmp_path / "b", rule="paper", **common)
+    assert paper["rule"] == "paper" and paper["min_duration_s"] == 1.0
+    assert paper["by_rule"]["filter"]["params"]["dwell_s"] == 1.5
+    shorter = run_simulation(
+        run, out=tmp_path / "c", rule="paper", rule_params={"min_duration_s": "0.5"}, **common
+    )
+    assert shorter["min_duration_s"] == 0.5
+    with pytest.raises(ConfigError, match="--min-duration is the paper rule's"):
+        run_simulation(run, out=tmp_path / "d", min_duration_s=1.0, **common)  # config: filter
+
+
+def test_rule_params_on_the_command_line(
+    tiny_synthetic: Path, model_file: Path, tmp_path: Path
+) -> None:
+    from walkintent_cli.main import app
+
+    out = tmp_path / "cli"
+    args = ["simulate-trials", str(model_file), "--data", str(tiny_synthetic), "--out", str(out)]
+    args += ["--test", "3", "--quiet", "--no-plots", "--force"]
+    runner = CliRunner()
+    result = runner.invoke(app, [*args, "--rule", "filter", "--rule-param", "dwell_s=1.5",
+                                 "--rule-param", "class_prior=0.4,0.3,0.15,0.15"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    saved = json.loads((out / "summary.json").read_text())
+    assert saved["rule"] == "filter" and saved["rule_params"]["dwell_s"] == 1.5
+    assert saved["rule_params"]["class_prior"] == [0.4, 0.3, 0.15, 0.15]
+    # the table of the three rules, one line each
+    lines = result.output.splitlines()
+    table = lines[lines.index("the rules on the same probabilities:") + 1 :]
+    assert [line.split()[0] for line in table] == ["rule", "none", "paper", "filter"]
+    # --min-duration still sets the paper rule's minimum duration
+    result = runner.invoke(app, [*args, "--min-duration", "0.5"])
+    assert result.exit_code == 0, result.output
+    saved = json.loads((out / "summary.json").read_text())
+    assert saved["rule"] == "paper" and saved["min_duration_s"] == 0.5
+    bad = {
+        ("--rule-param", "foo=1"): "decision rule 'paper' has no parameter 'foo'",
+        ("--rule", "filter", "--rule-param", "dwell_s=abc"): "dwell_s='abc': not a number",
+        ("--rule", "filter", "--rule-param", "dwell_s"): "write it as key=value",
+        ("--rule", "filter", "--rule-param", "dwell_s=-1"): "filter dwell_s must be > 0",
+        ("--rule", "none", "--rule-param", "dwell_s=1"): "'none' has no parameter 'dwell_s'",
+        ("--rule", "filter", "--min-duration", "1"): "--min-duration is the paper rule's",
+        ("--rule", "filter", "--rule-param", "class_prior=1,x"): "comma-separated numbers",
+    }
+    for extra, message in bad.items():
+        result = runner.invoke(app, [*args, *extra])
+        assert result.exit_code == 2, (extra, result.output)
+        lines = result.output.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error:"), (extra, result.output)
+        assert message in lines[0], (extra, lines[0])

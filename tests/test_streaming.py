@@ -333,6 +333,28 @@ def test_configured_rule_from_a_run_folder_and_overrides(tmp_path: Path, export_
         configured_rule(None, section, {"min_duration_s": "1"})
 
 
+def test_stream_command_rule_from_the_run_config_and_rule_params(
+    tmp_path: Path, export_dir: Path, ramp_video: Path
+) -> None:
+    run = _run_with_online(tmp_path, "  rule: none\n")
+    result = runner.invoke(app, ["stream", str(run), "--source", str(ramp_video)])
+    assert result.exit_code == 0, result.output
+    records = [json.loads(line) for line in result.stdout.strip().splitlines()]
+    assert len(records) == 7 and all(r["class"] == r["raw_class"] for r in records)
+    args = ["stream", str(export_dir / "model.ts"), "--source", str(ramp_video)]
+    ok = runner.invoke(app, [*args, "--rule", "filter", "--rule-param", "dwell_s=1.5"])
+    assert ok.exit_code == 0, ok.output
+    for extra, message in (
+        (["--rule-param", "foo=1"], "decision rule 'paper' has no parameter 'foo'"),
+        (["--rule", "filter", "--rule-param", "switch_threshold=2"], "switch_threshold must be"),
+        (["--rule", "none", "--min-duration", "1"], "--min-duration is the paper rule's"),
+    ):
+        bad = runner.invoke(app, [*args, *extra])
+        lines = bad.output.strip().splitlines()
+        assert bad.exit_code == 2 and len(lines) == 1 and lines[0].startswith("error:"), extra
+        assert message in lines[0], lines[0]
+
+
 def test_stream_command_bad_model_is_one_line(tmp_path: Path, ramp_video: Path) -> None:
     result = runner.invoke(app, ["stream", str(tmp_path / "nope.ts"), "--source", str(ramp_video)])
     assert result.exit_code == 2

@@ -1,4 +1,5 @@
-"""What a trial simulation writes: ``trials.csv``, ``decisions.csv`` and ``summary.json``.
+"""What a trial simulation writes: ``trials.csv``, ``decisions.csv``, ``rules.csv`` and
+``summary.json``.
 
 ``summary.json`` holds, over the simulated trials:
 
@@ -6,10 +7,24 @@
   "average online metrics") of the post-processed decisions, ``raw`` the same of the raw
   decisions, ``acc_raw`` / ``acc_post`` the mean accuracies;
 * ``delays`` — per transition type: the median (and mean) delay of the detected ones, how many
-  were detected and missed, and the share within the budget (a missed one counts as not within);
-* ``within_budget`` — the share of all transitions detected within the 0.64 s budget;
-* ``onset`` — the same delays against the true intention onsets (synthetic data only);
-* ``by_speed`` — the metrics, delays and budget share per walking speed;
+  were detected and missed, the share within the budget (``within_budget``: delay <= 0.64 s,
+  however early) and within the window (``within_window``: -0.64 <= delay <= +0.64 s); a missed
+  one counts as not within;
+* ``within_budget`` / ``within_window`` — the same shares over all transitions, ``missed`` the
+  number of transitions missed;
+* ``false_switches`` — the accepted changes to a wrong class that detect no transition
+  (:func:`walkintent.replay.delays.false_switches`), in total, and ``false_switches_per_trial``
+  their mean per trial;
+* ``frame_map`` / ``frame_ap`` — per-frame average precision of the probabilities over every
+  decision of every trial pooled, its mean over the classes with positives and per class name
+  (:mod:`walkintent.metrics.functional.detection`; as LSTR and the online action detection
+  literature report it; independent of the rule);
+* ``onset`` — the delays against the true intention onsets (synthetic data only);
+* ``by_speed`` — the metrics, delays, shares and false switches per walking speed;
+* ``by_rule`` — ``none``, ``paper`` and ``filter`` re-applied to the same probabilities, each
+  with ``params``, ``acc``, ``ia, wia, ip, cip``, ``delays``, ``within_window``,
+  ``within_budget``, ``missed``, ``false_switches`` and ``false_switches_per_trial``
+  (:func:`rule_summary`; also ``rules.csv``, one row per rule);
 * ``latency_ms`` — median, p95 and max per-decision latency of this run.
 
 Files are written to a temporary name and renamed, so an interrupted run leaves no half file.
@@ -19,6 +34,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -27,11 +43,22 @@ from typing import Any
 import numpy as np
 
 from walkintent.atomic import write_json, write_text
-from walkintent.data.schema import TRANSITIONS
+from walkintent.data.schema import CLASSES, TRANSITIONS
+from walkintent.metrics.functional.detection import frame_average_precision
 from walkintent.replay.delays import DELAY_BUDGET_S
 from walkintent.replay.simulate import TrialResult
 
-__all__ = ["delay_summary", "summarize_results", "write_decisions_csv", "write_trials_csv"]
+__all__ = [
+    "delay_summary",
+    "frame_map",
+    "rule_summary",
+    "rules_rows",
+    "rules_text",
+    "summarize_results",
+    "write_decisions_csv",
+    "write_rules_csv",
+    "write_trials_csv",
+]
 
 METRICS = ("ia", "wia", "ip", "cip")
 
@@ -45,24 +72,42 @@ def _nanmean(values: Sequence[float]) -> float | None:
 def delay_summary(
     delays: Sequence[dict[str, float | None]], budget_s: float = DELAY_BUDGET_S
 ) -> dict[str, Any]:
-    """Per transition: median/mean delay of the detected, detected/missed counts, budget share;
-    plus ``within_budget`` over all transitions (missed ones count as not within)."""
+    """Per transition: median/mean delay of the detected, detected/missed counts, the share
+    within the budget (delay <= budget) and within the window (|delay| <= budget); plus both
+    shares over all transitions and ``missed`` (missed ones count as not within)."""
     out: dict[str, Any] = {}
-    total = within = 0
+    total = within = in_window = missed = 0
     for name in TRANSITIONS:
         present = [d[name] for d in delays if name in d]
         found = np.array([v for v in present if v is not None], dtype=np.float64)
         ok = int((found <= budget_s + 1e-9).sum())
+        window = int((np.abs(found) <= budget_s + 1e-9).sum())
         total += len(present)
         within += ok
+        in_window += window
+        missed += len(present) - int(found.size)
         out[name] = {
             "median_s": float(np.median(found)) if found.size else None,
             "mean_s": float(found.mean()) if found.size else None,
             "detected": int(found.size),
             "missed": len(present) - int(found.size),
             "within_budget": ok / len(present) if present else None,
+            "within_window": window / len(present) if present else None,
         }
-    return {"transitions": out, "within_budget": within / total if total else None}
+    return {
+        "transitions": out,
+        "within_budget": within / total if total else None,
+        "within_window": in_window / total if total else None,
+        "missed": missed,
+    }
+
+
+def _switches(results: Sequence[TrialResult]) -> dict[str, Any]:
+    total = sum(r.false_switches for r in results)
+    return {
+        "false_switches": total,
+        "false_switches_per_trial": total / len(results) if results else None,
+    }
 
 
 def _group(results: Sequence[TrialResult]) -> dict[str, Any]:
@@ -75,18 +120,69 @@ def _group(results: Sequence[TrialResult]) -> dict[str, Any]:
         "acc_post": _nanmean([r.acc_post for r in results]),
         "delays": delays["transitions"],
         "within_budget": delays["within_budget"],
+        "within_window": delays["within_window"],
+        "missed": delays["missed"],
+        **_switches(results),
+    }
+
+
+def rule_summary(results: Sequence[TrialResult]) -> dict[str, Any]:
+    """One ``by_rule`` entry: the headline figures of the results' accepted decisions."""
+    delays = delay_summary([r.delays for r in results])
+    keys = ("median_s", "detected", "missed", "within_window", "within_budget")
+    return {
+        "acc": _nanmean([r.acc_post for r in results]),
+        **{k: _nanmean([r.means[k] for r in results]) for k in METRICS},
+        "delays": {n: {k: d[k] for k in keys} for n, d in delays["transitions"].items()},
+        "within_window": delays["within_window"],
+        "within_budget": delays["within_budget"],
+        "missed": delays["missed"],
+        **_switches(results),
+    }
+
+
+def _none_if_nan(value: float) -> float | None:
+    return None if math.isnan(value) else value
+
+
+def frame_map(
+    results: Sequence[TrialResult], classes: Sequence[str] | None = None
+) -> dict[str, Any]:
+    """``frame_map`` and ``frame_ap`` (per class name; None for a class no decision has) over
+    every decision of every trial, pooled."""
+    if results:
+        probs = np.concatenate([r.probabilities for r in results])
+        target = np.concatenate([r.target for r in results])
+    else:
+        probs, target = np.zeros((0, len(classes or CLASSES)), np.float32), np.zeros(0, np.int64)
+    k = probs.shape[1]
+    names = list(classes) if classes is not None else list(CLASSES[:k])
+    if len(names) != k:
+        raise ValueError(f"{len(names)} class names for {k} probabilities per decision")
+    ap, mean = frame_average_precision(probs, target, k)
+    return {
+        "frame_map": _none_if_nan(float(mean)),
+        "frame_ap": {n: _none_if_nan(float(v)) for n, v in zip(names, ap.tolist(), strict=True)},
     }
 
 
 def summarize_results(
-    results: Sequence[TrialResult], info: dict[str, Any] | None = None
+    results: Sequence[TrialResult],
+    info: dict[str, Any] | None = None,
+    classes: Sequence[str] | None = None,
 ) -> dict[str, Any]:
-    """The ``summary.json`` object (see the module doc); ``info`` is stored as it is."""
+    """The ``summary.json`` object (see the module doc) less ``by_rule``; ``info`` is stored as
+    it is; ``classes`` names ``frame_ap``'s keys (default: the four intentions)."""
     summary: dict[str, Any] = {**(info or {}), "budget_s": DELAY_BUDGET_S, **_group(results)}
+    summary.update(frame_map(results, classes))
     onsets = [r.onset_delays for r in results if r.onset_delays is not None]
     if onsets:
         o = delay_summary(onsets)
-        summary["onset"] = {"delays": o["transitions"], "within_budget": o["within_budget"]}
+        summary["onset"] = {
+            "delays": o["transitions"],
+            "within_budget": o["within_budget"],
+            "within_window": o["within_window"],
+        }
     speeds = sorted({r.meta.speed_mps for r in results})
     summary["by_speed"] = {
         f"{s:g}": _group([r for r in results if r.meta.speed_mps == s]) for s in speeds
@@ -98,6 +194,38 @@ def summarize_results(
         "max": float(lat.max()) if lat.size else None,
     }
     return summary
+
+
+def rules_rows(by_rule: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """The ``rules.csv`` rows: one per rule, its headline figures and median delays."""
+    rows = []
+    for name, r in by_rule.items():
+        row: dict[str, Any] = {"rule": name, "params": json.dumps(r.get("params", {}))}
+        row.update({k: r.get(k) for k in ("acc", *METRICS, "within_window", "within_budget")})
+        row.update({k: r.get(k) for k in ("missed", "false_switches", "false_switches_per_trial")})
+        for t in TRANSITIONS:
+            row[f"median_delay_{t}_s"] = (r.get("delays", {}).get(t) or {}).get("median_s")
+        rows.append(row)
+    return rows
+
+
+def rules_text(by_rule: dict[str, dict[str, Any]], budget_s: float = DELAY_BUDGET_S) -> str:
+    """The rules side by side, one line each, for the end of ``simulate-trials``."""
+
+    def num(value: float | None, spec: str) -> str:
+        return "—" if value is None else format(value, spec)
+
+    head = f"{'rule':<7}{'acc':>7}{'IA':>7}{f'±{budget_s:g} s':>9}{'missed':>8}{'false/trial':>12}"
+    lines = [head + "  median delays " + "/".join(TRANSITIONS) + " (s)"]
+    for name, r in by_rule.items():
+        medians = "/".join(num((r["delays"].get(t) or {}).get("median_s"), "+.2f")
+                           for t in TRANSITIONS if t in r["delays"])  # fmt: skip
+        lines.append(
+            f"{name:<7}{num(r['acc'], '.3f'):>7}{num(r['ia'], '.3f'):>7}"
+            f"{num(r['within_window'], '.1%'):>9}{r['missed']:>8}"
+            f"{num(r['false_switches_per_trial'], '.2f'):>12}  {medians}"
+        )
+    return "\n".join(lines)
 
 
 def _csv_value(value: Any) -> Any:
@@ -140,6 +268,11 @@ def write_decisions_csv(path: Path, results: Sequence[TrialResult], classes: Seq
                 }
             )
     write_text(path, _csv_text(rows))
+
+
+def write_rules_csv(path: Path, by_rule: dict[str, dict[str, Any]]) -> None:
+    """``rules.csv``: one row per decision rule (see :func:`rules_rows`)."""
+    write_text(path, _csv_text(rules_rows(by_rule)))
 
 
 def write_summary(path: Path, summary: dict[str, Any]) -> None:

@@ -6,11 +6,17 @@ the cache), an export folder, or a model file alone (``model.ts`` / ``model.pt2`
 participants: the run's test split, ``test`` when given, else the paper's (8, 11, 15).
 
 Writes into ``out`` (default ``<run>/simulation``, or ``simulation/`` beside a model file):
-``summary.json``, ``trials.csv``, ``decisions.csv``, ``delays.png`` and ``trials/<id>.png``.
+``summary.json``, ``trials.csv``, ``decisions.csv``, ``rules.csv``, ``delays.png`` and
+``trials/<id>.png``.
 
-The decision rule (``rule``: ``paper`` by default, ``filter`` or ``none``, or a rule object, see
-:mod:`walkintent.online.rules`) turns each window's probabilities into the accepted class;
-``summary.json`` records its name (``rule``) and parameters (``rule_params``).
+The decision rule (``rule``: ``paper``, ``filter`` or ``none``, or a rule object, see
+:mod:`walkintent.online.rules`) turns each window's probabilities into the accepted class.
+Without ``rule`` it is the run config's ``online.rule`` (``paper`` for a model file), and its
+parameters are that section's, overridden one by one by ``rule_params`` (and, for the paper
+rule, ``min_duration_s``); ``summary.json`` records its name (``rule``) and parameters
+(``rule_params``). The other two rules are then re-applied, with the config's parameters, to
+the same per-window probabilities (``by_rule`` and ``rules.csv``), so the rules compare on the
+very same network outputs.
 """
 
 from __future__ import annotations
@@ -25,20 +31,31 @@ from walkintent.data.format import Recordings
 from walkintent.data.splits import PAPER_SPLIT, parse_ids
 from walkintent.errors import ConfigError, OutputExistsError
 from walkintent.online.decoder import StreamingDecoder, torch_threads
-from walkintent.online.postprocess import PAPER_FORBIDDEN, PAPER_MIN_DURATION_S
-from walkintent.online.rules import DecisionRule, decision_rule, rule_config, rule_name
+from walkintent.online.rules import (
+    DecisionRule,
+    decision_rule,
+    resolve_rule,
+    rule_config,
+    rule_defaults,
+    rule_name,
+)
 from walkintent.replay.plots import plot_delays, plot_trial
 from walkintent.replay.report import (
+    rule_summary,
     summarize_results,
     write_decisions_csv,
+    write_rules_csv,
     write_summary,
     write_trials_csv,
 )
-from walkintent.replay.simulate import TrialResult, simulate_trials
+from walkintent.replay.simulate import TrialResult, reapply_rule, simulate_trials
 
-__all__ = ["run_simulation", "trial_streams"]
+__all__ = ["BY_RULE", "compare_rules", "run_simulation", "simulation_rule", "trial_streams"]
 
 Progress = Callable[[Sequence[Any]], Iterable[Any]]
+
+#: The rules ``by_rule`` and ``rules.csv`` compare, in their order: raw, the paper's, the filter.
+BY_RULE: tuple[str, ...] = ("none", "paper", "filter")
 
 
 def _participants(
@@ -89,8 +106,8 @@ def run_simulation(
     data_dir: str | Path | None = None,
     out: str | Path | None = None,
     test: str | None = None,
-    min_duration_s: float = PAPER_MIN_DURATION_S,
-    rule: str | DecisionRule = "paper",
+    min_duration_s: float | None = None,
+    rule: str | DecisionRule | None = None,
     rule_params: dict[str, Any] | None = None,
     plots: bool = True,
     force: bool = False,
@@ -104,27 +121,54 @@ def run_simulation(
     batch of one, and on a busy CPU torch's default pool thrashed (p95 latency of hundreds of
     ms, measured) where one thread stays steady.
 
-    ``rule`` names the decision rule (``paper``, ``filter``, ``none``) built with
-    ``rule_params`` (``min_duration_s`` is the paper rule's minimum duration), or is a rule
-    object used as it is.
+    ``rule`` names the decision rule (``paper``, ``filter``, ``none``; None: the run config's
+    ``online.rule``, else ``paper``) or is a rule object used as it is. A named rule's
+    parameters are the config's ``online`` section's (the schema's for a model file), then
+    ``min_duration_s`` (the paper rule's minimum duration; an error for another rule), then
+    ``rule_params`` (values may be ``--rule-param`` strings).
     """
-    decider = _rule(rule, rule_params, min_duration_s)
     with torch_threads(threads):
-        return _run_simulation(source, data_dir, out, test, decider, plots, force, progress, device)
+        return _run_simulation(
+            source, data_dir, out, test, (rule, rule_params, min_duration_s), plots, force,
+            progress, device,
+        )  # fmt: skip
 
 
-def _rule(
-    rule: str | DecisionRule, params: dict[str, Any] | None, min_duration_s: float
+def simulation_rule(
+    rule: str | DecisionRule | None,
+    params: dict[str, Any] | None,
+    min_duration_s: float | None,
+    online: dict[str, Any] | None,
 ) -> DecisionRule:
-    if not isinstance(rule, str):
-        if params:
-            raise ConfigError("rule_params apply to a rule given by name, not to a rule object")
+    """The rule of a simulation (see :func:`run_simulation`); ``online`` is the run config's
+    section (None: the schema's defaults)."""
+    if rule is not None and not isinstance(rule, str):
+        if params or min_duration_s is not None:
+            raise ConfigError("rule parameters apply to a rule given by name, not to a rule object")
         return rule
-    params = dict(params or {})
-    if rule == "paper":
-        params.setdefault("min_duration_s", min_duration_s)
-        params.setdefault("forbidden", PAPER_FORBIDDEN)
-    return decision_rule(rule, **params)
+    name, resolved = resolve_rule(rule, online, params, min_duration_s)
+    return decision_rule(name, **resolved)
+
+
+def compare_rules(
+    results: Sequence[TrialResult],
+    live: DecisionRule,
+    online: dict[str, Any] | None = None,
+) -> dict[str, dict[str, Any]]:
+    """``by_rule``: every named rule re-applied to the results' per-window probabilities and
+    summarised (:func:`~walkintent.replay.report.rule_summary`). The simulated rule keeps its
+    own parameters (its entry equals the top-level figures); the others take the ``online``
+    section's defaults."""
+    defaults = rule_defaults(online)
+    out: dict[str, dict[str, Any]] = {}
+    for name in BY_RULE:
+        if rule_name(live) == name:
+            rule, rescored = live, list(results)
+        else:
+            rule = decision_rule(name, **defaults[name])
+            rescored = [reapply_rule(r, rule) for r in results]
+        out[name] = {"params": rule_config(rule), **rule_summary(rescored)}
+    return out
 
 
 def _run_simulation(
@@ -132,7 +176,7 @@ def _run_simulation(
     data_dir: str | Path | None,
     out: str | Path | None,
     test: str | None,
-    rule: DecisionRule,
+    rule_request: tuple[str | DecisionRule | None, dict[str, Any] | None, float | None],
     plots: bool,
     force: bool,
     progress: Progress | None,
@@ -151,6 +195,8 @@ def _run_simulation(
         )
     run = RunFolder(source) if source.is_dir() and RunFolder.is_run(source) else None
     run_config = run.config() if run is not None else None
+    online = dict(run_config.get("online") or {}) if run_config is not None else None
+    rule = simulation_rule(*rule_request, online)
     if run is not None:
         data_dir = run.dataset(data_dir)  # the run's own recordings unless --data is given
     decoder = StreamingDecoder.from_path(source, rule, device=device)
@@ -175,9 +221,11 @@ def _run_simulation(
         "min_duration_s": params.get("min_duration_s") if name == "paper" else None,
         "ground_truth": "JOY labels snapped to the nearest foot contact (within 0.5 s)",
     }
-    summary = summarize_results(results, info)
+    summary = summarize_results(results, info, classes)
+    summary["by_rule"] = compare_rules(results, rule, online)
     write_trials_csv(out_dir / "trials.csv", results)
     write_decisions_csv(out_dir / "decisions.csv", results, classes)
+    write_rules_csv(out_dir / "rules.csv", summary["by_rule"])
     if plots:
         _write_plots(out_dir, results, classes)
     write_summary(out_dir / "summary.json", summary)  # last: its presence marks a finished run

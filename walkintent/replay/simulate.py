@@ -12,7 +12,12 @@ trial has contacts, as the paper) come
   their per-trial means, :mod:`walkintent.metrics.functional.online`), and their means for the
   raw decisions, so that what the post-processing gains or costs is visible;
 * the delay of each of the circuit's four transitions (:mod:`walkintent.replay.delays`),
-  and, on synthetic data, the same delays against the true intention onsets.
+  and, on synthetic data, the same delays against the true intention onsets;
+* the trial's false switches (:func:`walkintent.replay.delays.false_switches`).
+
+A decision rule depends only on each window's probabilities and time, so another rule can be
+re-applied afterwards to a result's stored probabilities (:func:`reapply_rule`): the same
+decisions as if the trial had been streamed with it, without running the network again.
 
 Nothing here is random: the same model and trials give the same numbers.
 """
@@ -20,7 +25,7 @@ Nothing here is random: the same model and trials give the same numbers.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -30,15 +35,18 @@ from walkintent.data.schema import TRANSITIONS, TrialMeta
 from walkintent.errors import WalkIntentError
 from walkintent.metrics.functional.online import online_curves, online_means
 from walkintent.online.decoder import StreamingDecoder
+from walkintent.online.rules import DecisionRule, rule_decide
 from walkintent.replay.delays import (
+    false_switches,
     ground_truth_transitions,
     onset_transitions,
     transition_delays,
 )
 
-__all__ = ["TrialResult", "simulate_trial", "simulate_trials"]
+__all__ = ["TrialResult", "apply_rule", "reapply_rule", "simulate_trial", "simulate_trials"]
 
 Delays = dict[str, float | None]
+Transitions = dict[str, tuple[float, int]]
 
 
 @dataclass
@@ -55,8 +63,10 @@ class TrialResult:
     curves: dict[str, np.ndarray]  # ia, wia, ip, cip over time (post-processed decisions)
     means: dict[str, float]  # their per-trial means
     raw_means: dict[str, float]  # the same means for the raw decisions (before post-processing)
-    transitions: dict[str, tuple[float, int]]  # ground-truth transitions (time_s, new class)
+    transitions: Transitions  # ground-truth transitions (time_s, new class)
     delays: Delays  # post-processed vs ground truth, per transition (None = missed)
+    false_switches: int  # accepted wrong changes that detect no transition (delays.py)
+    onset_transitions: Transitions | None  # the true intention onsets (synthetic data only)
     onset_delays: Delays | None  # vs the true onsets (synthetic data only)
 
     @property
@@ -79,6 +89,7 @@ class TrialResult:
             "decisions": int(self.target.size),
             "acc_raw": self.acc_raw,
             "acc_post": self.acc_post,
+            "false_switches": self.false_switches,
             **{k: self.means[k] for k in ("ia", "wia", "ip", "cip")},
             **{f"{k}_raw": self.raw_means[k] for k in ("ia", "wia", "ip", "cip")},
         }
@@ -106,6 +117,26 @@ def _check_frames(stream: TrialWindowDataset, decoder: StreamingDecoder) -> None
         )
 
 
+def _post_figures(
+    post: np.ndarray,
+    target: np.ndarray,
+    times: np.ndarray,
+    transitions: Transitions,
+    onsets: Transitions | None,
+    num_classes: int,
+) -> dict[str, Any]:
+    """The TrialResult fields that depend on the accepted decisions ``post``."""
+    curves_t = online_curves(post, target, num_classes=num_classes)
+    return {
+        "post": post,
+        "curves": {k: v.numpy() for k, v in curves_t.items()},
+        "means": {k: float(v) for k, v in online_means(curves_t).items()},
+        "delays": transition_delays(post, times, transitions),
+        "false_switches": false_switches(post, target, times, transitions),
+        "onset_delays": None if onsets is None else transition_delays(post, times, onsets),
+    }
+
+
 def simulate_trial(decoder: StreamingDecoder, stream: TrialWindowDataset) -> TrialResult:
     """Replay one trial (all its target-rate frames) through ``decoder`` (reset first)."""
     _check_frames(stream, decoder)
@@ -121,34 +152,53 @@ def simulate_trial(decoder: StreamingDecoder, stream: TrialWindowDataset) -> Tri
     raw = np.array([d.raw_class for d in decisions], dtype=np.int64)
     post = np.array([d.label for d in decisions], dtype=np.int64)
     dtimes = np.array([d.time_s for d in decisions], dtype=np.float64)
-    curves_t = online_curves(post, target, num_classes=len(decoder.classes))
-    curves = {k: v.numpy() for k, v in curves_t.items()}
-    means = {k: float(v) for k, v in online_means(curves_t).items()}
     n_classes = len(decoder.classes)
     raw_curves = online_curves(raw, target, num_classes=n_classes)
     raw_means = {k: float(v) for k, v in online_means(raw_curves).items()}
     gt = ground_truth_transitions(target, dtimes)
-    onset: Delays | None = None
+    onsets: Transitions | None = None
     if stream.meta.true_onsets:
-        truth = onset_transitions(
+        onsets = onset_transitions(
             stream.meta.true_onsets, stream.fps, turn_class=stream.meta.circuit.turn_class
         )
-        onset = transition_delays(post, dtimes, truth)
     return TrialResult(
         meta=stream.meta,
         times_s=dtimes,
         target=target,
         raw=raw,
-        post=post,
         probabilities=np.array([d.probabilities for d in decisions], dtype=np.float32),
         latency_ms=np.array([d.latency_ms for d in decisions], dtype=np.float64),
-        curves=curves,
-        means=means,
         raw_means=raw_means,
         transitions=gt,
-        delays=transition_delays(post, dtimes, gt),
-        onset_delays=onset,
+        onset_transitions=onsets,
+        **_post_figures(post, target, dtimes, gt, onsets, n_classes),
     )
+
+
+def apply_rule(rule: DecisionRule, probabilities: np.ndarray, times_s: np.ndarray) -> np.ndarray:
+    """The decisions ``rule`` gives on one stream of per-window ``probabilities [N, K]`` at
+    ``times_s [N]`` (reset first): what the decoder would have accepted with that rule."""
+    rule.reset()
+    return np.array(
+        [rule_decide(rule, p, float(t)) for p, t in zip(probabilities, times_s, strict=True)],
+        dtype=np.int64,
+    )
+
+
+def reapply_rule(result: TrialResult, rule: DecisionRule) -> TrialResult:
+    """``result`` as if simulated with ``rule``: the accepted decisions and everything computed
+    from them (curves, means, delays, false switches) redone from the stored probabilities and
+    times; the raw decisions, probabilities and latencies stay."""
+    post = apply_rule(rule, result.probabilities, result.times_s)
+    figures = _post_figures(
+        post,
+        result.target,
+        result.times_s,
+        result.transitions,
+        result.onset_transitions,
+        result.probabilities.shape[1],
+    )
+    return replace(result, **figures)
 
 
 def simulate_trials(
