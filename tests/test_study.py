@@ -25,7 +25,13 @@ from walkintent.experiment import FitOptions
 from walkintent.study import Candidate, run_cv, run_study, select_best, select_cells, study_grid
 from walkintent.study.grid import Cell, cell_config, override_scope
 from walkintent.study.results import CellResult
-from walkintent.study.tables import focus_table, segmentation_table
+from walkintent.study.tables import (
+    focus_table,
+    rules_table,
+    segmentation_table,
+    simulation_table,
+    write_study_tables,
+)
 
 # tests/test_training.py's TINY, at one epoch of two batches and two validation batches.
 TINY = [
@@ -139,6 +145,88 @@ def test_tables_keep_the_papers_layout() -> None:
     assert [row[:2] for row in focus.rows] == [["DIF", "False"], ["ADD", "True"]]
     assert focus.rows[0][2] == "—" and focus.rows[1][2] == "32.91 (± 9.13)"
     assert len(focus.records) == 3
+
+
+def _summary(rule: str, params: dict[str, Any], **extra: Any) -> dict[str, Any]:
+    """A simulation summary as run_simulation writes it, with made-up figures."""
+    delay = {"median_s": 0.2, "mean_s": 0.25, "detected": 2, "missed": 0, "within_budget": 1.0,
+             "within_window": 0.5}  # fmt: skip
+    return {
+        "participants": [3],
+        "trials": 2,
+        "budget_s": 0.64,
+        "rule": rule,
+        "rule_params": params,
+        "min_duration_s": params.get("min_duration_s") if rule == "paper" else None,
+        **{k: 0.9 for k in ("ia", "wia", "ip", "cip", "acc_raw", "acc_post")},
+        "delays": {t: delay for t in ("walk", "turn", "walk_after_turn", "stop")},
+        "within_budget": 1.0,
+        **extra,
+    }
+
+
+def _by_rule() -> dict[str, Any]:
+    def entry(acc: float, missed: int, switches: float, turn: float | None) -> dict[str, Any]:
+        delays = {t: {"median_s": 0.1, "detected": 2, "missed": 0} for t in ("walk", "stop")}
+        delays["turn"] = {"median_s": turn, "detected": 0 if turn is None else 2, "missed": 0}
+        figures = {"within_window": 0.75, "within_budget": 0.875, "missed": missed}
+        return {"acc": acc, "ia": acc, **figures, "false_switches_per_trial": switches,
+                "delays": delays}  # fmt: skip
+
+    return {
+        "none": {"params": {}, **entry(0.93, 0, 3.5, -0.4)},
+        "paper": {"params": {"min_duration_s": 2.0, "forbidden": [[2, 3], [3, 2]]},
+                  **entry(0.86, 3, 0.5, None)},  # fmt: skip
+        "filter": {"params": {"dwell_s": 2.0, "emission_floor": 0.1, "class_prior": None},
+                   **entry(0.95, 1, 0.25, 0.3)},  # fmt: skip
+    }
+
+
+def test_simulation_table_names_the_rule_and_its_parameters() -> None:
+    filt = simulation_table("c", _summary("filter", {"dwell_s": 1.5, "class_prior": [0.4, 0.6]}))
+    note = filt.notes[0]
+    assert "probabilistic filter (dwell_s 1.5, class_prior [0.4, 0.6])" in note
+    assert "None" not in note and "minimum action duration" not in note
+    assert filt.records[0]["rule"] == "filter" and filt.records[0]["min_duration_s"] is None
+    assert json.loads(filt.records[0]["rule_params"])["dwell_s"] == 1.5
+    paper = simulation_table("c", _summary("paper", {"min_duration_s": 1.0, "forbidden": [[2, 3]]}))
+    assert "paper's post-processing (minimum action duration 1 s, TR↔TL forbidden)" in (
+        paper.notes[0]
+    )
+    raw = simulation_table("c", _summary("none", {}))
+    assert "raw argmax" in raw.notes[0] and "None" not in raw.notes[0]
+    # a summary from before the rule was recorded: the paper's rule and its min_duration_s
+    old = _summary("paper", {"min_duration_s": 2.0})
+    del old["rule"], old["rule_params"]
+    assert "minimum action duration 2 s" in simulation_table("c", old).notes[0]
+    # the new figures, when the summary has them
+    new = _summary("paper", {"min_duration_s": 2.0}, within_window=0.5,
+                   false_switches_per_trial=0.25, frame_map=0.8125)  # fmt: skip
+    rows = dict(simulation_table("c", new).rows)
+    assert rows["Within ±0.64 s, all transitions (%)"] == "50.00"
+    assert rows["False switches per trial"] == "0.25" and rows["Per-frame mAP (%)"] == "81.25"
+    assert "Per-frame mAP (%)" not in dict(paper.rows)
+
+
+def test_rules_table_side_by_side_and_written_only_with_by_rule(tmp_path: Path) -> None:
+    summary = _summary("paper", {"min_duration_s": 2.0}, by_rule=_by_rule())
+    table = rules_table("c", summary)
+    assert table.title == "Online results per decision rule (c)"
+    assert table.columns[:6] == ["Rule", "ACC (%)", "IA (%)", "Within ±0.64 s (%)", "Missed",
+                                 "False switches/trial"]  # fmt: skip
+    assert [row[0] for row in table.rows] == ["none", "paper", "filter"]
+    assert table.rows[1][1:6] == ["86.00", "86.00", "75.00", "3", "0.50"]
+    turn = table.columns.index("Median delay, walk → turn (s)")
+    assert [row[turn] for row in table.rows] == ["-0.40", "—", "+0.30"]
+    assert [r["turn_median_s"] for r in table.records] == [-0.4, None, 0.3]
+    assert "filter: the probabilistic filter (dwell_s 2, emission_floor 0.1" in table.notes[0]
+    results = [_result(Cell(1, "resnet18", "dif", False))]
+    written = write_study_tables(results, tmp_path / "a", ("c", summary))
+    assert "rules" in written and (tmp_path / "a" / "rules.csv").is_file()
+    with (tmp_path / "a" / "rules.csv").open() as handle:
+        assert [r["rule"] for r in csv.DictReader(handle)] == ["none", "paper", "filter"]
+    older = _summary("paper", {"min_duration_s": 2.0})  # no by_rule: no rules table
+    assert "rules" not in write_study_tables(results, tmp_path / "b", ("c", older))
 
 
 # --------------------------------------------------------------------------- the study

@@ -30,6 +30,7 @@ TABLE_TITLES = {
     "segmentation": "Approach 3: segmentation",
     "test_wrong": "Wrong predictions on the test set",
     "simulation": "Trial simulations of the selected cell",
+    "rules": "Online results per decision rule (the selected cell, beyond the paper)",
 }
 
 RULE = (
@@ -74,7 +75,9 @@ def _how(info: dict[str, Any]) -> str:
         "is one `walkintent fit` run in `runs/<cell>/` (config, checkpoints, logs, exported "
         "network), followed by `walkintent focus` on its validation split; the selected cell "
         "was replayed trial by trial with `walkintent simulate-trials` on the test "
-        "participants, with the paper's post-processing."
+        "participants, with the decision rule of its config (`online.rule`: the paper's "
+        "post-processing unless the config says otherwise), and the raw, paper and filter "
+        "rules were re-applied to the same probabilities for the per-rule table."
     )
 
 
@@ -133,6 +136,9 @@ def _simulation(out: Path, sim_dir: Path | None, best: CellResult | None) -> lis
     if sim_dir is None or not (sim_dir / "summary.json").is_file():
         return [f"The selected cell {best.cell.name} was not simulated (`--no-simulate`)."]
     lines = [f"Decisions of {best.cell.name} on every test trial (`simulation/`)."]
+    if (sim_dir / "rules.csv").is_file():
+        link = _link(out, sim_dir / "rules.csv", "rules.csv")
+        lines += ["", f"The decision rules side by side on the same probabilities: {link}."]
     delays = sim_dir / "delays.png"
     if delays.is_file():
         lines += ["", f"![delays per transition]({delays.relative_to(out).as_posix()})"]

@@ -8,7 +8,10 @@
 4. ``test_wrong`` — wrongly classified test windows (%), input forms × models (Table 8, there for
    the final model only);
 5. ``simulation`` — the selected cell's trial simulations: mean IA / wIA / IP / cIP, median delay
-   per transition, share within the 0.64 s budget (Table 9 and the text around it).
+   per transition, share within the 0.64 s budget (Table 9 and the text around it), and beyond
+   the paper the share within ±0.64 s, the false switches per trial and the per-frame mAP;
+6. ``rules`` — beyond the paper: the same cell's online results per decision rule (raw, the
+   paper's, the filter, re-applied to the same probabilities: the summary's ``by_rule``).
 
 The Markdown shows percentages as the paper does; the CSV holds the raw figures in [0, 1] (and
 ``wrong_pct`` in %, as ``metrics.json``), one row per run.
@@ -16,6 +19,7 @@ The Markdown shows percentages as the paper does; the CSV holds the raw figures 
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -27,6 +31,8 @@ from walkintent.study.results import CellResult
 __all__ = [
     "TRANSITION_LABELS",
     "focus_table",
+    "rule_text",
+    "rules_table",
     "segmentation_table",
     "simulation_table",
     "test_wrong_table",
@@ -185,6 +191,30 @@ def _delay(d: dict[str, Any]) -> str:
     return f"{shown} ({found}/{found + missed} detected, {pct(d.get('within_budget'))} % within)"
 
 
+def _plain(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_plain(v) for v in value) + "]"
+    return str(value)
+
+
+def rule_text(rule: str | None, params: dict[str, Any] | None, min_duration_s: Any = None) -> str:
+    """The decision rule of a simulation in words, with its parameters (older summaries, from
+    before ``rule`` was recorded, were the paper's rule with ``min_duration_s``)."""
+    params = dict(params or {})
+    if rule in (None, "paper"):
+        duration = params.get("min_duration_s", min_duration_s)
+        forbidden = params.get("forbidden", [[2, 3], [3, 2]])
+        lock = "TR↔TL forbidden" if forbidden else "TR↔TL allowed"
+        return f"the paper's post-processing (minimum action duration {_plain(duration)} s, {lock})"
+    if rule == "none":
+        return "no decision rule (the raw argmax of every window)"
+    shown = ", ".join(f"{k} {_plain(v)}" for k, v in params.items() if k != "forbidden")
+    name = "the probabilistic filter" if rule == "filter" else f"the rule {rule!r}"
+    return f"{name} ({shown})" if shown else name
+
+
 def simulation_table(cell: str, summary: dict[str, Any]) -> Table:
     budget = float(summary.get("budget_s", 0.64))
     people = ", ".join(map(str, summary.get("participants", [])))
@@ -199,10 +229,20 @@ def simulation_table(cell: str, summary: dict[str, Any]) -> Table:
         if name in delays:
             rows.append([f"Median delay, {label} (s)", _delay(delays[name])])
     rows.append([f"Within {budget:g} s, all transitions (%)", pct(summary.get("within_budget"))])
+    if "within_window" in summary:
+        rows.append([f"Within ±{budget:g} s, all transitions (%)",
+                     pct(summary.get("within_window"))])  # fmt: skip
+    if "false_switches_per_trial" in summary:
+        rows.append(["False switches per trial", _number(summary["false_switches_per_trial"])])
+    if "frame_map" in summary:
+        rows.append(["Per-frame mAP (%)", pct(summary.get("frame_map"))])
+    rule = summary.get("rule")
     record: dict[str, Any] = {
         "cell": cell,
         "trials": summary.get("trials"),
         "participants": " ".join(map(str, summary.get("participants", []))),
+        "rule": rule or "paper",
+        "rule_params": json.dumps(summary.get("rule_params") or {}),
         "min_duration_s": summary.get("min_duration_s"),
         **{k: summary.get(k) for k in ("ia", "wia", "ip", "cip")},
         **{f"{k}_raw": (summary.get("raw") or {}).get(k) for k in ("ia", "wia", "ip", "cip")},
@@ -210,16 +250,70 @@ def simulation_table(cell: str, summary: dict[str, Any]) -> Table:
         "acc_post": summary.get("acc_post"),
     }
     for name, d in delays.items():
-        for key in ("median_s", "mean_s", "detected", "missed", "within_budget"):
-            record[f"{name}_{key}"] = d.get(key)
+        for key in ("median_s", "mean_s", "detected", "missed", "within_budget", "within_window"):
+            if key in d:
+                record[f"{name}_{key}"] = d.get(key)
     record["within_budget"] = summary.get("within_budget")
+    for key in ("within_window", "missed", "false_switches", "false_switches_per_trial"):
+        if key in summary:
+            record[key] = summary[key]
+    if "frame_map" in summary:
+        record["frame_map"] = summary["frame_map"]
+        record.update({f"frame_ap_{c}": v for c, v in (summary.get("frame_ap") or {}).items()})
+    words = rule_text(rule, summary.get("rule_params"), summary.get("min_duration_s"))
     notes = [
-        f"Cell {cell}, post-processed decisions (minimum action duration "
-        f"{summary.get('min_duration_s')} s, TR↔TL forbidden). IA/wIA/IP/cIP: the mean over "
+        f"Cell {cell}, decisions after {words}. IA/wIA/IP/cIP: the mean over "
         "trials of each trial's mean; delays: decision time minus the ground-truth transition "
-        f"(negative = early); budget {budget:g} s = one healthy step at 1 m/s."
+        f"(negative = early); budget {budget:g} s = one healthy step at 1 m/s (within {budget:g} "
+        f"s counts any early detection, within ±{budget:g} s only those at most {budget:g} s "
+        "early). False switches: accepted changes to a class the ground truth does not have "
+        "there that detect no transition. Per-frame mAP: average precision of each class's "
+        "probability over every decision, pooled, averaged over the classes."
     ]
     return Table(f"Trial simulations ({cell})", ["Measure", "Value"], rows, [record], notes)
+
+
+def _number(value: float | None, digits: int = 2) -> str:
+    return MISSING if value is None else f"{value:.{digits}f}"
+
+
+def rules_table(cell: str, summary: dict[str, Any]) -> Table:
+    """Beyond the paper: online results per decision rule, on the same probabilities."""
+    budget = float(summary.get("budget_s", 0.64))
+    by_rule = summary.get("by_rule") or {}
+    columns = ["Rule", "ACC (%)", "IA (%)", f"Within ±{budget:g} s (%)", "Missed"]
+    columns += [
+        "False switches/trial",
+        *[f"Median delay, {t} (s)" for t in TRANSITION_LABELS.values()],
+    ]
+    rows, records = [], []
+    for name, r in by_rule.items():
+        delays = r.get("delays", {})
+        medians = [(delays.get(t) or {}).get("median_s") for t in TRANSITION_LABELS]
+        rows.append(
+            [
+                name,
+                pct(r.get("acc")),
+                pct(r.get("ia")),
+                pct(r.get("within_window")),
+                str(r.get("missed", MISSING)),
+                _number(r.get("false_switches_per_trial")),
+                *[MISSING if m is None else f"{m:+.2f}" for m in medians],
+            ]
+        )
+        record: dict[str, Any] = {"cell": cell, "rule": name, "params": json.dumps(r.get("params"))}
+        for key in ("acc", "ia", "wia", "ip", "cip", "within_window", "within_budget", "missed"):
+            record[key] = r.get(key)
+        record["false_switches_per_trial"] = r.get("false_switches_per_trial")
+        record.update({f"{t}_median_s": m for t, m in zip(TRANSITION_LABELS, medians, strict=True)})
+        records.append(record)
+    rules = "; ".join(f"{name}: {rule_text(name, r.get('params'))}" for name, r in by_rule.items())
+    notes = [
+        f"Cell {cell}: each decision rule re-applied to the same per-window probabilities of the "
+        f"simulation ({rules}). ACC: whole-trial accuracy of the accepted decisions; missed: "
+        "transitions never detected; median delays over the detected ones (negative = early)."
+    ]
+    return Table(f"Online results per decision rule ({cell})", columns, rows, records, notes)
 
 
 def write_study_tables(
@@ -236,6 +330,8 @@ def write_study_tables(
     }
     if simulation is not None:
         tables["simulation"] = simulation_table(*simulation)
+        if simulation[1].get("by_rule"):
+            tables["rules"] = rules_table(*simulation)
     return {
         stem: (*write_table(table, folder, stem), table)
         for stem, table in tables.items()
