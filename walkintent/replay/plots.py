@@ -20,14 +20,14 @@ _CURVES = (("ia", "IA", "-"), ("wia", "wIA", "--"), ("ip", "IP", "-."), ("cip", 
 
 
 def plot_trial(result: TrialResult, classes: Sequence[str], out_png: Path, dpi: int = 120) -> Path:
-    """Ground truth (dashed), raw predictions (dotted), post-processed (solid) over time, and
-    the four online metric curves below."""
+    """Ground truth (dashed), raw predictions (dotted), the decisions after the rule (solid) over
+    time, and the four online metric curves below."""
     m = result.meta
     t = result.times_s
     fig = Figure(figsize=(9.0, 5.6), layout="constrained")
     top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(1.2, 1.0))
     top.step(t, result.raw, where="post", linestyle=":", color="tab:orange", label="predicted")
-    top.step(t, result.post, where="post", linestyle="-", color="tab:blue", label="post-processed")
+    top.step(t, result.post, where="post", linestyle="-", color="tab:blue", label="after the rule")
     top.step(t, result.target, where="post", linestyle="--", color="black", label="ground truth")
     top.set_yticks(range(len(classes)), labels=list(classes))
     top.set_ylim(-0.4, len(classes) - 0.6)
@@ -39,7 +39,8 @@ def plot_trial(result: TrialResult, classes: Sequence[str], out_png: Path, dpi: 
     )
     top.set_title(
         f"{m.trial_id}: turn {m.circuit.turn}, {m.speed_mps:g} m/s, {m.light} — "
-        f"acc {result.acc_raw:.3f} raw, {result.acc_post:.3f} post\ndelays: {delays}",
+        f"acc {result.acc_raw:.3f} raw, {result.acc_post:.3f} post, "
+        f"{result.false_switches} false switches\ndelays: {delays}",
         fontsize=9,
     )
     for key, label, style in _CURVES:
@@ -55,8 +56,8 @@ def plot_trial(result: TrialResult, classes: Sequence[str], out_png: Path, dpi: 
 def plot_delays(
     results: Sequence[TrialResult], out_png: Path, budget_s: float = DELAY_BUDGET_S, dpi: int = 120
 ) -> Path:
-    """Every trial's delay per transition type, by speed, with the budget; missed ones counted
-    in the axis labels."""
+    """Every trial's delay per transition type, by speed, with the budget and the window's lower
+    bound (a detection below it is too early to count); missed ones counted in the axis labels."""
     speeds = sorted({r.meta.speed_mps for r in results})
     fig = Figure(figsize=(8.0, 4.2), layout="constrained")
     ax = fig.add_subplot()
@@ -80,10 +81,11 @@ def plot_delays(
                 label=f"{s:g} m/s" if k == 0 else None,
             )
     ax.axhline(budget_s, color="red", linestyle="--", label=f"budget {budget_s:g} s")
+    ax.axhline(-budget_s, color="red", linestyle=":", label=f"window ±{budget_s:g} s")
     ax.axhline(0.0, color="grey", linewidth=0.8)
     ax.set_xticks(range(len(TRANSITIONS)), labels=labels)
     ax.set_ylabel("Delay (s), negative = early")
-    ax.set_title(f"Transition delays of {len(results)} trials (post-processed decisions)")
+    ax.set_title(f"Transition delays of {len(results)} trials (decisions after the rule)")
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize=8)
     return _save(fig, out_png, dpi)
