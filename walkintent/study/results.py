@@ -3,6 +3,9 @@
 A cell counts as finished when its run folder has ``metrics.json`` (written by ``fit``) and
 ``focus.json`` (written by ``evaluate_focus``); the tables and the best-cell choice use only
 finished cells, so a study run in parts with ``--only`` adds up to one set of tables.
+
+Beyond the paper, an approach-4 cell counts as finished with ``metrics.json`` alone (it computes
+no Grad-CAM focus, :func:`finished_beyond`), and :func:`best_cell` never considers one.
 """
 
 from __future__ import annotations
@@ -14,10 +17,10 @@ from pathlib import Path
 from typing import Any
 
 from walkintent.run_folder import RunFolder
-from walkintent.study.grid import Cell
+from walkintent.study.grid import APPROACHES, Cell
 from walkintent.study.selection import Candidate, select_best
 
-__all__ = ["CellResult", "best_cell", "finished_cells", "run_dir_of"]
+__all__ = ["CellResult", "best_cell", "finished_beyond", "finished_cells", "run_dir_of"]
 
 RUNS = "runs"
 
@@ -58,8 +61,21 @@ def finished_cells(out: Path, cells: Sequence[Cell]) -> list[CellResult]:
     return results
 
 
+def finished_beyond(out: Path, cells: Sequence[Cell]) -> list[CellResult]:
+    """The finished beyond-the-paper cells among ``cells`` (``focus`` empty: none is computed)."""
+    results = []
+    for cell in cells:
+        run = RunFolder(run_dir_of(out, cell))
+        if run.state() == "finished":
+            results.append(CellResult(cell, run.path, run.metrics(), {}))
+    return results
+
+
 def best_cell(results: Sequence[CellResult]) -> CellResult | None:
-    """The finished cell :func:`walkintent.study.selection.select_best` picks."""
-    candidates = [Candidate(r.cell.name, r.val_f1, r.focus_dice) for r in results]
+    """The finished cell :func:`walkintent.study.selection.select_best` picks among the paper's
+    approaches (an approach-4 cell's window-level figures over whole trials do not compare with
+    the others' balanced sequences, so it never takes part)."""
+    paper = [r for r in results if r.cell.approach in APPROACHES]
+    candidates = [Candidate(r.cell.name, r.val_f1, r.focus_dice) for r in paper]
     chosen = select_best(candidates)
-    return None if chosen is None else next(r for r in results if r.cell.name == chosen.name)
+    return None if chosen is None else next(r for r in paper if r.cell.name == chosen.name)
