@@ -13,6 +13,14 @@
 6. ``rules`` — beyond the paper: the same cell's online results per decision rule (raw, the
    paper's, the filter, re-applied to the same probabilities: the summary's ``by_rule``).
 
+Beyond the paper (``walkintent study --beyond``, :func:`write_beyond_tables`):
+
+7. ``beyond`` — approach 4 beside the paper's best cell: one row per cell and decision rule from
+   each simulation summary's ``by_rule`` (whole-trial ACC, IA, within ±0.64 s, missed
+   transitions, false switches per trial, median delays, the per-frame mAP);
+8. ``beyond_windows`` — the approach-4 cells' window-level val/test ACC and F1, which are over
+   every window of whole trials and do not compare with tables 1 and 4 (balanced sequences).
+
 The Markdown shows percentages as the paper does; the CSV holds the raw figures in [0, 1] (and
 ``wrong_pct`` in %, as ``metrics.json``), one row per run.
 """
@@ -30,6 +38,8 @@ from walkintent.study.results import CellResult
 
 __all__ = [
     "TRANSITION_LABELS",
+    "beyond_table",
+    "beyond_windows_table",
     "focus_table",
     "rule_text",
     "rules_table",
@@ -37,6 +47,7 @@ __all__ = [
     "simulation_table",
     "test_wrong_table",
     "validation_table",
+    "write_beyond_tables",
     "write_study_tables",
 ]
 
@@ -332,6 +343,136 @@ def write_study_tables(
         tables["simulation"] = simulation_table(*simulation)
         if simulation[1].get("by_rule"):
             tables["rules"] = rules_table(*simulation)
+    return {
+        stem: (*write_table(table, folder, stem), table)
+        for stem, table in tables.items()
+        if table.records
+    }
+
+
+def _rule_entries(summary: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """A summary's ``by_rule``; an older summary without it gives its simulated rule alone."""
+    by_rule = summary.get("by_rule")
+    if by_rule:
+        return dict(by_rule)
+    entry = {k: summary.get(k) for k in ("ia", "wia", "ip", "cip", "within_window", "missed")}
+    entry.update(
+        params=summary.get("rule_params"),
+        acc=summary.get("acc_post"),
+        within_budget=summary.get("within_budget"),
+        false_switches_per_trial=summary.get("false_switches_per_trial"),
+        delays=summary.get("delays") or {},
+    )
+    return {summary.get("rule") or "paper": entry}
+
+
+def beyond_table(simulations: Sequence[tuple[str, dict[str, Any]]]) -> Table:
+    """Beyond the paper: each simulated cell (the paper's best cell first, then the approach-4
+    cells) per decision rule, from its summary's ``by_rule``."""
+    budget = float(simulations[0][1].get("budget_s", 0.64)) if simulations else 0.64
+    columns = ["Cell", "Rule", "ACC (%)", "IA (%)", f"Within ±{budget:g} s (%)", "Missed"]
+    columns += [
+        "False switches/trial",
+        *[f"Median delay, {t} (s)" for t in TRANSITION_LABELS.values()],
+        "Frame mAP (%)",
+    ]
+    rows, records = [], []
+    for cell, summary in simulations:
+        live = summary.get("rule") or "paper"
+        frame_map = summary.get("frame_map")
+        for name, r in _rule_entries(summary).items():
+            delays = r.get("delays") or {}
+            medians = [(delays.get(t) or {}).get("median_s") for t in TRANSITION_LABELS]
+            missed = r.get("missed")
+            rows.append(
+                [
+                    cell,
+                    f"{name} *" if name == live else name,
+                    pct(r.get("acc")),
+                    pct(r.get("ia")),
+                    pct(r.get("within_window")),
+                    MISSING if missed is None else str(missed),
+                    _number(r.get("false_switches_per_trial")),
+                    *[MISSING if m is None else f"{m:+.2f}" for m in medians],
+                    pct(frame_map),
+                ]
+            )
+            record: dict[str, Any] = {
+                "cell": cell,
+                "rule": name,
+                "live": name == live,
+                "params": json.dumps(r.get("params") or {}),
+            }
+            for key in ("acc", "ia", "wia", "ip", "cip", "within_window", "within_budget"):
+                record[key] = r.get(key)
+            record["missed"] = missed
+            record["false_switches_per_trial"] = r.get("false_switches_per_trial")
+            for t, m in zip(TRANSITION_LABELS, medians, strict=True):
+                record[f"{t}_median_s"] = m
+            record["frame_map"] = frame_map
+            records.append(record)
+    notes = [
+        "Each cell replayed on every test trial; each decision rule re-applied to that cell's "
+        "own per-window probabilities (none: the raw argmax; paper: the paper's "
+        "post-processing; filter: the probabilistic online filter). * marks the rule of the "
+        "cell's config (`online.rule`), the one its simulation ran live. ACC: whole-trial "
+        f"accuracy of the accepted decisions; within ±{budget:g} s: transitions detected at "
+        f"most {budget:g} s early or late; missed: transitions never detected; false switches: "
+        "accepted changes to a class the ground truth does not have there that detect no "
+        "transition; median delays over the detected transitions (negative = early). Frame "
+        "mAP: per-frame average precision of the probabilities, the same for every rule of a "
+        "cell. The rules' parameters are in the CSV (`params`)."
+    ]
+    title = "Beyond the paper: approach 4 beside the paper's best cell"
+    return Table(title, columns, rows, records, notes)
+
+
+def beyond_windows_table(results: Sequence[CellResult]) -> Table:
+    """The approach-4 cells' window-level val/test ACC and F1 (over whole trials)."""
+    rows, records = [], []
+    for r in results:
+        temporal = r.metrics.get("temporal") or {}
+        val, test = r.metrics.get("val") or {}, r.metrics.get("test") or {}
+        head = f"{temporal.get('head', MISSING)}, loss {temporal.get('loss', MISSING)}"
+        rows.append(
+            [
+                r.cell.name,
+                r.cell.model_label,
+                head,
+                *[pct(split.get(k)) for split in (val, test) for k in ("acc", "f1")],
+                duration(r.metrics.get("train_time_s")),
+            ]
+        )
+        record: dict[str, Any] = {**_ident(r.cell)}
+        for part, figures in (("val", val), ("test", test)):
+            for key in ("acc", "f1", "macro_f1", "precision", "recall"):
+                record[f"{part}_{key}"] = figures.get(key)
+        for key in ("head", "loss", "anticipation_s", "receptive_field", "init_from"):
+            record[key] = temporal.get(key)
+        record["evaluated_on"] = r.metrics.get("evaluated_on")
+        record["train_time_s"] = r.metrics.get("train_time_s")
+        records.append(record)
+    columns = ["Cell", "Encoder", "Temporal head", "Val ACC (%)", "Val F1 (%)"]
+    columns += ["Test ACC (%)", "Test F1 (%)", "Training time"]
+    notes = [
+        "Window-level figures of each approach-4 run's best checkpoint over every window of "
+        "the whole validation and test trials (transitions included; the stop class dominates). "
+        "They do not compare with the paper's offline tables (approaches 1-3 on balanced "
+        "40-frame sequences); the trial simulations above are the common ground."
+    ]
+    title = "Approach 4: window-level results over whole trials"
+    return Table(title, columns, rows, records, notes)
+
+
+def write_beyond_tables(
+    results: Sequence[CellResult],
+    folder: Path,
+    simulations: Sequence[tuple[str, dict[str, Any]]] = (),
+) -> dict[str, tuple[Path, Path, Table]]:
+    """Write ``beyond`` (``simulations``: the paper's best cell first, then the approach-4
+    cells) and ``beyond_windows`` (``results``: the finished approach-4 cells) when they have
+    rows; returns ``stem -> (md path, csv path, table)``."""
+    tables = {"beyond": beyond_table(simulations), "beyond_windows": beyond_windows_table(results)}
     return {
         stem: (*write_table(table, folder, stem), table)
         for stem, table in tables.items()
