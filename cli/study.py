@@ -41,7 +41,7 @@ def study(
         list[str] | None,
         typer.Option(
             help="Run only the cells whose name matches this glob, e.g. 'a2-*' or "
-            "'a1-*-dif-*,a3-*' (repeatable; see --list).",
+            "'a1-*-dif-*,a3-*' (repeatable; see --list; with --beyond also 'a4-*').",
         ),
     ] = None,
     simulate: Annotated[
@@ -54,18 +54,33 @@ def study(
         int | None,
         typer.Option(min=1, help="Evaluate each cell's focus on at most this many images."),
     ] = None,
+    beyond: Annotated[
+        bool,
+        typer.Option(
+            "--beyond",
+            help="After the grid, train the approach-4 cell(s) beyond the paper (the grid's "
+            "approach-2 network as encoder, DIF, no crop, started from the study's approach-2 "
+            "run), simulate them with the filter rule and compare them with the selected cell.",
+        ),
+    ] = False,
     list_cells: Annotated[
-        bool, typer.Option("--list", help="Print the grid's cells and their state, then exit.")
+        bool,
+        typer.Option(
+            "--list",
+            help="Print the grid's cells (and approach 4's with --beyond) and their state, "
+            "then exit.",
+        ),
     ] = False,
     quiet: Quiet = False,
 ) -> None:
     """Train the paper's grid (approaches 1-3 x DIF/ADD x crop), evaluate each run's focus,
     simulate the best cell's test trials and write the paper's tables and report.md.
 
-    Rerunning skips finished cells and resumes interrupted ones.
+    Rerunning skips finished cells and resumes interrupted ones. --beyond adds approach 4,
+    which never takes part in the selection or the paper's tables.
     """
     from walkintent.experiment import default_preset
-    from walkintent.study.grid import select_cells, study_grid
+    from walkintent.study.grid import beyond_cells, select_cells, study_grid
 
     if list_cells:
         from walkintent.run_folder import RunFolder
@@ -74,7 +89,8 @@ def study(
 
         chosen = preset or default_preset()
         folder = out if out is not None else default_study_dir(chosen)
-        for cell in select_cells(study_grid(chosen), only):
+        cells = study_grid(chosen) + (beyond_cells(chosen) if beyond else [])
+        for cell in select_cells(cells, only):
             typer.echo(f"{cell.name}  {RunFolder(run_dir_of(folder, cell)).state()}")
         return
 
@@ -90,9 +106,11 @@ def study(
         focus_max_images=focus_max_images,
         progress=not quiet,
         echo=typer.echo,
+        beyond=beyond,
     )
     best = "none" if result.best is None else result.best.cell.name
-    typer.echo(f"{len(result.results)} cells finished; selected: {best}; -> {result.report}")
+    extra = f" (+{len(result.beyond)} beyond the paper)" if result.beyond else ""
+    typer.echo(f"{len(result.results)} cells finished{extra}; selected: {best}; -> {result.report}")
 
 
 @user_errors

@@ -3,7 +3,8 @@
 It embeds the tables (each also linked as Markdown and CSV), links each finished cell's figures
 (``curves.png``, ``confusion.png``, ``focus.png``, approach 3's segmentation curves) and shows the
 simulation's ``delays.png`` with two trial plots: the slowest and the fastest trial, as the
-paper's trials A and B.
+paper's trials A and B. With approach-4 cells (``--beyond``) a last section, "Beyond the paper",
+holds their tables, figures and simulations, apart from the paper's.
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ TABLE_TITLES = {
     "test_wrong": "Wrong predictions on the test set",
     "simulation": "Trial simulations of the selected cell",
     "rules": "Online results per decision rule (the selected cell, beyond the paper)",
+    "beyond": "Approach 4 beside the paper's best cell, per decision rule",
+    "beyond_windows": "Approach 4: window-level results over whole trials",
 }
 
 RULE = (
@@ -147,6 +150,57 @@ def _simulation(out: Path, sim_dir: Path | None, best: CellResult | None) -> lis
     return lines
 
 
+def _beyond(
+    out: Path,
+    cells: Sequence[Cell],
+    results: Sequence[CellResult],
+    best: CellResult | None,
+    tables: dict[str, tuple[Path, Path, Table]],
+) -> list[str]:
+    """The "Beyond the paper" section: the approach-4 cells, their tables and figures."""
+    done = {r.cell.name for r in results}
+    lines = [
+        "Approach 4 (`configs/approach4.yaml`, not in the paper): the approach-2 network as the "
+        "per-window encoder of a causal temporal decoder trained on clips of whole trials, its "
+        "encoder initialised from this study's own approach-2 run of the same network and input "
+        "form (`temporal.init_from`), replayed with its config's decision rule (`online.rule`: "
+        "the filter). It takes no part in the selection of the paper's cell nor in the "
+        "paper's tables above; no Grad-CAM focus is computed for it.",
+        "",
+        f"{len(done)} of {len(cells)} approach-4 cells finished.",
+    ]
+    missing = [c.name for c in cells if c.name not in done]
+    if missing:
+        lines.append(f"Not run yet: {', '.join(missing)} (`walkintent study --beyond`).")
+    if tables:
+        lines.append("")
+        for stem, (md, csv_path, _table) in tables.items():
+            title = TABLE_TITLES.get(stem, stem)
+            lines.append(f"- {_link(out, md, title)} ({_link(out, csv_path, 'CSV')})")
+        for _md, _csv, table in tables.values():
+            lines += ["", table.markdown(level=3).rstrip()]
+    elif results:
+        lines += ["", "No approach-4 cell was simulated yet (`--no-simulate`)."]
+    if "beyond" in tables and best is None:
+        lines += ["", "No paper cell has finished, so the comparison has approach 4 alone."]
+    if results:
+        lines += [
+            "",
+            "| Cell | Training curves | Window confusion (test) | Simulation | Delays |",
+            "| --- | --- | --- | --- | --- |",
+        ]
+        for r in results:
+            sim = out / f"simulation-{r.cell.name}"
+            links = [
+                _link(out, r.run_dir / "curves.png", "curves"),
+                _link(out, r.run_dir / "confusion.png", "confusion"),
+                _link(out, sim / "summary.json", "summary.json"),
+                _link(out, sim / "delays.png", "delays"),
+            ]
+            lines.append(f"| {r.cell.name} | " + " | ".join(links) + " |")
+    return lines
+
+
 def write_report(
     out: Path,
     *,
@@ -156,8 +210,12 @@ def write_report(
     best: CellResult | None,
     tables: dict[str, tuple[Path, Path, Table]],
     sim_dir: Path | None,
+    beyond_cells: Sequence[Cell] = (),
+    beyond: Sequence[CellResult] = (),
+    beyond_tables: dict[str, tuple[Path, Path, Table]] | None = None,
 ) -> Path:
-    """Write ``<out>/report.md`` (atomically) and return its path."""
+    """Write ``<out>/report.md`` (atomically) and return its path; the "Beyond the paper"
+    section comes when ``beyond_cells`` (the approach-4 cells of the study) is not empty."""
     done = {r.cell.name for r in results}
     missing = [c.name for c in grid if c.name not in done]
     lines = [f"# Study: the paper's grid, {info['preset']} preset", "", "## How this was produced"]
@@ -183,6 +241,9 @@ def write_report(
         lines += ["", table.markdown(level=3).rstrip()]
     lines += ["", "## Figures", "", *_figures(out, results)]
     lines += ["", "## Trial simulations", "", *_simulation(out, sim_dir, best)]
+    if beyond_cells:
+        section = _beyond(out, beyond_cells, beyond, best, beyond_tables or {})
+        lines += ["", "## Beyond the paper", "", *section]
     path = out / "report.md"
     atomic.write_text(path, "\n".join(lines) + "\n")
     return path

@@ -7,19 +7,29 @@ Everything lands in one folder (default ``runs/study-<preset>``)::
                          of the last invocation; the cells' own folders are the state)
       runs/<cell>/       one ``walkintent fit`` run per cell, plus focus.json / focus.png
       simulation/        ``walkintent simulate-trials`` of the selected cell
-      tables/*.md|csv    the paper's tables (walkintent.study.tables)
+      simulation-<cell>/ the same of each beyond-the-paper cell (``--beyond``)
+      tables/*.md|csv    the paper's tables (walkintent.study.tables), and beyond.md /
+                         beyond_windows.md with ``--beyond``
       report.md          how it was produced, the tables, links to every figure
 
 Rerunning is cheap: a finished cell (``metrics.json`` and ``focus.json``) is skipped, an
 interrupted one resumed from its last checkpoint (see :mod:`walkintent.study.runs`), and the
 simulation is redone only when the selected cell changed or was retrained.
+
+With ``beyond=True`` the approach-4 cells (:func:`walkintent.study.grid.beyond_cells`) run after
+the grid's, by the same machinery but without focus (approach 4 computes none); each starts
+from the study's own finished approach-2 run of its network and input form
+(``temporal.init_from``), is simulated with its config's rule (the filter) and is compared with
+the selected cell per decision rule. They never take part in the selection or the paper's
+tables. Finished approach-4 cells keep their tables and report section on a rerun without
+``--beyond`` (nothing of theirs is trained or simulated then).
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,13 +40,29 @@ from walkintent.errors import ConfigError
 from walkintent.focus import evaluate_focus
 from walkintent.replay.run import run_simulation
 from walkintent.run_folder import RunFolder
-from walkintent.study.grid import Cell, cell_config, override_scope, select_cells, study_grid
+from walkintent.study.grid import (
+    APPROACHES,
+    BEYOND_APPROACH,
+    Cell,
+    beyond_cells,
+    cell_config,
+    encoder_cell,
+    override_scope,
+    select_cells,
+    study_grid,
+)
 from walkintent.study.markdown import Table
 from walkintent.study.report import environment, write_report
-from walkintent.study.results import CellResult, best_cell, finished_cells, run_dir_of
+from walkintent.study.results import (
+    CellResult,
+    best_cell,
+    finished_beyond,
+    finished_cells,
+    run_dir_of,
+)
 from walkintent.study.runs import check_same_config, ensure_run
 from walkintent.study.selection import F1_TIE
-from walkintent.study.tables import write_study_tables
+from walkintent.study.tables import write_beyond_tables, write_study_tables
 
 __all__ = ["StudyResult", "default_study_dir", "run_study"]
 
@@ -61,6 +87,9 @@ class StudyResult:
     simulation: dict[str, Any] | None
     tables: dict[str, tuple[Path, Path, Table]]
     report: Path
+    #: Beyond the paper: the finished approach-4 cells and their simulation summaries by name.
+    beyond: list[CellResult] = field(default_factory=list)
+    beyond_simulations: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
 def default_study_dir(preset: str) -> Path:
@@ -117,11 +146,57 @@ def _run_cell(
     say(f"finished: {_f1(outcome.metrics)}, focus Dice {dice:.2f} %, training {minutes:.1f} min")
 
 
+def _run_beyond_cell(
+    cell: Cell,
+    config: dict[str, Any],
+    run_dir: Path,
+    *,
+    encoder_dir: Path,
+    data_dir: str | Path | None,
+    progress: bool,
+    callbacks: Sequence[L.Callback],
+    say: Echo,
+) -> None:
+    """Train (or resume, or skip) one approach-4 cell; no focus (approach 4 computes none)."""
+    run = RunFolder(run_dir)
+    state = run.state()
+    if state == "finished":
+        check_same_config(run_dir, config)
+        say(f"skipped (finished: window-level {_f1(run.metrics())} over whole trials)")
+        if _newer(RunFolder(encoder_dir).metrics_file, run.metrics_file):
+            say(
+                f"note: {encoder_dir.name} was trained again after this run, whose encoder "
+                f"started from the earlier one; delete {run_dir} to retrain it from the new one"
+            )
+        return
+    stopped_early = state in ("failed", "interrupted") and not run.checkpoints()
+    say(STARTED_AGAIN if stopped_early else STARTING[state])
+    outcome = ensure_run(config, run_dir, data_dir=data_dir, progress=progress, callbacks=callbacks)
+    minutes = float(outcome.metrics.get("train_time_s", 0.0)) / 60
+    figures = f"window-level {_f1(outcome.metrics)} over whole trials"
+    say(f"finished: {figures}, training {minutes:.1f} min")
+
+
+def _check_encoders(out: Path, chosen: Sequence[Cell]) -> None:
+    """Every chosen approach-4 cell's approach-2 cell is finished or chosen (it runs first)."""
+    names = {c.name for c in chosen}
+    for cell in chosen:
+        if cell.approach != BEYOND_APPROACH:
+            continue
+        encoder = encoder_cell(cell)
+        if encoder.name in names or RunFolder(run_dir_of(out, encoder)).state() == "finished":
+            continue
+        raise ConfigError(
+            f"{cell.name} starts from this study's {encoder.name} run, which has not finished: "
+            f"run that cell first, or both (--only '{encoder.name},{cell.name}')"
+        )
+
+
 def _simulate(
     best: CellResult, sim_dir: Path, *, data_dir: str | Path | None, run: bool, say: Echo
 ) -> dict[str, Any] | None:
-    """The selected cell's simulation summary: reused when it is of that very run, else (when
-    ``run``) simulated afresh."""
+    """A cell's simulation summary (the selected cell's, or a beyond cell's): reused when it is
+    of that very run, else (when ``run``) simulated afresh."""
     summary_file = sim_dir / "summary.json"
     if summary_file.is_file():
         summary = json.loads(summary_file.read_text(encoding="utf-8"))
@@ -165,10 +240,12 @@ def run_study(
     progress: bool = True,
     echo: Echo = print,
     callbacks: Sequence[L.Callback] = (),
+    beyond: bool = False,
 ) -> StudyResult:
     """Run the cells of the grid that ``only`` selects (all by default), then the selection,
     the simulation, the tables and the report over every finished cell (see the module doc).
 
+    ``beyond`` adds the approach-4 cells after the grid's (``only`` selects among both);
     ``callbacks`` are given to every ``fit`` (e.g. custom logging).
     """
     from walkintent.data.api import load_recordings
@@ -176,21 +253,43 @@ def run_study(
 
     preset = preset or default_preset()
     grid = study_grid(preset)
-    chosen = select_cells(grid, only)
+    extra = beyond_cells(preset)
+    approaches = (*APPROACHES, BEYOND_APPROACH) if beyond else APPROACHES
+    chosen = select_cells([*grid, *extra] if beyond else grid, only)
     overrides = list(overrides)
-    scope = override_scope(preset, overrides)
+    scope = override_scope(preset, overrides, approaches)
     out = Path(out) if out is not None else default_study_dir(preset)
     data = str(load_recordings(data_dir, progress=progress).root.resolve())
     _check_study_folder(out, preset, data)
-    for text, approaches in scope.items():
-        if len(approaches) < 3:
-            echo(f"--set {text}: approach {', '.join(map(str, approaches))} only")
-    configs = {cell.name: cell_config(cell, preset, overrides) for cell in chosen}
+    _check_encoders(out, chosen)
+    for text, accepted in scope.items():
+        if len(accepted) < len(approaches):
+            echo(f"--set {text}: approach {', '.join(map(str, accepted))} only")
+
+    def config_of(cell: Cell) -> dict[str, Any]:
+        init_from = None
+        if cell.approach == BEYOND_APPROACH:
+            init_from = run_dir_of(out, encoder_cell(cell)).resolve()
+        return cell_config(cell, preset, overrides, approaches=approaches, init_from=init_from)
+
+    configs = {cell.name: config_of(cell) for cell in chosen}
     info = _provenance(preset, data, overrides, configs[chosen[0].name], data_dir)
     atomic.write_json(out / "study.json", info)
 
     for i, cell in enumerate(chosen, start=1):
         prefix = f"[{i}/{len(chosen)}] {cell.name}: "
+        if cell.approach == BEYOND_APPROACH:
+            _run_beyond_cell(
+                cell,
+                configs[cell.name],
+                run_dir_of(out, cell),
+                encoder_dir=run_dir_of(out, encoder_cell(cell)),
+                data_dir=data_dir,
+                progress=progress,
+                callbacks=callbacks,
+                say=lambda line, prefix=prefix: echo(prefix + line),
+            )
+            continue
         _run_cell(
             cell,
             configs[cell.name],
@@ -210,13 +309,44 @@ def run_study(
         summary = _simulate(best, sim_dir, data_dir=data_dir, run=simulate, say=echo)
     simulation = (best.cell.name, summary) if best is not None and summary is not None else None
     tables = write_study_tables(results, out / "tables", simulation)
+
+    beyond_results = finished_beyond(out, extra)
+    beyond_sims: dict[str, dict[str, Any]] = {}
+    for r in beyond_results:
+        sim = out / f"simulation-{r.cell.name}"
+        found = _simulate(r, sim, data_dir=data_dir, run=simulate and beyond, say=echo)
+        if found is not None:
+            beyond_sims[r.cell.name] = found
+    compared = [simulation] if simulation is not None and beyond_sims else []
+    beyond_tables = write_beyond_tables(
+        beyond_results, out / "tables", [*compared, *beyond_sims.items()] if beyond_sims else []
+    )
     info.update(
         finished=[r.cell.name for r in results],
         best=None if best is None else best.cell.name,
         rule=f"max val F1; ties within {F1_TIE:g} -> max focus Dice -> grid order",
+        beyond=[r.cell.name for r in beyond_results],
     )
     atomic.write_json(out / "study.json", info)
     report = write_report(
-        out, info=info, grid=grid, results=results, best=best, tables=tables, sim_dir=sim_dir
+        out,
+        info=info,
+        grid=grid,
+        results=results,
+        best=best,
+        tables=tables,
+        sim_dir=sim_dir,
+        beyond_cells=extra if beyond or beyond_results else [],
+        beyond=beyond_results,
+        beyond_tables=beyond_tables,
     )
-    return StudyResult(out, results, best, summary, tables, report)
+    return StudyResult(
+        out,
+        results,
+        best,
+        summary,
+        {**tables, **beyond_tables},
+        report,
+        beyond_results,
+        beyond_sims,
+    )
