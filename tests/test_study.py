@@ -12,6 +12,7 @@ import csv
 import json
 from collections.abc import Iterator
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import lightning as L
@@ -23,13 +24,15 @@ from walkintent_cli.main import app
 from walkintent.errors import ConfigError
 from walkintent.experiment import FitOptions
 from walkintent.study import Candidate, run_cv, run_study, select_best, select_cells, study_grid
-from walkintent.study.grid import Cell, cell_config, override_scope
-from walkintent.study.results import CellResult
+from walkintent.study.grid import Cell, beyond_cells, cell_config, encoder_cell, override_scope
+from walkintent.study.results import CellResult, best_cell
 from walkintent.study.tables import (
+    beyond_table,
     focus_table,
     rules_table,
     segmentation_table,
     simulation_table,
+    write_beyond_tables,
     write_study_tables,
 )
 
@@ -450,3 +453,234 @@ def test_cv_refuses_an_unknown_fold(tiny_synthetic: Path, tmp_path: Path) -> Non
             progress=False,
             echo=lambda line: None,
         )
+
+
+# --------------------------------------------------------------------------- beyond the paper
+
+A2, A4 = "a2-resnet18_ca-dif-nocrop", "a4-resnet18_ca-dif-nocrop"
+
+
+def test_beyond_cells_are_named_and_selected_with_the_grid() -> None:
+    assert [c.name for c in beyond_cells("quick")] == [A4]
+    assert [c.name for c in beyond_cells("paper")] == ["a4-resnet50_ca-dif-nocrop"]
+    (a4,) = beyond_cells("quick")
+    assert encoder_cell(a4).name == A2
+    cells = [*study_grid("quick"), *beyond_cells("quick")]
+    assert [c.name for c in select_cells(cells, [f"{A2},a4-*"])] == [A2, A4]
+    assert [c.name for c in select_cells(cells, ["a4-*"])] == [A4]
+    assert len(select_cells(cells, None)) == 17
+    with pytest.raises(ConfigError, match="approach 4's cells are run with --beyond"):
+        select_cells(study_grid("quick"), ["a4-*"])
+
+
+def test_only_a4_without_beyond_is_a_one_line_error(tmp_path: Path) -> None:
+    result = CliRunner().invoke(
+        app, ["study", "--preset", "quick", "--out", str(tmp_path), "--only", "a4-*"]
+    )
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and "--beyond" in lines[0]
+    listed = CliRunner().invoke(
+        app, ["study", "--preset", "quick", "--out", str(tmp_path), "--list", "--beyond"]
+    )
+    assert listed.exit_code == 0 and listed.output.splitlines()[-1] == f"{A4}  new"
+
+
+def test_override_scope_takes_approach_4_with_beyond_only() -> None:
+    with pytest.raises(ConfigError, match="approach 4's, which runs with --beyond"):
+        override_scope("quick", ["temporal.loss=anticipation"])
+    texts = ["temporal.loss=anticipation", "trainer.max_epochs=1", "segmentation.max_epochs=1"]
+    texts.append("focus.every_n_epochs=1")  # approach 4 computes no focus: never its
+    scope = override_scope("quick", texts, (1, 2, 3, 4))
+    assert scope == {
+        "temporal.loss=anticipation": (4,),
+        "trainer.max_epochs=1": (1, 2, 3, 4),
+        "segmentation.max_epochs=1": (3,),
+        "focus.every_n_epochs=1": (1, 2, 3),
+    }
+    (a4,) = beyond_cells("quick")
+    config = cell_config(a4, "quick", texts, approaches=(1, 2, 3, 4), init_from="/r/a2")
+    assert config["approach"] == 4 and config["name"] == A4
+    assert config["model"]["name"] == "resnet18_ca" and config["data"]["input_form"] == "dif"
+    assert config["data"]["crop"] is False and config["trainer"]["max_epochs"] == 1
+    assert config["temporal"]["loss"] == "anticipation"
+    assert config["temporal"]["init_from"] == "/r/a2"
+    assert config["focus"]["every_n_epochs"] == 0 and config["online"]["rule"] == "filter"
+    a2 = cell_config(encoder_cell(a4), "quick", texts, approaches=(1, 2, 3, 4))
+    assert "temporal" not in a2 and a2["focus"]["every_n_epochs"] == 1
+    with pytest.raises(ConfigError, match="approach 4's"):
+        cell_config(encoder_cell(a4), "quick", init_from="/r/a2")
+
+
+def test_best_cell_selection_ignores_approach_4() -> None:
+    (a4,) = beyond_cells("quick")
+    paper = _result(encoder_cell(a4))
+    beyond = CellResult(a4, Path(A4), {"val": {"f1": 0.99}}, {})
+    chosen = best_cell([paper, beyond])
+    assert chosen is not None and chosen.cell.name == A2
+    assert best_cell([beyond]) is None
+
+
+def test_beyond_table_from_hand_made_summaries(tmp_path: Path) -> None:
+    best = _summary("paper", {"min_duration_s": 2.0}, by_rule=_by_rule(), frame_map=0.8)
+    a4 = _summary("filter", {"dwell_s": 2.0}, by_rule=_by_rule(), frame_map=0.9125)
+    a4["by_rule"]["filter"]["delays"]["walk_after_turn"] = {"median_s": -0.05}
+    table = beyond_table([(A2, best), (A4, a4)])
+    assert table.title == "Beyond the paper: approach 4 beside the paper's best cell"
+    assert table.columns == [
+        "Cell", "Rule", "ACC (%)", "IA (%)", "Within ±0.64 s (%)", "Missed",
+        "False switches/trial", "Median delay, stop → walk (s)", "Median delay, walk → turn (s)",
+        "Median delay, turn → walk (s)", "Median delay, walk → stop (s)", "Frame mAP (%)",
+    ]  # fmt: skip
+    assert [row[:2] for row in table.rows] == [
+        [A2, "none"], [A2, "paper *"], [A2, "filter"],
+        [A4, "none"], [A4, "paper"], [A4, "filter *"],
+    ]  # fmt: skip
+    assert table.rows[5][2:] == [
+        "95.00", "95.00", "75.00", "1", "0.25", "+0.10", "+0.30", "-0.05", "+0.10", "91.25"
+    ]  # fmt: skip
+    assert table.rows[1][7:11] == ["+0.10", "—", "—", "+0.10"]  # not detected / no such type
+    assert [r["live"] for r in table.records] == [False, True, False, False, False, True]
+    assert table.records[5]["walk_after_turn_median_s"] == -0.05
+    assert table.records[0]["frame_map"] == 0.8 and table.records[3]["frame_map"] == 0.9125
+    assert json.loads(table.records[5]["params"])["dwell_s"] == 2.0
+    # a summary from before by_rule: its own rule's top-level figures, one row
+    older = beyond_table([("old", _summary("paper", {"min_duration_s": 2.0}))])
+    assert [row[:3] for row in older.rows] == [["old", "paper *", "90.00"]]
+    # the window-level table and the files
+    metrics = {
+        "val": {"acc": 0.9, "f1": 0.8}, "test": {"acc": 0.85, "f1": 0.75},
+        "temporal": {"head": "tcn", "loss": "ce", "receptive_field": 7},
+        "evaluated_on": "every window of the val/test trials", "train_time_s": 600.0,
+    }  # fmt: skip
+    results = [CellResult(beyond_cells("quick")[0], Path(A4), metrics, {})]
+    written = write_beyond_tables(results, tmp_path, [(A2, best), (A4, a4)])
+    assert set(written) == {"beyond", "beyond_windows"}
+    windows = written["beyond_windows"][2]
+    assert windows.rows == [[A4, "ResNet-18 + attention", "tcn, loss ce", "90.00", "80.00",
+                             "85.00", "75.00", "10.0 min"]]  # fmt: skip
+    assert "do not compare with the paper's offline tables" in windows.notes[0]
+    with (tmp_path / "beyond.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert [(r["cell"], r["rule"]) for r in rows][-1] == (A4, "filter")
+    assert float(rows[-1]["within_window"]) == 0.75 and rows[1]["turn_median_s"] == ""
+    assert write_beyond_tables([], tmp_path / "none") == {}
+
+
+def _fake_fit(calls: list[dict[str, Any]]):  # type: ignore[no-untyped-def]
+    """Stands in for ``fit``: writes config.yaml and metrics.json (approach 4: the highest val
+    F1, which the paper's selection must still ignore)."""
+    from walkintent.config import dump
+
+    def fit(config: dict[str, Any], *, out: Path, **_: Any) -> SimpleNamespace:
+        calls.append(config)
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.yaml").write_text(dump(config))
+        f1 = 0.99 if config["approach"] == 4 else 0.5
+        figures = {"acc": f1, "f1": f1, "precision": f1, "recall": f1, "wrong_pct": 10.0}
+        metrics: dict[str, Any] = {"val": figures, "test": figures, "train_time_s": 60.0}
+        if config["approach"] == 4:
+            metrics.update(temporal=dict(config["temporal"]), evaluated_on="every window")
+        (out / "metrics.json").write_text(json.dumps(metrics))
+        return SimpleNamespace(metrics=metrics)
+
+    return fit
+
+
+def _fake_focus(run_dir: Path, **_: Any) -> dict[str, Any]:
+    focus = {"dice_mean": 0.3, "dice_std": 0.1, "iou_mean": 0.2, "iou_std": 0.1}
+    (Path(run_dir) / "focus.json").write_text(json.dumps(focus))
+    return focus
+
+
+def _fake_simulation_by_rule(source: Path, *, out: Path, **kwargs: Any) -> dict[str, Any]:
+    """``_fake_simulation`` with the run config's rule and the per-rule figures."""
+    from walkintent.run_folder import RunFolder
+
+    summary = _fake_simulation(source, out=out, **kwargs)
+    rule = RunFolder(source).config()["online"]["rule"]
+    summary.update(rule=rule, rule_params={}, by_rule=_by_rule(), frame_map=0.75)
+    (Path(out) / "summary.json").write_text(json.dumps(summary))
+    return summary
+
+
+def test_study_beyond_runs_approach_4_from_the_studys_own_approach_2(
+    tiny_synthetic: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    calls: list[dict[str, Any]] = []
+    monkeypatch.setattr("walkintent.study.runs.fit", _fake_fit(calls))
+    monkeypatch.setattr("walkintent.study.runner.evaluate_focus", _fake_focus)
+    monkeypatch.setattr("walkintent.study.runner.run_simulation", _fake_simulation_by_rule)
+    overrides = [*TINY, "temporal.loss=anticipation"]
+
+    def study(only: list[str], lines: list[str], beyond: bool = True):  # type: ignore[no-untyped-def]
+        return run_study(data_dir=tiny_synthetic, preset="quick", out=tmp_path,
+                         overrides=overrides, only=only, progress=False, echo=lines.append,
+                         beyond=beyond)  # fmt: skip
+
+    # approach 4 alone, before its approach-2 cell has finished: refused, nothing written
+    with pytest.raises(ConfigError, match=f"{A4} starts from this study's {A2} run") as error:
+        study(["a4-*"], [])
+    assert "\n" not in str(error.value) and f"--only '{A2},{A4}'" in str(error.value)
+    assert not (tmp_path / "study.json").exists() and calls == []
+    # without --beyond, an approach-4 override names the flag
+    with pytest.raises(ConfigError, match="--beyond"):
+        study([A2], [], beyond=False)
+
+    lines: list[str] = []
+    result = study([f"{A2},a4-*"], lines)
+    assert [c["name"] for c in calls] == [A2, A4]
+    a2_config, a4_config = calls
+    assert "temporal" not in a2_config
+    assert a4_config["temporal"]["init_from"] == str((tmp_path / "runs" / A2).resolve())
+    assert a4_config["temporal"]["loss"] == "anticipation"
+    assert "--set temporal.loss=anticipation: approach 4 only" in lines
+    assert "--set segmentation.max_epochs=1: approach 3 only" in lines
+    assert f"[2/2] {A4}: started" in lines
+    assert not (tmp_path / "runs" / A4 / "focus.json").exists()  # no focus for approach 4
+    assert result.best is not None and result.best.cell.name == A2  # despite its lower F1
+    assert [r.cell.name for r in result.results] == [A2]
+    assert [r.cell.name for r in result.beyond] == [A4]
+    assert result.beyond_simulations[A4]["rule"] == "filter"
+    assert (tmp_path / "simulation" / "summary.json").is_file()
+    assert (tmp_path / f"simulation-{A4}" / "summary.json").is_file()
+    tables = tmp_path / "tables"
+    with (tables / "validation.csv").open() as handle:
+        assert [r["cell"] for r in csv.DictReader(handle)] == [A2]  # not in the paper's tables
+    with (tables / "beyond.csv").open() as handle:
+        rows = [(r["cell"], r["rule"], r["live"]) for r in csv.DictReader(handle)]
+    # "live": each simulation's rule is its config's (the paper's for a2, the filter for a4)
+    assert rows == [
+        (A2, "none", "false"), (A2, "paper", "true"), (A2, "filter", "false"),
+        (A4, "none", "false"), (A4, "paper", "false"), (A4, "filter", "true"),
+    ]  # fmt: skip
+    assert (tables / "beyond_windows.csv").is_file()
+    record = json.loads((tmp_path / "study.json").read_text())
+    assert record["best"] == A2 and record["beyond"] == [A4]
+    report = (tmp_path / "report.md").read_text()
+    beyond_part = report.split("## Beyond the paper", 1)[1]
+    assert "Beyond the paper: approach 4 beside the paper's best cell" in beyond_part
+    assert "Approach 4: window-level results over whole trials" in beyond_part
+    assert "Beyond the paper: approach 4" not in report.split("## Beyond the paper", 1)[0]
+    links = [part.split(")")[0] for part in report.split("](")[1:]]
+    assert "tables/beyond.csv" in links and f"simulation-{A4}/summary.json" in links
+    for link in links:
+        assert (tmp_path / link).is_file(), link
+
+    # rerunning trains and simulates nothing; without --beyond the section stays
+    def refuse(*args: Any, **kwargs: Any) -> None:
+        raise AssertionError("nothing should be trained, evaluated or simulated again")
+
+    for target in ("study.runs.fit", "study.runner.evaluate_focus", "study.runner.run_simulation"):
+        monkeypatch.setattr(f"walkintent.{target}", refuse)
+    lines.clear()
+    study([f"{A2},{A4}"], lines)
+    skipped = f"[2/2] {A4}: skipped (finished: window-level val F1"
+    assert any(line.startswith(skipped) for line in lines)
+    assert f"simulation of {A4}: skipped (done)" in lines
+    overrides = TINY
+    lines.clear()
+    again = study([A2], lines, beyond=False)
+    assert [r.cell.name for r in again.beyond] == [A4] and "beyond" in again.tables
+    assert "## Beyond the paper" in (tmp_path / "report.md").read_text()
