@@ -126,5 +126,6 @@ def test_config_names_and_text() -> None:
 
 @pytest.mark.parametrize("name", ["approach9", "../pyproject", "configs/base", ""])
 def test_unknown_config_names_the_known_ones(name: str) -> None:
-    with pytest.raises(ConfigError, match="known: approach1, approach2, approach3, approach4, base"):
+    known = "known: approach1, approach2, approach3, approach4, base"
+    with pytest.raises(ConfigError, match=known):
         read_config_text(name)
