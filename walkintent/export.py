@@ -366,6 +366,21 @@ def export_model(
         for tmp, _ in staged:
             tmp.unlink(missing_ok=True)
         raise
+    commit_staged(staged, out)
+    write_json(
+        out / CONTRACT_FILE,
+        {
+            "contract": spec.to_dict(),
+            "input_shape": ["batch", *example.shape[1:]],
+            "atol": atol,
+            "exports": export_record(results),
+        },
+    )
+    return results
+
+
+def commit_staged(staged: Sequence[tuple[Path, Path]], out: Path) -> None:
+    """Give every verified temporary file its final name (readable, on disk, then renamed)."""
     for tmp, final in staged:
         os.chmod(tmp, 0o644)
         atomic.fsync_file(tmp)
@@ -373,20 +388,13 @@ def export_model(
     if staged:
         atomic.fsync_dir(out)
 
-    record = {
+
+def export_record(results: Mapping[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """``contract.json``'s ``exports``: each format's verification, its file by name only."""
+    return {
         fmt: ({**r, "path": Path(r["path"]).name} if "path" in r else r)
         for fmt, r in results.items()
     }
-    write_json(
-        out / CONTRACT_FILE,
-        {
-            "contract": spec.to_dict(),
-            "input_shape": ["batch", *example.shape[1:]],
-            "atol": atol,
-            "exports": record,
-        },
-    )
-    return results
 
 
 Check = Callable[[str, Callable[[Tensor], Any], Sequence[Tensor]], float]

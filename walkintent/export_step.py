@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import copy
 import importlib.util
-import os
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -46,6 +45,8 @@ from walkintent.export import (
     _load_torchscript,
     _onnx_missing,
     _temp_beside,
+    commit_staged,
+    export_record,
     silence_torchscript_deprecation,
 )
 from walkintent.models.temporal import StatefulModel, TemporalDecoder, TemporalStep
@@ -203,15 +204,7 @@ def export_step_model(
         for tmp, _ in staged:
             tmp.unlink(missing_ok=True)
         raise
-    for tmp, final in staged:
-        os.chmod(tmp, 0o644)
-        atomic.fsync_file(tmp)
-        os.replace(tmp, final)
-    if staged:
-        atomic.fsync_dir(out)
-    record = {
-        f: ({**r, "path": Path(r["path"]).name} if "path" in r else r) for f, r in results.items()
-    }
+    commit_staged(staged, out)
     write_json(
         out / CONTRACT_FILE,
         {
@@ -219,7 +212,7 @@ def export_step_model(
             "input_shape": [1, channels, size, size],
             "state_shape": spec.extra["state_shape"],
             "atol": atol,
-            "exports": record,
+            "exports": export_record(results),
         },
     )
     return results
