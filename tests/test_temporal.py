@@ -195,3 +195,16 @@ def test_stateful_contract_without_a_state_shape_is_refused(tmp_path: Path) -> N
 
     with pytest.raises(WalkIntentError, match="state_shape"):
         wrap_stateful(lambda w, s: (w, s), PreprocessingContract(extra={"stateful": True}))
+
+
+def test_bench_latency_times_approach4_beside_its_backbone() -> None:
+    from walkintent.bench import bench_latency
+
+    report = bench_latency(
+        model="resnet18", image_size=SIZE, temporal="tcn", decisions=3, warmup=1, threads=1
+    )
+    names = [row.runtime for row in report.rows]
+    assert {"eager", "torchscript", "eager+tcn", "torchscript+tcn"} <= set(names)
+    assert all(row.decisions == 3 and row.median_ms > 0 for row in report.rows)
+    with pytest.raises(ConfigError, match="--temporal"):
+        bench_latency(model="resnet18", image_size=SIZE, temporal="lstm")
