@@ -1,8 +1,9 @@
 """The paper's online detection metrics (IA, wIA, IP, cIP) of one trial, as a torchmetrics object.
 
 **One metric object = one trial stream.** ``update`` appends consecutive decisions in time order;
-``reset()`` starts a new trial. The formulas, the ``average`` modes and the NaN conventions are in
-:mod:`walkintent.metrics.functional.online`.
+``reset()`` starts a new trial. The formulas, the ``average`` modes, the two readings of the
+``w`` of wIA/cIP (``w_reading``: ``per_class``, the default, or ``micro``) and the NaN
+conventions are in :mod:`walkintent.metrics.functional.online`.
 
 The states are the stream's class indices (list states, ``dist_reduce_fx="cat"``): under DDP the
 ranks' lists are concatenated in rank order, which is a time order only if each rank holds a
@@ -22,8 +23,8 @@ from torchmetrics import Metric
 from torchmetrics.utilities import dim_zero_cat
 
 from walkintent.metrics.functional.online import (
-    AVERAGES,
     CURVES,
+    _check_modes,
     _online_labels,
     online_curves,
     online_means,
@@ -47,14 +48,20 @@ class OnlineIntentMetrics(Metric):
     preds: list[Tensor]
     target: list[Tensor]
 
-    def __init__(self, num_classes: int = 4, average: str = "micro", **kwargs: Any) -> None:
+    def __init__(
+        self,
+        num_classes: int = 4,
+        average: str = "micro",
+        w_reading: str = "per_class",
+        **kwargs: Any,
+    ) -> None:
         super().__init__(**kwargs)
         if num_classes < 2:
             raise ValueError(f"num_classes must be >= 2, got {num_classes}")
-        if average not in AVERAGES:
-            raise ValueError(f"average must be one of {AVERAGES}, got {average!r}")
+        _check_modes(average, w_reading)
         self.num_classes = num_classes
         self.average = average
+        self.w_reading = w_reading
         self.add_state("preds", default=[], dist_reduce_fx="cat")
         self.add_state("target", default=[], dist_reduce_fx="cat")
 
@@ -74,7 +81,7 @@ class OnlineIntentMetrics(Metric):
     def curves(self) -> dict[str, Tensor]:
         """``{"ia", "wia", "ip", "cip"}``: the ``[T]`` float64 curves of the stream so far."""
         preds, target = self._stream()
-        return online_curves(preds, target, self.num_classes, self.average)
+        return online_curves(preds, target, self.num_classes, self.average, self.w_reading)
 
     def compute(self) -> dict[str, Tensor]:
         curves = self.curves()
