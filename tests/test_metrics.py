@@ -19,6 +19,9 @@ from walkintent.metrics import (
     IntentAccuracy,
     IntentConfusionMatrix,
     IntentMetrics,
+    KerasF1,
+    KerasPrecision,
+    KerasRecall,
     MacroF1,
     MacroPrecision,
     MacroRecall,
@@ -31,8 +34,31 @@ NUM_CLASSES = 4
 N_BATCHES, BATCH = 6, 16
 
 
+def _is_probabilities(preds: Tensor) -> bool:
+    return bool((preds >= 0).all() and torch.allclose(preds.sum(1), torch.ones(len(preds))))
+
+
+def keras_reference(preds: Tensor, target: Tensor) -> dict[str, float]:
+    """Keras' default Precision()/Recall(): sklearn's micro scores of the one-hot targets and
+    the probabilities thresholded at 0.5 (strictly above), as multilabel indicator matrices."""
+    y_true = np.eye(NUM_CLASSES, dtype=int)[target.numpy()]
+    if preds.ndim == 1:
+        y_hat = np.eye(NUM_CLASSES, dtype=int)[preds.numpy()]
+    else:
+        probs = preds if _is_probabilities(preds) else preds.softmax(1)
+        y_hat = (probs.numpy() > 0.5).astype(int)
+    kw = {"average": "micro", "zero_division": 0}
+    p = skm.precision_score(y_true, y_hat, **kw)
+    r = skm.recall_score(y_true, y_hat, **kw)
+    return {
+        "precision_keras": p,
+        "recall_keras": r,
+        "f1_keras": 0.0 if p + r == 0 else 2 * p * r / (p + r),
+    }
+
+
 def sk_reference(preds: Tensor, target: Tensor) -> dict[str, np.ndarray | float]:
-    """sklearn's numbers; preds are scores [N, C] or indices [N]."""
+    """sklearn's numbers; preds are scores [N, C] (logits or probabilities) or indices [N]."""
     y_pred = (preds.argmax(1) if preds.ndim == 2 else preds).numpy()
     y_true = target.numpy()
     kw = {"average": "macro", "zero_division": 0}
@@ -40,6 +66,7 @@ def sk_reference(preds: Tensor, target: Tensor) -> dict[str, np.ndarray | float]
     r = skm.recall_score(y_true, y_pred, **kw)
     acc = skm.accuracy_score(y_true, y_pred)
     return {
+        **keras_reference(preds, target),
         "acc": acc,
         "precision": p,
         "recall": r,
@@ -56,6 +83,9 @@ CLASS_METRICS = {
     "recall": MacroRecall,
     "f1": PaperF1,
     "macro_f1": MacroF1,
+    "precision_keras": KerasPrecision,
+    "recall_keras": KerasRecall,
+    "f1_keras": KerasF1,
     "confusion": IntentConfusionMatrix,
 }
 FUNCTIONAL = {
@@ -64,6 +94,9 @@ FUNCTIONAL = {
     "recall": F.macro_recall,
     "f1": F.paper_f1,
     "macro_f1": F.macro_f1,
+    "precision_keras": F.keras_precision,
+    "recall_keras": F.keras_recall,
+    "f1_keras": F.keras_f1,
     "confusion": F.confusion_matrix,
 }
 
@@ -150,14 +183,59 @@ def test_forward_equals_update_compute() -> None:
         torch.testing.assert_close(v, b.compute()[k])
 
 
+def test_keras_precision_recall_hand_case_with_an_unsure_row() -> None:
+    probs = torch.tensor([
+        [0.90, 0.05, 0.03, 0.02],  # target 0: TP
+        [0.40, 0.30, 0.20, 0.10],  # target 0: nothing above 0.5 -> FN only (argmax is right)
+        [0.10, 0.70, 0.10, 0.10],  # target 2: FP (class 1) and FN (class 2)
+        [0.20, 0.20, 0.55, 0.05],  # target 2: TP
+        [0.50, 0.50, 0.00, 0.00],  # target 0: 0.5 is not above the threshold -> FN only
+    ])
+    target = torch.tensor([0, 0, 2, 2, 0])
+    # TP 2, FP 1, FN 3: P = 2/3, R = 2/5, F1 = 2PR/(P+R) = (8/15)/(16/15) = 1/2; ACC = 4/5.
+    out = IntentMetrics()(probs, target)
+    assert out["precision_keras"].item() == pytest.approx(2 / 3)
+    assert out["recall_keras"].item() == pytest.approx(2 / 5)
+    assert out["f1_keras"].item() == pytest.approx(1 / 2)
+    assert out["acc"].item() == pytest.approx(4 / 5)
+    assert out["precision_keras"].item() != pytest.approx(out["recall_keras"].item())
+    assert_matches(out, sk_reference(probs, target))
+    # the same probabilities as logits (their log) and scores="logits": the same figures
+    logits = torch.log(probs.clamp_min(1e-12))
+    from_logits = IntentMetrics(scores="logits")(logits, target)
+    for k in ("precision_keras", "recall_keras", "f1_keras"):
+        assert from_logits[k].item() == pytest.approx(out[k].item())
+        assert F.keras_precision(logits, target, scores="logits").item() == pytest.approx(2 / 3)
+
+
+def test_keras_scores_modes_and_indices() -> None:
+    target = torch.tensor([0, 1, 2, 3, 1])
+    preds = torch.tensor([0, 1, 1, 3, 2])  # class indices: one class per row, P = R = ACC
+    out = IntentMetrics()(preds, target)
+    for k in ("precision_keras", "recall_keras", "f1_keras"):
+        assert out[k].item() == pytest.approx(out["acc"].item()) == pytest.approx(3 / 5)
+    # probabilities given as such are not softmaxed again (a softmax would put none above 0.5)
+    probs = torch.eye(4)[preds] * 0.6 + 0.1
+    assert F.keras_recall(probs, target, scores="probabilities").item() == pytest.approx(3 / 5)
+    assert F.keras_recall(probs, target).item() == pytest.approx(3 / 5)  # auto sees them
+    assert F.keras_recall(probs, target, scores="logits").item() == 0.0
+    with pytest.raises(ValueError, match="scores"):
+        IntentMetrics(scores="odds")
+    with pytest.raises(ValueError, match="threshold"):
+        KerasPrecision(threshold=1.5)
+
+
 def test_reset_and_wrong_pct() -> None:
     m = IntentMetrics()
     m.update(torch.tensor([0, 1, 2, 2]), torch.tensor([0, 1, 2, 3]))
     assert m.compute()["wrong_pct"].item() == pytest.approx(25.0)
-    assert set(IntentMetrics.scalars(m.compute())) == {
-        "acc", "precision", "recall", "f1", "macro_f1", "wrong_pct"}
     m.reset()
-    assert int(m.confmat.sum()) == 0
+    m.update(torch.tensor([0, 1, 2, 2]), torch.tensor([0, 1, 2, 3]))
+    assert set(IntentMetrics.scalars(m.compute())) == {
+        "acc", "precision", "recall", "f1", "macro_f1", "wrong_pct",
+        "precision_keras", "recall_keras", "f1_keras"}
+    m.reset()
+    assert int(m.confmat.sum()) == 0 and int(m.keras_stats.sum()) == 0
 
 
 def test_clone_and_pickle() -> None:
@@ -211,6 +289,7 @@ def np_reference(preds: np.ndarray, target: np.ndarray) -> dict[str, float]:
         out[name] = per_image.mean()
         out[f"{name}_std"] = per_image.std()
         out[f"{name}_micro"] = num.sum() / den.sum() if den.sum() > 0 else 1.0
+    out["accuracy"] = (p == t).mean()  # pixel accuracy, pooled over every pixel
     return out
 
 
@@ -229,6 +308,8 @@ def seg_batches(seed: int) -> list[tuple[Tensor, Tensor]]:
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_segmentation_against_numpy(seed: int) -> None:
+    from walkintent.metrics.functional.segmentation import pixel_accuracy
+
     batches = seg_batches(seed)
     metric, iou, dice = SegmentationMetrics(), BinaryIoU(), BinaryDice()
     iou_micro, dice_micro = BinaryIoU(average="micro"), BinaryDice(average="micro")
@@ -242,6 +323,7 @@ def test_segmentation_against_numpy(seed: int) -> None:
         assert iou_micro(logits, target).item() == pytest.approx(ref["iou_micro"], abs=1e-5)
         assert dice_micro(logits, target).item() == pytest.approx(ref["dice_micro"], abs=1e-5)
         assert F.iou_score(logits, target).item() == pytest.approx(ref["iou"], abs=1e-5)
+        assert pixel_accuracy(logits, target).item() == pytest.approx(ref["accuracy"], abs=1e-6)
         assert F.dice_score(logits, target, average="micro").item() == pytest.approx(
             ref["dice_micro"], abs=1e-5)
     all_logits = torch.cat([b[0] for b in batches])
@@ -271,6 +353,7 @@ def test_segmentation_hand_cases() -> None:
     out = SegmentationMetrics()(pred, mask)
     assert out["iou"].item() == pytest.approx(0.5)
     assert out["dice"].item() == pytest.approx(2 / 3)
+    assert out["accuracy"].item() == pytest.approx(55 / 64)  # 9 wrong pixels of 64 per image
 
 
 def test_segmentation_input_formats() -> None:

@@ -8,7 +8,9 @@ thresholding) are in :mod:`walkintent.metrics.functional.segmentation`.
 
 ``compute`` returns, by default (``average="image"``), the **mean over images**, as the
 paper's "mean ± std" tables; ``average="micro"`` gives the pooled score.
-:class:`SegmentationMetrics` returns everything, std included, in one dict.
+:class:`SegmentationMetrics` returns everything, std included, in one dict, and the pixel
+accuracy (the share of pixels classified right, pooled: Keras' ``binary_accuracy`` over a
+segmentation, the "Accuracy" of the paper's segmentation table).
 """
 
 from __future__ import annotations
@@ -19,7 +21,11 @@ import torch
 from torch import Tensor
 from torchmetrics import Metric
 
-from walkintent.metrics.functional.segmentation import SCORES, per_image_stats
+from walkintent.metrics.functional.segmentation import (
+    SCORES,
+    per_image_stats,
+    pixel_accuracy_from_counts,
+)
 
 __all__ = ["BinaryDice", "BinaryIoU", "SegmentationMetrics"]
 
@@ -33,6 +39,7 @@ class _BinarySegmentationMetric(Metric):
     fp: Tensor
     fn: Tensor
     n_images: Tensor
+    n_pixels: Tensor
 
     #: the per-image scores accumulated as sum / sum of squares
     score_names: tuple[str, ...] = ()
@@ -46,12 +53,15 @@ class _BinarySegmentationMetric(Metric):
         super().__init__(**kwargs)
         self.threshold = threshold
         self.from_logits = from_logits
-        for name in ("tp", "fp", "fn", "n_images"):
+        for name in ("tp", "fp", "fn", "n_images", "n_pixels"):
             self.add_state(name, default=torch.zeros((), dtype=torch.long), dist_reduce_fx="sum")
         for score in self.score_names:
             for suffix in ("sum", "sumsq"):
-                self.add_state(f"{score}_{suffix}", default=torch.zeros((), dtype=torch.float64),
-                               dist_reduce_fx="sum")
+                self.add_state(
+                    f"{score}_{suffix}",
+                    default=torch.zeros((), dtype=torch.float64),
+                    dist_reduce_fx="sum",
+                )
 
     def update(self, preds: Tensor, target: Tensor) -> None:
         tp, fp, fn = per_image_stats(preds, target, self.threshold, self.from_logits)
@@ -59,6 +69,7 @@ class _BinarySegmentationMetric(Metric):
         self.fp += fp.sum()
         self.fn += fn.sum()
         self.n_images += tp.numel()
+        self.n_pixels += preds.numel()  # one channel: B x H x W
         for score in self.score_names:
             values = SCORES[score](tp, fp, fn)
             setattr(self, f"{score}_sum", getattr(self, f"{score}_sum") + values.sum())
@@ -75,7 +86,6 @@ class _BinarySegmentationMetric(Metric):
 
 
 class _SingleScore(_BinarySegmentationMetric):
-
     def __init__(
         self,
         threshold: float = 0.5,
@@ -109,7 +119,8 @@ class BinaryDice(_SingleScore):
 
 class SegmentationMetrics(_BinarySegmentationMetric):
     """Every number of the segmentation table in one dict: ``iou, iou_std, iou_micro, dice,
-    dice_std, dice_micro`` (``iou``/``dice`` = per-image means; std with ``ddof=0``)."""
+    dice_std, dice_micro`` (``iou``/``dice`` = per-image means; std with ``ddof=0``) and
+    ``accuracy``, the pooled pixel accuracy ``(pixels - FP - FN) / pixels``."""
 
     score_names = ("iou", "dice")
 
@@ -118,4 +129,5 @@ class SegmentationMetrics(_BinarySegmentationMetric):
         for score in self.score_names:
             mean, std = self._mean_std(score)
             out[score], out[f"{score}_std"], out[f"{score}_micro"] = mean, std, self._micro(score)
+        out["accuracy"] = pixel_accuracy_from_counts(self.n_pixels, self.fp, self.fn)
         return out

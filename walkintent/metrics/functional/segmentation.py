@@ -18,12 +18,17 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-__all__ = ["binarize", "dice_score", "iou_score", "per_image_stats"]
+__all__ = [
+    "binarize",
+    "dice_score",
+    "iou_score",
+    "per_image_stats",
+    "pixel_accuracy",
+    "pixel_accuracy_from_counts",
+]
 
 
-def binarize(
-    x: Tensor, threshold: float = 0.5, from_logits: bool | None = None
-) -> Tensor:
+def binarize(x: Tensor, threshold: float = 0.5, from_logits: bool | None = None) -> Tensor:
     """A bool mask from bool / 0-1 integer / probability / logit input."""
     if x.dtype == torch.bool:
         return x
@@ -79,7 +84,11 @@ SCORES = {"iou": _iou, "dice": _dice}
 
 
 def _score(
-    name: str, preds: Tensor, target: Tensor, threshold: float, from_logits: bool | None,
+    name: str,
+    preds: Tensor,
+    target: Tensor,
+    threshold: float,
+    from_logits: bool | None,
     average: str,
 ) -> Tensor:
     tp, fp, fn = per_image_stats(preds, target, threshold, from_logits)
@@ -94,7 +103,10 @@ def _score(
 
 
 def iou_score(
-    preds: Tensor, target: Tensor, threshold: float = 0.5, from_logits: bool | None = None,
+    preds: Tensor,
+    target: Tensor,
+    threshold: float = 0.5,
+    from_logits: bool | None = None,
     average: str = "image",
 ) -> Tensor:
     """IoU: mean over images (``"image"``), pooled pixels (``"micro"``) or per image
@@ -103,9 +115,28 @@ def iou_score(
 
 
 def dice_score(
-    preds: Tensor, target: Tensor, threshold: float = 0.5, from_logits: bool | None = None,
+    preds: Tensor,
+    target: Tensor,
+    threshold: float = 0.5,
+    from_logits: bool | None = None,
     average: str = "image",
 ) -> Tensor:
     """Dice: mean over images (``"image"``), pooled pixels (``"micro"``) or per image
     (``"none"``)."""
     return _score("dice", preds, target, threshold, from_logits, average)
+
+
+def pixel_accuracy_from_counts(pixels: Tensor, fp: Tensor, fn: Tensor) -> Tensor:
+    """``(pixels - FP - FN) / pixels`` (1 when there is no pixel), as float32."""
+    den = pixels.double()
+    right = (pixels - fp.sum() - fn.sum()).double()
+    return torch.where(den > 0, right / torch.where(den > 0, den, 1.0), 1.0).float()
+
+
+def pixel_accuracy(
+    preds: Tensor, target: Tensor, threshold: float = 0.5, from_logits: bool | None = None
+) -> Tensor:
+    """The share of pixels whose binarised prediction equals the mask, pooled over the batch
+    (Keras' ``binary_accuracy`` of a segmentation)."""
+    tp, fp, fn = per_image_stats(preds, target, threshold, from_logits)
+    return pixel_accuracy_from_counts(torch.tensor(preds.numel()), fp, fn)
