@@ -184,13 +184,15 @@ def test_forward_equals_update_compute() -> None:
 
 
 def test_keras_precision_recall_hand_case_with_an_unsure_row() -> None:
-    probs = torch.tensor([
-        [0.90, 0.05, 0.03, 0.02],  # target 0: TP
-        [0.40, 0.30, 0.20, 0.10],  # target 0: nothing above 0.5 -> FN only (argmax is right)
-        [0.10, 0.70, 0.10, 0.10],  # target 2: FP (class 1) and FN (class 2)
-        [0.20, 0.20, 0.55, 0.05],  # target 2: TP
-        [0.50, 0.50, 0.00, 0.00],  # target 0: 0.5 is not above the threshold -> FN only
-    ])
+    probs = torch.tensor(
+        [
+            [0.90, 0.05, 0.03, 0.02],  # target 0: TP
+            [0.40, 0.30, 0.20, 0.10],  # target 0: nothing above 0.5 -> FN only (argmax is right)
+            [0.10, 0.70, 0.10, 0.10],  # target 2: FP (class 1) and FN (class 2)
+            [0.20, 0.20, 0.55, 0.05],  # target 2: TP
+            [0.50, 0.50, 0.00, 0.00],  # target 0: 0.5 is not above the threshold -> FN only
+        ]
+    )
     target = torch.tensor([0, 0, 2, 2, 0])
     # TP 2, FP 1, FN 3: P = 2/3, R = 2/5, F1 = 2PR/(P+R) = (8/15)/(16/15) = 1/2; ACC = 4/5.
     out = IntentMetrics()(probs, target)
@@ -232,8 +234,16 @@ def test_reset_and_wrong_pct() -> None:
     m.reset()
     m.update(torch.tensor([0, 1, 2, 2]), torch.tensor([0, 1, 2, 3]))
     assert set(IntentMetrics.scalars(m.compute())) == {
-        "acc", "precision", "recall", "f1", "macro_f1", "wrong_pct",
-        "precision_keras", "recall_keras", "f1_keras"}
+        "acc",
+        "precision",
+        "recall",
+        "f1",
+        "macro_f1",
+        "wrong_pct",
+        "precision_keras",
+        "recall_keras",
+        "f1_keras",
+    }
     m.reset()
     assert int(m.confmat.sum()) == 0 and int(m.keras_stats.sum()) == 0
 
@@ -256,8 +266,7 @@ def test_clone_and_pickle() -> None:
 
 
 def test_metric_attributes() -> None:
-    for cls in [*CLASS_METRICS.values(), IntentMetrics, BinaryIoU, BinaryDice,
-                SegmentationMetrics]:
+    for cls in [*CLASS_METRICS.values(), IntentMetrics, BinaryIoU, BinaryDice, SegmentationMetrics]:
         assert cls.is_differentiable is False
         assert cls.full_state_update is False
     assert PaperF1.higher_is_better is True and BinaryIoU.higher_is_better is True
@@ -325,7 +334,8 @@ def test_segmentation_against_numpy(seed: int) -> None:
         assert F.iou_score(logits, target).item() == pytest.approx(ref["iou"], abs=1e-5)
         assert pixel_accuracy(logits, target).item() == pytest.approx(ref["accuracy"], abs=1e-6)
         assert F.dice_score(logits, target, average="micro").item() == pytest.approx(
-            ref["dice_micro"], abs=1e-5)
+            ref["dice_micro"], abs=1e-5
+        )
     all_logits = torch.cat([b[0] for b in batches])
     all_target = torch.cat([b[1] for b in batches])
     ref = np_reference((all_logits >= 0).numpy(), all_target.numpy())
@@ -379,8 +389,9 @@ def _free_port() -> int:
 
 
 def _ddp_worker(rank: int, world_size: int, port: int) -> None:
-    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank,
-                            world_size=world_size)
+    dist.init_process_group(
+        "gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world_size
+    )
     try:
         batches = make_batches(7, scores=True)
         seg = seg_batches(3)
@@ -390,12 +401,14 @@ def _ddp_worker(rank: int, world_size: int, port: int) -> None:
         for logits, target in seg[rank::world_size]:
             segm.update(logits, target)
         result, seg_result = intent.compute(), segm.compute()  # syncs over both ranks
-        reference = sk_reference(torch.cat([p for p, _ in batches]),
-                                 torch.cat([t for _, t in batches]))
+        reference = sk_reference(
+            torch.cat([p for p, _ in batches]), torch.cat([t for _, t in batches])
+        )
         assert_matches(result, reference)
         assert int(intent.confmat.sum()) == N_BATCHES * BATCH // world_size  # local half only
-        seg_ref = np_reference((torch.cat([b[0] for b in seg]) >= 0).numpy(),
-                               torch.cat([b[1] for b in seg]).numpy())
+        seg_ref = np_reference(
+            (torch.cat([b[0] for b in seg]) >= 0).numpy(), torch.cat([b[1] for b in seg]).numpy()
+        )
         for k, v in seg_result.items():
             assert v.item() == pytest.approx(seg_ref[k], abs=1e-5), k
     finally:

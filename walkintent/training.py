@@ -230,7 +230,8 @@ def _plots(stage_dir: Path, pairs: tuple[tuple[str, str], ...], confusion: Any |
 
 
 def _classification_summary(stage: StageResult) -> dict[str, Any]:
-    keys = ("acc", "precision", "recall", "f1", "macro_f1", "wrong_pct", "confusion")
+    keys = ("acc", "precision", "recall", "f1", "macro_f1", "precision_keras", "recall_keras",
+            "f1_keras", "wrong_pct", "confusion")  # fmt: skip
     return {
         "val": {k: stage.val[k] for k in keys if k in stage.val},
         "test": {k: stage.test[k] for k in keys if k in stage.test},

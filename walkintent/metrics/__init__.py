@@ -1,8 +1,10 @@
 """Metrics of the paper's tables, as torchmetrics objects with functional cores.
 
-Classification (from one confusion matrix): :class:`IntentMetrics` gives ``acc, precision,
+Classification: :class:`IntentMetrics` gives ``acc, precision,
 recall, f1`` (the paper's F1 = harmonic mean of macro P and R), ``macro_f1, wrong_pct,
-confusion``. Grad-CAM focus: :class:`CamMaskDice`, :class:`CamMaskIoU`, :class:`CamMaskFocus`.
+confusion``, and ``precision_keras, recall_keras, f1_keras`` (:class:`KerasPrecision` …: micro
+over the probabilities thresholded at 0.5, what the paper's tables report). Grad-CAM focus:
+:class:`CamMaskDice`, :class:`CamMaskIoU`, :class:`CamMaskFocus`.
 Segmentation: :class:`BinaryIoU`, :class:`BinaryDice`, :class:`SegmentationMetrics`.
 Online detection over a trial stream: :class:`OnlineIntentMetrics` gives ``ia, wia, ip, cip``.
 Per-frame ranking of the probabilities: :class:`FrameMeanAveragePrecision` gives ``map, ap``.
@@ -13,6 +15,9 @@ from walkintent.metrics.classification import (
     IntentAccuracy,
     IntentConfusionMatrix,
     IntentMetrics,
+    KerasF1,
+    KerasPrecision,
+    KerasRecall,
     MacroF1,
     MacroPrecision,
     MacroRecall,
@@ -33,6 +38,9 @@ __all__ = [
     "IntentAccuracy",
     "IntentConfusionMatrix",
     "IntentMetrics",
+    "KerasF1",
+    "KerasPrecision",
+    "KerasRecall",
     "MacroF1",
     "MacroPrecision",
     "MacroRecall",

@@ -4,6 +4,11 @@ Each metric accumulates a ``[C, C]`` int64 confusion matrix (``dist_reduce_fx="s
 syncs it exactly) and derives its value in ``compute``; the formulas and zero-division
 conventions are in :mod:`walkintent.metrics.functional.classification`. ``update`` takes
 logits/probabilities ``[B, C]`` (argmax) or class indices ``[B]``, and targets ``[B]``.
+
+:class:`KerasPrecision`, :class:`KerasRecall` and :class:`KerasF1` are the micro precision and
+recall of the probabilities thresholded at 0.5 (Keras' default ``Precision()`` /
+``Recall()``, the columns the paper's tables report): their state is the pooled TP, FP, FN
+(``[3]`` int64, summed under DDP). :class:`IntentMetrics` carries both states.
 """
 
 from __future__ import annotations
@@ -15,18 +20,26 @@ from torch import Tensor
 from torchmetrics import Metric
 
 from walkintent.metrics.functional.classification import (
+    SCORES,
     _accuracy_compute,
     _confusion_matrix_update,
+    _keras_f1_compute,
+    _keras_precision_compute,
+    _keras_recall_compute,
     _macro_f1_compute,
     _macro_precision_compute,
     _macro_recall_compute,
     _paper_f1_compute,
+    _thresholded_stats_update,
 )
 
 __all__ = [
     "IntentAccuracy",
     "IntentConfusionMatrix",
     "IntentMetrics",
+    "KerasF1",
+    "KerasPrecision",
+    "KerasRecall",
     "MacroF1",
     "MacroPrecision",
     "MacroRecall",
@@ -107,15 +120,102 @@ class MacroF1(_ConfusionMatrixMetric):
         return _macro_f1_compute(self.confmat)
 
 
-class IntentMetrics(_ConfusionMatrixMetric):
-    """All the paper's numbers from one state: a dict with ``acc, precision, recall, f1
-    (the paper's), macro_f1, wrong_pct (100 × (1 − acc)), confusion``.
+def _check_threshold(threshold: float, scores: str) -> None:
+    if not 0.0 <= threshold < 1.0:
+        raise ValueError(f"threshold must be in [0, 1), got {threshold}")
+    if scores not in SCORES:
+        raise ValueError(f"scores must be one of {SCORES}, got {scores!r}")
 
-    One metric rather than a ``MetricCollection`` of six so the confusion matrix is counted once.
+
+class _ThresholdedMetric(Metric):
+    """Base: the pooled TP, FP, FN of the thresholded one-hot predictions (Keras' counts).
+
+    ``scores``: ``"logits"`` (softmax first), ``"probabilities"``, or ``"auto"`` (see
+    :mod:`walkintent.metrics.functional.classification`).
+    """
+
+    is_differentiable = False
+    higher_is_better: bool | None = True
+    full_state_update = False
+
+    stats: Tensor
+
+    def __init__(
+        self,
+        num_classes: int = 4,
+        threshold: float = 0.5,
+        scores: str = "auto",
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        if num_classes < 2:
+            raise ValueError(f"num_classes must be >= 2, got {num_classes}")
+        _check_threshold(threshold, scores)
+        self.num_classes, self.threshold, self.scores = num_classes, threshold, scores
+        self.add_state("stats", default=torch.zeros(3, dtype=torch.long), dist_reduce_fx="sum")
+
+    def update(self, preds: Tensor, target: Tensor) -> None:
+        self.stats += _thresholded_stats_update(
+            preds, target, self.num_classes, self.threshold, self.scores
+        )
+
+
+class KerasPrecision(_ThresholdedMetric):
+    """Micro TP / (TP + FP) over the probabilities thresholded at 0.5 (Keras ``Precision()``)."""
+
+    def compute(self) -> Tensor:
+        return _keras_precision_compute(self.stats)
+
+
+class KerasRecall(_ThresholdedMetric):
+    """Micro TP / (TP + FN) over the probabilities thresholded at 0.5 (Keras ``Recall()``)."""
+
+    def compute(self) -> Tensor:
+        return _keras_recall_compute(self.stats)
+
+
+class KerasF1(_ThresholdedMetric):
+    """``2PR / (P + R)`` of :class:`KerasPrecision` and :class:`KerasRecall`."""
+
+    def compute(self) -> Tensor:
+        return _keras_f1_compute(self.stats)
+
+
+class IntentMetrics(_ConfusionMatrixMetric):
+    """All the paper's numbers from two states: a dict with ``acc, precision, recall, f1
+    (the paper's), macro_f1, wrong_pct (100 × (1 − acc)), confusion`` from the confusion
+    matrix, and ``precision_keras, recall_keras, f1_keras`` (thresholded micro, the columns
+    that compare with the paper's tables) from the pooled thresholded counts.
+
+    One metric rather than a ``MetricCollection`` so each state is counted once.
     ``confusion`` is a ``[C, C]`` tensor: pass :meth:`scalars` of the result to ``log_dict``.
+    ``threshold`` and ``scores`` are those of :class:`KerasPrecision`; a LightningModule that
+    passes logits says ``scores="logits"``.
     """
 
     higher_is_better = None  # mixed: wrong_pct is lower-is-better
+
+    keras_stats: Tensor
+
+    def __init__(
+        self,
+        num_classes: int = 4,
+        threshold: float = 0.5,
+        scores: str = "auto",
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(num_classes, **kwargs)
+        _check_threshold(threshold, scores)
+        self.threshold, self.scores = threshold, scores
+        self.add_state(
+            "keras_stats", default=torch.zeros(3, dtype=torch.long), dist_reduce_fx="sum"
+        )
+
+    def update(self, preds: Tensor, target: Tensor) -> None:
+        super().update(preds, target)
+        self.keras_stats += _thresholded_stats_update(
+            preds, target, self.num_classes, self.threshold, self.scores
+        )
 
     def compute(self) -> dict[str, Tensor]:
         acc = _accuracy_compute(self.confmat)
@@ -125,6 +225,9 @@ class IntentMetrics(_ConfusionMatrixMetric):
             "recall": _macro_recall_compute(self.confmat),
             "f1": _paper_f1_compute(self.confmat),
             "macro_f1": _macro_f1_compute(self.confmat),
+            "precision_keras": _keras_precision_compute(self.keras_stats),
+            "recall_keras": _keras_recall_compute(self.keras_stats),
+            "f1_keras": _keras_f1_compute(self.keras_stats),
             "wrong_pct": 100.0 * (1.0 - acc),
             "confusion": self.confmat.clone(),
         }

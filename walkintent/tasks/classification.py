@@ -51,9 +51,10 @@ class IntentClassifier(StagedTask):
         self.net = net
         self.criterion = nn.CrossEntropyLoss()
         # One metric object per stage (as lightning-hydra-template) so none mixes stages.
-        self.train_metrics = IntentMetrics(num_classes)
-        self.val_metrics = IntentMetrics(num_classes)
-        self.test_metrics = IntentMetrics(num_classes)
+        # model_step gives logits: the thresholded (Keras) P/R take their softmax.
+        self.train_metrics = IntentMetrics(num_classes, scores="logits")
+        self.val_metrics = IntentMetrics(num_classes, scores="logits")
+        self.test_metrics = IntentMetrics(num_classes, scores="logits")
 
     def forward(self, x: Tensor) -> Tensor:
         return self.net(x)

@@ -9,6 +9,22 @@ Conventions (those of scikit-learn with ``zero_division=0`` and of torchmetrics'
   (``TP + FP + FN > 0``), as ``sklearn.metrics.precision_score(average="macro")`` without
   ``labels=`` does; a class absent from both would otherwise drag the mean down by a 0 it did
   not earn.
+
+**Thresholded micro precision and recall** (``keras_precision``, ``keras_recall``,
+``keras_f1``): what Keras' default ``Precision()`` / ``Recall()`` metrics report for a softmax
+classifier trained on one-hot targets, the pattern of the paper's tables (P >= ACC >= R; see
+``docs/fidelity.md``). The class probabilities ``[B, C]`` are thresholded at 0.5 (a class is
+predicted where its probability is *strictly* above the threshold, as Keras) and scored
+against the one-hot targets as a multilabel matrix, counts pooled over all cells::
+
+    P = TP / (TP + FP)    R = TP / (TP + FN)    F1 = 2PR / (P + R)
+
+(0 where a denominator is 0, as Keras' ``divide_no_nan``). With at most one probability above
+0.5 per row, a row whose largest probability is not above 0.5 predicts nothing: it is an FN of
+its class but no FP, so P > R as soon as one row is unsure. Class indices ``[B]`` are one-hot
+(each row predicts exactly one class), where P = R = ACC. ``scores`` says what ``[B, C]``
+holds: ``"logits"`` (softmax first), ``"probabilities"`` (used as they are), or ``"auto"``
+(probabilities if every entry is in [0, 1] and every row sums to 1 within 1e-3, else logits).
 """
 
 from __future__ import annotations
@@ -17,8 +33,12 @@ import torch
 from torch import Tensor
 
 __all__ = [
+    "SCORES",
     "accuracy",
     "confusion_matrix",
+    "keras_f1",
+    "keras_precision",
+    "keras_recall",
     "macro_f1",
     "macro_precision",
     "macro_recall",
@@ -133,3 +153,92 @@ def paper_f1(preds: Tensor, target: Tensor, num_classes: int = 4) -> Tensor:
 def macro_f1(preds: Tensor, target: Tensor, num_classes: int = 4) -> Tensor:
     """Mean of the per-class F1 scores (sklearn's ``f1_score(average="macro")``)."""
     return _macro_f1_compute(_confusion_matrix_update(preds, target, num_classes))
+
+
+# --------------------------------------------------------------- thresholded micro P / R (Keras)
+
+#: Accepted ``scores`` values of the thresholded metrics.
+SCORES: tuple[str, ...] = ("auto", "logits", "probabilities")
+
+
+def _probabilities(preds: Tensor, scores: str) -> Tensor:
+    """``[B, C]`` class probabilities from logits or probabilities (see the module docstring)."""
+    if scores not in SCORES:
+        raise ValueError(f"scores must be one of {SCORES}, got {scores!r}")
+    preds = preds.float()
+    if scores == "probabilities":
+        return preds
+    if scores == "auto" and preds.numel():
+        in_range = bool(((preds >= 0) & (preds <= 1)).all())
+        if in_range and bool(((preds.sum(1) - 1).abs() <= 1e-3).all()):
+            return preds
+    return preds.softmax(dim=1)
+
+
+def _thresholded_stats_update(
+    preds: Tensor,
+    target: Tensor,
+    num_classes: int,
+    threshold: float = 0.5,
+    scores: str = "auto",
+) -> Tensor:
+    """``[3]`` int64: TP, FP, FN of the thresholded ``[B, C]`` predictions against the one-hot
+    targets, pooled over every cell (Keras' ``Precision()`` / ``Recall()`` counts)."""
+    _to_labels(preds, target, num_classes)  # the same shape and range checks
+    if preds.ndim == 2 and preds.is_floating_point():
+        predicted = _probabilities(preds, scores) > threshold
+    else:
+        predicted = torch.nn.functional.one_hot(preds.long(), num_classes).bool()
+    truth = torch.nn.functional.one_hot(target.long(), num_classes).bool()
+    return torch.stack(
+        [(predicted & truth).sum(), (predicted & ~truth).sum(), (~predicted & truth).sum()]
+    ).long()
+
+
+def _keras_precision_compute(stats: Tensor) -> Tensor:
+    return _safe_divide(stats[0], stats[0] + stats[1])
+
+
+def _keras_recall_compute(stats: Tensor) -> Tensor:
+    return _safe_divide(stats[0], stats[0] + stats[2])
+
+
+def _keras_f1_compute(stats: Tensor) -> Tensor:
+    p, r = _keras_precision_compute(stats), _keras_recall_compute(stats)
+    return _safe_divide(2 * p * r, p + r)
+
+
+def keras_precision(
+    preds: Tensor,
+    target: Tensor,
+    num_classes: int = 4,
+    threshold: float = 0.5,
+    scores: str = "auto",
+) -> Tensor:
+    """Micro precision of the probabilities thresholded at ``threshold`` (Keras' default)."""
+    stats = _thresholded_stats_update(preds, target, num_classes, threshold, scores)
+    return _keras_precision_compute(stats)
+
+
+def keras_recall(
+    preds: Tensor,
+    target: Tensor,
+    num_classes: int = 4,
+    threshold: float = 0.5,
+    scores: str = "auto",
+) -> Tensor:
+    """Micro recall of the probabilities thresholded at ``threshold`` (Keras' default)."""
+    stats = _thresholded_stats_update(preds, target, num_classes, threshold, scores)
+    return _keras_recall_compute(stats)
+
+
+def keras_f1(
+    preds: Tensor,
+    target: Tensor,
+    num_classes: int = 4,
+    threshold: float = 0.5,
+    scores: str = "auto",
+) -> Tensor:
+    """``2PR / (P + R)`` of :func:`keras_precision` and :func:`keras_recall`."""
+    stats = _thresholded_stats_update(preds, target, num_classes, threshold, scores)
+    return _keras_f1_compute(stats)
