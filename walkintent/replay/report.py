@@ -6,6 +6,11 @@
 * ``ia, wia, ip, cip`` — the mean over trials of each trial's mean curve value (the paper's
   "average online metrics") of the post-processed decisions, ``raw`` the same of the raw
   decisions, ``acc_raw`` / ``acc_post`` the mean accuracies;
+* ``w_reading`` — ``"per_class"``: the ``w`` of ``wia``/``cip`` is each class's own ratio of
+  seen negatives to seen positives (:mod:`walkintent.metrics.functional.online`);
+  ``wia_micro``/``cip_micro`` (also in ``raw``, ``by_speed`` and ``by_rule``) are the same
+  metrics with the ``w`` pooled over the classes (always ``n - 1``), the reading before
+  issue 13; ``docs/fidelity.md`` compares the two;
 * ``delays`` — per transition type: the median (and mean) delay of the detected ones, how many
   were detected and missed, the share within the budget (``within_budget``: delay <= 0.64 s,
   however early) and within the window (``within_window``: -0.64 <= delay <= +0.64 s); a missed
@@ -46,7 +51,7 @@ from walkintent.atomic import write_json, write_text
 from walkintent.data.schema import CLASSES, TRANSITIONS
 from walkintent.metrics.functional.detection import frame_average_precision
 from walkintent.replay.delays import DELAY_BUDGET_S
-from walkintent.replay.simulate import TrialResult
+from walkintent.replay.simulate import METRIC_KEYS, TrialResult
 
 __all__ = [
     "delay_summary",
@@ -60,7 +65,10 @@ __all__ = [
     "write_trials_csv",
 ]
 
-METRICS = ("ia", "wia", "ip", "cip")
+#: The online metrics summarised: IA, wIA, IP, cIP (per-class w) and wIA, cIP with the micro w.
+METRICS = METRIC_KEYS
+#: What ``wia``/``cip`` (without a suffix) use as w.
+W_READING = "per_class"
 
 
 def _nanmean(values: Sequence[float]) -> float | None:
@@ -173,7 +181,12 @@ def summarize_results(
 ) -> dict[str, Any]:
     """The ``summary.json`` object (see the module doc) less ``by_rule``; ``info`` is stored as
     it is; ``classes`` names ``frame_ap``'s keys (default: the four intentions)."""
-    summary: dict[str, Any] = {**(info or {}), "budget_s": DELAY_BUDGET_S, **_group(results)}
+    summary: dict[str, Any] = {
+        **(info or {}),
+        "budget_s": DELAY_BUDGET_S,
+        "w_reading": W_READING,
+        **_group(results),
+    }
     summary.update(frame_map(results, classes))
     onsets = [r.onset_delays for r in results if r.onset_delays is not None]
     if onsets:

@@ -10,7 +10,9 @@ trial has contacts, as the paper) come
 * the accuracy of the raw and of the post-processed decisions;
 * the online metrics IA, wIA, IP, cIP of the post-processed decisions (curves over time and
   their per-trial means, :mod:`walkintent.metrics.functional.online`), and their means for the
-  raw decisions, so that what the post-processing gains or costs is visible;
+  raw decisions, so that what the post-processing gains or costs is visible; ``wia``/``cip``
+  use the per-class dynamic ``w`` (the default reading), ``wia_micro``/``cip_micro`` the
+  pooled one (``w = n - 1``), both always computed (:func:`online_figures`);
 * the delay of each of the circuit's four transitions (:mod:`walkintent.replay.delays`),
   and, on synthetic data, the same delays against the true intention onsets;
 * the trial's false switches (:func:`walkintent.replay.delays.false_switches`).
@@ -43,10 +45,33 @@ from walkintent.replay.delays import (
     transition_delays,
 )
 
-__all__ = ["TrialResult", "apply_rule", "reapply_rule", "simulate_trial", "simulate_trials"]
+__all__ = [
+    "METRIC_KEYS",
+    "TrialResult",
+    "apply_rule",
+    "online_figures",
+    "reapply_rule",
+    "simulate_trial",
+    "simulate_trials",
+]
 
 Delays = dict[str, float | None]
 Transitions = dict[str, tuple[float, int]]
+
+#: The online metrics of a trial: the paper's four (per-class ``w``) and the micro-``w`` wIA/cIP.
+METRIC_KEYS: tuple[str, ...] = ("ia", "wia", "ip", "cip", "wia_micro", "cip_micro")
+
+
+def online_figures(decisions: np.ndarray, target: np.ndarray, num_classes: int) -> dict[str, Any]:
+    """``{"curves", "means"}`` of one trial's decisions, keyed by :data:`METRIC_KEYS`: IA, wIA,
+    IP, cIP with the per-class dynamic ``w`` and wIA, cIP with the micro ``w`` (``_micro``)."""
+    curves_t = online_curves(decisions, target, num_classes=num_classes, w_reading="per_class")
+    micro = online_curves(decisions, target, num_classes=num_classes, w_reading="micro")
+    curves_t.update({f"{k}_micro": micro[k] for k in ("wia", "cip")})
+    return {
+        "curves": {k: v.numpy() for k, v in curves_t.items()},
+        "means": {k: float(v) for k, v in online_means(curves_t).items()},
+    }
 
 
 @dataclass
@@ -60,7 +85,7 @@ class TrialResult:
     post: np.ndarray  # int64 [N]: after post-processing
     probabilities: np.ndarray  # float32 [N, classes]
     latency_ms: np.ndarray  # float [N]
-    curves: dict[str, np.ndarray]  # ia, wia, ip, cip over time (post-processed decisions)
+    curves: dict[str, np.ndarray]  # METRIC_KEYS over time (post-processed decisions)
     means: dict[str, float]  # their per-trial means
     raw_means: dict[str, float]  # the same means for the raw decisions (before post-processing)
     transitions: Transitions  # ground-truth transitions (time_s, new class)
@@ -90,8 +115,8 @@ class TrialResult:
             "acc_raw": self.acc_raw,
             "acc_post": self.acc_post,
             "false_switches": self.false_switches,
-            **{k: self.means[k] for k in ("ia", "wia", "ip", "cip")},
-            **{f"{k}_raw": self.raw_means[k] for k in ("ia", "wia", "ip", "cip")},
+            **{k: self.means[k] for k in METRIC_KEYS},
+            **{f"{k}_raw": self.raw_means[k] for k in METRIC_KEYS},
         }
         for name in TRANSITIONS:
             row[f"delay_{name}_s"] = self.delays.get(name)
@@ -126,11 +151,9 @@ def _post_figures(
     num_classes: int,
 ) -> dict[str, Any]:
     """The TrialResult fields that depend on the accepted decisions ``post``."""
-    curves_t = online_curves(post, target, num_classes=num_classes)
     return {
         "post": post,
-        "curves": {k: v.numpy() for k, v in curves_t.items()},
-        "means": {k: float(v) for k, v in online_means(curves_t).items()},
+        **online_figures(post, target, num_classes),
         "delays": transition_delays(post, times, transitions),
         "false_switches": false_switches(post, target, times, transitions),
         "onset_delays": None if onsets is None else transition_delays(post, times, onsets),
@@ -153,8 +176,7 @@ def simulate_trial(decoder: StreamingDecoder, stream: TrialWindowDataset) -> Tri
     post = np.array([d.label for d in decisions], dtype=np.int64)
     dtimes = np.array([d.time_s for d in decisions], dtype=np.float64)
     n_classes = len(decoder.classes)
-    raw_curves = online_curves(raw, target, num_classes=n_classes)
-    raw_means = {k: float(v) for k, v in online_means(raw_curves).items()}
+    raw_means = online_figures(raw, target, n_classes)["means"]
     gt = ground_truth_transitions(target, dtimes)
     onsets: Transitions | None = None
     if stream.meta.true_onsets:
