@@ -1,0 +1,138 @@
+"""``walkintent import …``: real recordings (ROS / RealSense bags, videos) into the trial format."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from walkintent_cli.errors import user_errors
+from walkintent_cli.options import AsJson, Quiet
+
+app = typer.Typer(
+    help="Import real recordings (ROS 1/2 and RealSense bags, videos) as a dataset.",
+    no_args_is_help=True,
+)
+
+MapOption = Annotated[
+    str | None,
+    typer.Option(
+        "--map",
+        help="Mapping YAML (docs/import.md): topics, labels, metadata; or a shipped map's name "
+        "(realsense_ros, realsense_sdk).",
+    ),
+]
+Force = Annotated[
+    bool, typer.Option("--force", help="Replace the contents of a non-empty OUT_DIR.")
+]
+RgbFormat = Annotated[
+    str, typer.Option(help="How RGB frames are stored: 'mp4' or 'png' (lossless, larger).")
+]
+
+
+def _split(paths: list[Path], what: str) -> tuple[list[Path], Path]:
+    if len(paths) < 2:
+        raise typer.BadParameter(f"give at least one {what} and OUT_DIR", param_hint="PATHS")
+    return paths[:-1], paths[-1]
+
+
+def _report(report, as_json: bool) -> None:  # type: ignore[no-untyped-def]
+    if as_json:
+        typer.echo(json.dumps(report.to_dict(), indent=2))
+        return
+    from rich.console import Console
+
+    from walkintent.importers.summary import trials_table
+
+    Console().print(trials_table(report))
+    typer.echo(
+        f"wrote {report.out_dir}: {len(report.trials)} trials, {report.frames} frames, "
+        f"{report.seconds:.1f} s ({report.frames / max(report.seconds, 1e-9):.0f} frames/s)"
+    )
+
+
+@app.command("bag")
+@user_errors
+def bag(
+    paths: Annotated[
+        list[Path],
+        typer.Argument(
+            help="SRC... OUT_DIR: bags (ROS 1 / RealSense .bag, ROS 2 .db3/.mcap or bag folder), "
+            "one trial each unless the map's trials CSV cuts them; then the dataset folder "
+            "(with --print-topics: only bags)."
+        ),
+    ],
+    map_file: MapOption = None,
+    print_topics: Annotated[
+        bool,
+        typer.Option(
+            "--print-topics", help="List each bag's topics, types, counts and rates, and stop."
+        ),
+    ] = False,
+    rgb_format: RgbFormat = "mp4",
+    force: Force = False,
+    as_json: AsJson = False,
+    quiet: Quiet = False,
+) -> None:
+    """Import ROS 1, ROS 2 and RealSense SDK bags (colour, depth, camera info, joystick,
+    velocity) into a dataset of the trial format, frames matched by header stamp."""
+    from walkintent.importers.bags import read_bag, topic_rows
+
+    if print_topics:
+        from rich.console import Console
+
+        from walkintent.importers.summary import topics_table
+
+        for path in paths:
+            rows = topic_rows(path)
+            if as_json:
+                typer.echo(json.dumps([row.__dict__ for row in rows], indent=2))
+            else:
+                Console().print(topics_table(path, rows))
+        return
+    _import(paths, map_file, read_bag, "bag", rgb_format, force, as_json, quiet)
+
+
+@app.command("video")
+@user_errors
+def video(
+    paths: Annotated[
+        list[Path],
+        typer.Argument(
+            help="SRC... OUT_DIR: RGB videos (depth array / video and labels CSV beside each, "
+            "named by the map), then the dataset folder."
+        ),
+    ],
+    map_file: MapOption = None,
+    rgb_format: RgbFormat = "mp4",
+    force: Force = False,
+    as_json: AsJson = False,
+    quiet: Quiet = False,
+) -> None:
+    """Import RGB videos with a depth array (or video) and a labels CSV per trial."""
+    from walkintent.importers.video import read_video_source
+
+    _import(paths, map_file, read_video_source, "video", rgb_format, force, as_json, quiet)
+
+
+def _import(paths, map_file, reader, what, rgb_format, force, as_json, quiet) -> None:  # type: ignore[no-untyped-def]
+    from walkintent.importers.mapping import load_map
+    from walkintent.importers.pipeline import import_sources
+
+    if map_file is None:
+        raise typer.BadParameter("a mapping file is needed (docs/import.md)", param_hint="--map")
+    if rgb_format not in ("mp4", "png"):
+        raise typer.BadParameter("must be 'mp4' or 'png'", param_hint="--rgb-format")
+    sources, out_dir = _split(paths, what)
+    imap = load_map(map_file)
+    report = import_sources(
+        sources,
+        out_dir,
+        imap,
+        reader,
+        force=force,
+        rgb_format=rgb_format,
+        progress=not quiet and not as_json,
+    )
+    _report(report, as_json)

@@ -1,0 +1,59 @@
+"""Rich tables of an import: a bag's topics (to write the map) and the imported trials."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from rich.table import Table
+
+from walkintent.data.schema import CLASSES
+from walkintent.importers.bags import TopicRow
+from walkintent.importers.pipeline import ImportReport
+
+_SHORT = {"stop": "S", "walk": "W", "turn_right": "TR", "turn_left": "TL"}
+
+
+def topics_table(path: Path, rows: Sequence[TopicRow]) -> Table:
+    """Topic, message type, count and rate of each topic of a bag."""
+    table = Table(title=f"Topics — {path}")
+    table.add_column("topic")
+    table.add_column("type")
+    table.add_column("messages", justify="right")
+    table.add_column("rate (Hz)", justify="right")
+    for row in rows:
+        rate = "" if row.rate_hz is None else f"{row.rate_hz:.2f}"
+        table.add_row(row.topic, row.msgtype, str(row.count), rate)
+    return table
+
+
+def _counts(counts: dict[str, int]) -> str:
+    return " ".join(f"{_SHORT[name]} {counts[name]}" for name in CLASSES)
+
+
+def trials_table(report: ImportReport) -> Table:
+    """One row per imported trial: frames, drops, rate and the label counts."""
+    table = Table(title=f"Imported trials — {report.out_dir} ({report.fps:g} fps nominal)")
+    for name in ("trial", "source", "frames", "seconds", "rate (Hz)", "dropped (gaps)"):
+        table.add_column(name, justify="left" if name in ("trial", "source") else "right")
+    table.add_column("no depth", justify="right")
+    table.add_column("JOY frames")
+    table.add_column("VEL frames")
+    table.add_column("contacts", justify="right")
+    for t in report.trials:
+        contacts = "" if t.contacts is None else str(t.contacts)
+        if t.contacts_outside:
+            contacts += f" (+{t.contacts_outside} outside)"
+        table.add_row(
+            t.trial_id,
+            t.source,
+            str(t.frames),
+            f"{t.duration_s:.1f}",
+            f"{t.rate_hz:.2f}",
+            f"{t.dropped} ({t.gaps})",
+            str(t.unmatched),
+            _counts(t.joy),
+            _counts(t.vel),
+            contacts,
+        )
+    return table
