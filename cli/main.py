@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import Annotated
 
 import typer
-from walkintent_cli import bench, data, fit, focus, masks, simulate, stream, study, synth
+from walkintent_cli import bench, data, fit, focus, importer, masks, simulate, stream, study, synth
 
 import walkintent.synthetic  # noqa: F401  (registers the default dataset's generator)
 
@@ -32,6 +32,7 @@ app.command("study")(study.study)
 app.command("cv")(study.cv)
 app.add_typer(data.app, name="data")
 app.add_typer(bench.app, name="bench")
+app.add_typer(importer.app, name="import")
 
 
 def _print_version(value: bool) -> None:
