@@ -192,66 +192,95 @@ def test_unet_he_normal_init() -> None:
 
 
 def _frozen_flags(model: UNetClassifier) -> list[bool]:
-    return [all(not p.requires_grad for p in m.parameters(recurse=False))
-            for m in model.encoder.layers()]
+    """Per Keras layer of the encoder: every parameter frozen (True for weightless entries)."""
+    return [module is None or all(not p.requires_grad for p in module.parameters())
+            for _, module in model.encoder.keras_layers()]  # fmt: skip
 
 
-def test_layer_count_and_default_freeze() -> None:
+def _encoder_convs(model: UNetClassifier) -> list[nn.Conv2d]:
+    return [m for m in model.encoder.modules() if isinstance(m, nn.Conv2d)]
+
+
+KERAS_UNET_LAYERS = [  # the common Keras UNET's model.layers up to the bottleneck
+    "input", "conv1_1", "conv1_2", "pool1", "conv2_1", "conv2_2", "pool2", "conv3_1",
+    "conv3_2", "pool3", "conv4_1", "conv4_2", "drop4", "pool4", "conv5_1", "conv5_2", "drop5",
+]  # fmt: skip
+
+
+def test_keras_layer_list_and_default_freeze_the_whole_encoder() -> None:
     model = build("unet_classifier")
-    layers = model.encoder.layers()
-    # 5 levels x (conv, bn, relu) x 2 + 4 pools
-    assert len(layers) == 34
+    units = model.encoder.keras_layers()
+    assert [name for name, _ in units] == KERAS_UNET_LAYERS
     assert model.frozen_layers == 16
-    kinds = [type(m).__name__ for m in layers[:16]]
-    assert kinds == ["Conv2d", "BatchNorm2d", "ReLU"] * 2 + ["MaxPool2d"] + \
-        ["Conv2d", "BatchNorm2d", "ReLU"] * 2 + ["MaxPool2d", "Conv2d", "BatchNorm2d"]
-    frozen = [p for m in layers[:16] for p in m.parameters(recurse=False)]
-    trainable = [p for m in layers[16:] for p in m.parameters(recurse=False)]
-    assert len(frozen) == 15  # 5 bias-free conv weights + 5 BN (weight, bias)
-    assert all(not p.requires_grad for p in frozen)
-    assert all(p.requires_grad for p in trainable)
+    # the first 16 Keras layers hold all 10 encoder convolutions (and their batch norms)
+    convs = _encoder_convs(model)
+    assert len(convs) == 10
+    assert all(not p.requires_grad for c in convs for p in c.parameters())
+    assert all(not p.requires_grad for p in model.encoder.parameters())
     assert all(p.requires_grad for p in model.blocks.parameters())
     assert all(p.requires_grad for p in model.fc.parameters())
+    # without batch norm (the paper's UNET), the same names and the same default
+    plain = build("unet_classifier", batch_norm=False)
+    assert [n for n, _ in plain.encoder.keras_layers()] == KERAS_UNET_LAYERS
+    assert all(not p.requires_grad for p in plain.encoder.parameters())
 
 
-@pytest.mark.parametrize("n", [0, 5, 16, 34, -1])
+def test_seven_keras_layers_freeze_exactly_levels_one_and_two() -> None:
+    model = build("unet_classifier", frozen_layers=7)  # input, conv1 x2, pool1, conv2 x2, pool2
+    stages = model.encoder.stages
+    for level in (stages[0], stages[1]):
+        assert all(not p.requires_grad for p in level.parameters())
+    for level in stages[2:]:
+        assert all(p.requires_grad for p in level.parameters())
+    frozen = [c for c in _encoder_convs(model) if not c.weight.requires_grad]
+    width = model.encoder.widths[0]
+    assert [c.out_channels for c in frozen] == [width, width, 2 * width, 2 * width]
+
+
+@pytest.mark.parametrize("n", [0, 1, 5, 7, 16, 17, -1])
 def test_frozen_layers_configurable(n: int) -> None:
     model = build("unet_classifier", frozen_layers=n)
     flags = _frozen_flags(model)
     expected_n = len(flags) if n == -1 else n
-    # parameter-free layers (ReLU, pool) count as frozen trivially; check the ones with params
-    layers = model.encoder.layers()
-    for i, layer in enumerate(layers):
-        if any(True for _ in layer.parameters(recurse=False)):
+    for i, (_, module) in enumerate(model.encoder.keras_layers()):
+        if module is not None and any(True for _ in module.parameters()):
             assert flags[i] == (i < expected_n)
+    trainable_convs = sum(c.weight.requires_grad for c in _encoder_convs(model))
+    frozen_units = KERAS_UNET_LAYERS[:expected_n]
+    assert trainable_convs == 10 - sum(name.startswith("conv") for name in frozen_units)
 
 
 def test_frozen_layers_out_of_range() -> None:
     with pytest.raises(ConfigError, match="frozen_layers"):
-        build("unet_classifier", frozen_layers=35)
+        build("unet_classifier", frozen_layers=18)
+    with pytest.raises(ConfigError, match="frozen_layers"):
+        build("unet_classifier", frozen_layers=-2)
 
 
 def test_frozen_batchnorm_stays_in_eval_mode() -> None:
-    model = build("unet_classifier", frozen_layers=16)
+    model = build("unet_classifier", frozen_layers=7)  # levels 1-2: 4 conv blocks
     model.train()
     assert model.training
-    layers = model.encoder.layers()
-    for i, m in enumerate(layers):
-        if isinstance(m, nn.BatchNorm2d):
-            assert m.training == (i >= 16)
-    assert sum(isinstance(m, nn.BatchNorm2d) and not m.training for m in model.modules()) == 5
-    before = [m.running_mean.clone() for m in layers[:16] if isinstance(m, nn.BatchNorm2d)]
+    frozen = [m for s in model.encoder.stages[:2] for m in s.modules()
+              if isinstance(m, nn.BatchNorm2d)]  # fmt: skip
+    free = [m for s in model.encoder.stages[2:] for m in s.modules()
+            if isinstance(m, nn.BatchNorm2d)]  # fmt: skip
+    assert len(frozen) == 4 and all(not m.training for m in frozen)
+    assert all(m.training for m in free)
+    assert sum(isinstance(m, nn.BatchNorm2d) and not m.training for m in model.modules()) == 4
+    before = [m.running_mean.clone() for m in frozen]
     model(torch.rand(2, 3, 32, 32))
-    after = [m.running_mean for m in layers[:16] if isinstance(m, nn.BatchNorm2d)]
-    for b, a in zip(before, after, strict=True):
-        torch.testing.assert_close(a, b)
-    moved = [m for m in layers[16:] if isinstance(m, nn.BatchNorm2d)]
-    assert not torch.equal(moved[0].running_mean, torch.zeros_like(moved[0].running_mean))
+    for b, m in zip(before, frozen, strict=True):
+        torch.testing.assert_close(m.running_mean, b)
+    assert not torch.equal(free[0].running_mean, torch.zeros_like(free[0].running_mean))
     model.eval()
     assert all(not m.training for m in model.modules())
     model.freeze_layers(0)
     model.train()
     assert all(m.training for m in model.modules())
+    whole = build("unet_classifier").train()  # the default: every encoder BN stays in eval
+    assert all(not m.training for m in whole.encoder.modules() if isinstance(m, nn.BatchNorm2d))
+    assert all(m.training for m in whole.blocks.modules())
 
 
 def test_load_encoder_from_unet_copies_exactly() -> None:
@@ -401,6 +430,6 @@ def test_deepcopy_keeps_frozen_batchnorm_in_eval() -> None:
     import copy
 
     model = copy.deepcopy(build("unet_classifier")).train()
-    bns = [m for m in model.encoder.layers()[:16] if isinstance(m, nn.BatchNorm2d)]
+    bns = [m for m in model.encoder.modules() if isinstance(m, nn.BatchNorm2d)]
     assert bns and all(not m.training for m in bns)
     assert all(any(m is b for m in model.modules()) for b in model._frozen_bn)

@@ -1,5 +1,6 @@
 # Approach 3: a UNET learns to segment the legs (stage 1), then its encoder, followed by two
-# convolutional blocks, dropout 0.5 and GAP, classifies (stage 2) with its first 16 layers frozen.
+# convolutional blocks, dropout 0.5 and GAP, classifies (stage 2) with its first 16 layers frozen
+# (counted as the Keras UNET counts model.layers: the whole encoder, all 10 convolutions).
 # Segmentation targets: leg masks made from depth (walkintent/masks; windows with a rejected,
 # e.g. sunlit, frame are left out). `segmentation.masks: silhouette` uses the synthetic datasets'
 # rendered silhouettes instead.
@@ -12,7 +13,7 @@ model:
   options:
     base_width: 64
     depth: 4
-    frozen_layers: 16   # see walkintent.models.unet for what counts as a layer
+    frozen_layers: 16   # Keras layers: 16 = the whole encoder, 7 = levels 1-2 (docs/fidelity.md)
     dropout: 0.5
 segmentation:
   masks: depth          # or silhouette (synthetic data only)

@@ -37,10 +37,9 @@ __all__ = [
     "unet_classifier",
 ]
 
-#: Module types counted as one "layer" for :attr:`UNetClassifier.frozen_layers` (Keras-style).
-LAYER_TYPES: tuple[type[nn.Module], ...] = (
-    nn.Conv2d, nn.BatchNorm2d, nn.ReLU, nn.MaxPool2d, nn.Dropout
-)
+#: A Keras ``model.layers`` entry of the encoder: its name and the module it maps to here (None:
+#: a layer without weights that this encoder does not have, the Input and the Dropouts).
+KerasLayer = tuple[str, nn.Module | None]
 
 
 class ConvBNReLU(nn.Sequential):
@@ -78,16 +77,39 @@ class UNetEncoder(nn.Module):
         self.widths = [base_width * 2**i for i in range(depth + 1)]
         stages: list[nn.Module] = [DoubleConv(in_channels, self.widths[0], batch_norm)]
         for i in range(1, depth + 1):
-            stages.append(nn.Sequential(OrderedDict(
-                pool=nn.MaxPool2d(2),
-                block=DoubleConv(self.widths[i - 1], self.widths[i], batch_norm),
-            )))
+            stages.append(
+                nn.Sequential(
+                    OrderedDict(
+                        pool=nn.MaxPool2d(2),
+                        block=DoubleConv(self.widths[i - 1], self.widths[i], batch_norm),
+                    )
+                )
+            )
         self.stages = nn.ModuleList(stages)
         self.out_channels = self.widths[-1]
 
-    def layers(self) -> list[nn.Module]:
-        """The encoder's Keras-style layers in forward order (see :class:`UNetClassifier`)."""
-        return [m for m in self.modules() if isinstance(m, LAYER_TYPES)]
+    def keras_layers(self) -> list[KerasLayer]:
+        """The encoder as the common Keras UNET lists it in ``model.layers``, in order.
+
+        ``input``; per level ``k`` (1 … depth + 1) ``pool{k-1}`` (from level 2), ``conv{k}_1``,
+        ``conv{k}_2`` (each a Keras ``Conv2D(activation="relu")``: here one conv-BN-ReLU
+        block); a ``drop{k}`` (Dropout 0.5) after the last two levels, before their pool. For
+        depth 4: input, conv1 ×2, pool1, conv2 ×2, pool2, conv3 ×2, pool3, conv4 ×2, drop4,
+        pool4, conv5 ×2, drop5: 17 entries, the first 16 of which hold all 10 convolutions.
+        """
+        depth = len(self.stages) - 1
+        entries: list[KerasLayer] = [("input", None)]
+        for i, stage in enumerate(self.stages):
+            level = i + 1
+            if i == 0:
+                block = stage
+            else:
+                entries.append((f"pool{level - 1}", stage.pool))
+                block = stage.block
+            entries += [(f"conv{level}_1", block[0]), (f"conv{level}_2", block[1])]
+            if level >= depth:  # Keras' drop4 and drop5 (no weights; this encoder has none)
+                entries.append((f"drop{level}", None))
+        return entries
 
     def forward(self, x: Tensor) -> list[Tensor]:
         features: list[Tensor] = []
@@ -144,8 +166,12 @@ def _check_size(x: Tensor, divisor: int) -> None:
         return
     if x.shape[-2] % divisor != 0 or x.shape[-1] % divisor != 0:
         raise ValueError(
-            "UNET input height and width must be multiples of " + str(divisor) + ", got "
-            + str(x.shape[-2]) + "x" + str(x.shape[-1])
+            "UNET input height and width must be multiples of "
+            + str(divisor)
+            + ", got "
+            + str(x.shape[-2])
+            + "x"
+            + str(x.shape[-1])
         )
 
 
@@ -180,15 +206,18 @@ class UNetClassifier(nn.Module):
     conv3×3-BN-ReLU (``head_channels`` wide, default: the encoder's output width); softmax is
     left to the loss, so ``forward`` gives logits.
 
-    **Freezing.** The paper freezes "the first 16 layers" of the encoder, a Keras count. Here a
-    *layer* is one of the encoder's modules of type Conv2d, BatchNorm2d, ReLU, MaxPool2d (or
-    Dropout), counted in forward order — what Keras lists in ``model.layers`` when convolution,
-    batch-norm, activation and pooling are separate layers (the Input layer not counted). With
-    batch-norm each level is 6 layers (conv, bn, relu, conv, bn, relu) and each step down adds
-    a max-pool, so the default 16 freezes levels 1 and 2, both pools and the first conv+BN of
-    level 3 (without batch-norm: levels 1–3, three pools and level 4's first conv). ``-1``
-    freezes the whole encoder, ``0`` nothing. Frozen parameters get ``requires_grad=False`` and
-    frozen BatchNorm layers stay in eval mode (running statistics unchanged) after ``train()``.
+    **Freezing.** The paper freezes "the first 16 layers of this encoder", a Keras count. Its
+    UNET recipe (He-normal init, Adam 1e-4, binary cross-entropy, dropout 0.5) is that of the
+    common Keras UNET implementation, whose ``model.layers`` begin with input, conv1 ×2, pool1,
+    conv2 ×2, pool2, conv3 ×2, pool3, conv4 ×2, drop4, pool4, conv5 ×2 (a ``Conv2D`` carries
+    its ReLU, so it is one layer): those 16 are the **whole encoder**. ``frozen_layers``
+    counts in those Keras units (:meth:`UNetEncoder.keras_layers`): a unit here is a conv-BN-
+    ReLU block (its batch norm, an addition of this project, goes with its convolution), a
+    max-pool, or a weightless entry (the Input, the Dropouts). So the default 16 freezes all
+    10 encoder convolutions; 7 (input, conv1 ×2, pool1, conv2 ×2, pool2) freezes levels 1-2
+    only; ``-1`` freezes every unit, ``0`` none. Frozen parameters get ``requires_grad=False``
+    and frozen BatchNorm layers stay in eval mode (running statistics unchanged) after
+    ``train()``. ``docs/fidelity.md`` has the mapping as a table.
     """
 
     __jit_unused_properties__ = ["cam_layer"]
@@ -229,21 +258,26 @@ class UNetClassifier(nn.Module):
         return self.blocks[-1]
 
     def freeze_layers(self, n: int) -> None:
-        """Freeze the first ``n`` encoder layers (``-1``: all) and unfreeze the others."""
-        layers = self.encoder.layers()
+        """Freeze the encoder's first ``n`` Keras layers (``-1``: all) and unfreeze the rest."""
+        units = self.encoder.keras_layers()
         if n == -1:
-            n = len(layers)
-        if not 0 <= n <= len(layers):
+            n = len(units)
+        if not 0 <= n <= len(units):
             raise ConfigError(
-                f"frozen_layers must be between 0 and {len(layers)} (or -1 for the whole "
-                f"encoder), got {n}"
+                f"frozen_layers must be between 0 and {len(units)} (Keras layers of the "
+                f"encoder, or -1 for the whole encoder), got {n}"
             )
-        for i, layer in enumerate(layers):
-            for p in layer.parameters(recurse=False):
+        frozen_bn: list[nn.Module] = []
+        for i, (_, module) in enumerate(units):
+            if module is None:
+                continue
+            for p in module.parameters():
                 p.requires_grad_(i >= n)
+            if i < n:
+                frozen_bn += [m for m in module.modules() if isinstance(m, nn.BatchNorm2d)]
         self.frozen_layers = n
         # A plain list (not a ModuleList) so the state dict and TorchScript ignore it.
-        self._frozen_bn = [m for m in layers[:n] if isinstance(m, nn.BatchNorm2d)]
+        self._frozen_bn = frozen_bn
         self.train(self.training)
 
     def train(self, mode: bool = True) -> UNetClassifier:
@@ -272,7 +306,7 @@ def load_encoder_from_unet(
         unet_state_dict = unet_state_dict.state_dict()
     prefix = "encoder."
     encoder_state = {
-        k[len(prefix):]: v for k, v in unet_state_dict.items() if k.startswith(prefix)
+        k[len(prefix) :]: v for k, v in unet_state_dict.items() if k.startswith(prefix)
     }
     if not encoder_state:
         raise ConfigError("the UNET state dict has no 'encoder.*' keys; is it a walkintent unet?")
@@ -324,8 +358,16 @@ def unet_classifier(
     ``unet_weights``: a trained :func:`unet`'s state dict whose encoder initialises this one
     (applied before ``weights``, a full classifier state dict, if both are given).
     """
-    model = UNetClassifier(num_classes, in_channels, base_width, depth, batch_norm,
-                           head_channels, dropout, frozen_layers)
+    model = UNetClassifier(
+        num_classes,
+        in_channels,
+        base_width,
+        depth,
+        batch_norm,
+        head_channels,
+        dropout,
+        frozen_layers,
+    )
     if unet_weights is not None:
         path = Path(unet_weights).expanduser()
         load_encoder_from_unet(model, load_state_dict_file(path))

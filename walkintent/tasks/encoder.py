@@ -2,7 +2,8 @@
 
 Same recipe as :class:`IntentClassifier` (it is one); what differs is how it is built: from a
 :class:`LegSegmenter` checkpoint, whose UNET encoder initialises the classifier's encoder and
-whose first layers are then frozen (the paper: "the first 16 layers").
+whose first layers are then frozen (the paper: "the first 16 layers", counted as the Keras UNET
+counts ``model.layers``: the whole encoder; see :class:`walkintent.models.unet.UNetClassifier`).
 """
 
 from __future__ import annotations
