@@ -1,0 +1,367 @@
+"""``walkintent import bag``: small ROS 1 / ROS 2 bags written with rosbags, imported back.
+
+Every field is checked against what the test wrote: frames, depth, per-frame timestamps, the
+camera's intrinsics and distortion, JOY/VEL labels, metadata, foot contacts; a synthetic trial
+survives the round trip to the same prepared windows; dropped frames are found; and each kind
+of bad input is one line naming the bag and the topic.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from bagmaker import TOPICS, content, stamps, write_bag, write_map
+from typer.testing import CliRunner
+from walkintent_cli.main import app
+
+from walkintent.data.format import open_dataset
+from walkintent.importers.mapping import load_map, shipped_maps
+
+runner = CliRunner()
+
+
+def _import(*args: str) -> object:
+    # a wide terminal, so that the summary table is not cut
+    return runner.invoke(app, ["import", "bag", *args, "--quiet"], env={"COLUMNS": "250"})
+
+
+def _one_line_error(result, *needles: str) -> str:  # type: ignore[no-untyped-def]
+    assert result.exit_code != 0, result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:"), result.output
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    ("ros", "storage", "name"),
+    [(1, "", "P01_T01.bag"), (2, "sqlite3", "P01_T01"), (2, "mcap", "P01_T01")],
+    ids=["ros1", "ros2-sqlite3", "ros2-mcap"],
+)
+def test_bag_imports_every_field(tmp_path: Path, ros: int, storage: str, name: str) -> None:
+    c = content(n=36)
+    bag = write_bag(tmp_path / name, c, ros=ros, storage=storage)
+    contacts = tmp_path / "P01_T01_contacts.csv"
+    contacts.write_text(
+        "time_s,foot,event\n0.1,left,heel_strike\n0.5,right,toe_off\n9,left,toe_off\n"
+    )
+    imap = write_map(tmp_path / "map.yaml", extra="contacts: {pattern: '{stem}_contacts.csv'}\n")
+    out = tmp_path / "data"
+    result = _import(str(bag), str(out), "--map", str(imap), "--rgb-format", "png")
+    assert result.exit_code == 0, result.output
+
+    data = open_dataset(out)
+    cam = data.info.camera
+    assert (cam.width, cam.height, cam.fps) == (32, 32, 30.0)
+    assert (cam.fx, cam.fy, cam.cx, cam.cy) == (c.fx, c.fx, c.cx, c.cx)
+    assert cam.depth_scale_mm == 1.0 and cam.depth_registered
+    assert cam.distortion is not None and cam.distortion.model == "plumb_bob"
+    np.testing.assert_allclose(cam.distortion.coefficients, c.distortion)
+    assert data.info.crop_roi == (0, 0, 32, 32)
+    (trial,) = data.trials
+    meta = trial.meta
+    assert (meta.trial_id, meta.participant, meta.circuit.turn, meta.circuit.radius) == (
+        "P01_T01",
+        1,
+        "right",
+        "wide",
+    )
+    assert (meta.speed_mps, meta.light, meta.n_frames, meta.sync_frame) == (0.7, "indoor", 36, 0)
+    np.testing.assert_array_equal(trial.read_rgb(), c.rgb)
+    np.testing.assert_array_equal(trial.read_depth_stream(), c.depth)
+    np.testing.assert_allclose(trial.rgb_timestamps, (c.rgb_t - c.rgb_t[0]) / 1e9, atol=1e-9)
+    np.testing.assert_allclose(trial.depth_timestamps, (c.depth_t - c.rgb_t[0]) / 1e9, atol=1e-9)
+    np.testing.assert_array_equal(trial.joy, c.joy)
+    np.testing.assert_array_equal(trial.vel, c.vel)
+    assert [(x.time_s, x.foot, x.event) for x in trial.contacts or []] == [
+        (0.1, "left", "heel_strike"),
+        (0.5, "right", "toe_off"),
+    ]  # the contact at 9 s lies after the trial and is left out (the summary says so)
+    assert "P01_T01" in result.output and "(+1 outside)" in result.output
+
+
+def test_encodings_bgr_float_depth_and_stamped_velocity(tmp_path: Path) -> None:
+    c = content(
+        n=24,
+        colour_encoding="bgr8",
+        depth_encoding="32FC1",
+        velocity_type="geometry_msgs/msg/TwistStamped",
+    )
+    metres = c.depth.astype(np.float32) / 1000.0
+    metres[0, 0, 0] = np.nan  # no reading
+    c.depth = metres
+    bag = write_bag(tmp_path / "a.bag", c, ros=1)
+    out = tmp_path / "data"
+    result = _import(
+        str(bag), str(out), "--map", str(write_map(tmp_path / "m.yaml")), "--rgb-format", "png"
+    )
+    assert result.exit_code == 0, result.output
+    (trial,) = open_dataset(out).trials
+    np.testing.assert_array_equal(trial.read_rgb(), c.rgb)
+    depth = trial.read_depth_stream()
+    expected = np.nan_to_num(np.rint(metres.astype(np.float64) * 1000), nan=0).astype(np.uint16)
+    np.testing.assert_array_equal(depth, expected)
+    assert depth[0, 0, 0] == 0
+    np.testing.assert_array_equal(trial.vel, c.vel)
+
+
+def test_compressed_colour_and_depth_with_odometry_ros2(tmp_path: Path) -> None:
+    c = content(
+        n=24,
+        colour_encoding="png",
+        depth_encoding="compressedDepth",
+        velocity_type="nav_msgs/msg/Odometry",
+    )
+    bag = write_bag(tmp_path / "b", c, ros=2)
+    out = tmp_path / "data"
+    result = _import(
+        str(bag), str(out), "--map", str(write_map(tmp_path / "m.yaml")), "--rgb-format", "png"
+    )
+    assert result.exit_code == 0, result.output
+    (trial,) = open_dataset(out).trials
+    np.testing.assert_array_equal(trial.read_rgb(), c.rgb)  # PNG is lossless
+    np.testing.assert_array_equal(trial.read_depth_stream(), c.depth)
+    np.testing.assert_array_equal(trial.vel, c.vel)
+    np.testing.assert_array_equal(trial.joy, c.joy)
+
+
+def test_print_topics_lists_types_counts_and_rates(tmp_path: Path) -> None:
+    bag = write_bag(tmp_path / "a.bag", content(n=31), ros=1)
+    result = runner.invoke(app, ["import", "bag", str(bag), "--print-topics", "--json"])
+    assert result.exit_code == 0, result.output
+    rows = {r["topic"]: r for r in json.loads(result.output)}
+    colour = rows[TOPICS["colour"]]
+    assert colour["msgtype"] == "sensor_msgs/msg/Image" and colour["count"] == 31
+    assert colour["rate_hz"] == pytest.approx(30.0, rel=1e-6)
+    assert (
+        rows[TOPICS["camera_info"]]["count"] == 1 and rows[TOPICS["camera_info"]]["rate_hz"] is None
+    )
+    table = runner.invoke(app, ["import", "bag", str(bag), "--print-topics"])
+    assert (
+        table.exit_code == 0 and "sensor_msgs/msg/Joy" in table.output and "30.00" in table.output
+    )
+
+
+def test_dropped_frames_keep_their_timestamps_and_are_reported(tmp_path: Path) -> None:
+    n = 120
+    c = content(n=n, seed=3)
+    rng = np.random.default_rng(7)
+    gone = np.sort(rng.choice(np.arange(1, n - 1), size=n // 20, replace=False))  # 5 %
+    keep = np.setdiff1d(np.arange(n), gone)
+    c.rgb, c.rgb_t, c.joy, c.vel = c.rgb[keep], c.rgb_t[keep], c.joy[keep], c.vel[keep]
+    bag = write_bag(tmp_path / "a.bag", c, ros=1)
+    out = tmp_path / "data"
+    result = runner.invoke(
+        app,
+        [
+            "import",
+            "bag",
+            str(bag),
+            str(out),
+            "--map",
+            str(write_map(tmp_path / "m.yaml")),
+            "--json",
+            "--rgb-format",
+            "png",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    (row,) = json.loads(result.output)["trials"]
+    runs = np.split(gone, np.flatnonzero(np.diff(gone) > 1) + 1)
+    assert row["dropped"] == len(gone) and row["gaps"] == len(runs)
+    assert row["frames"] == len(keep) and row["unmatched"] == 0
+    (trial,) = open_dataset(out).trials
+    np.testing.assert_allclose(trial.rgb_timestamps, keep / 30.0, atol=1e-6)
+    np.testing.assert_array_equal(trial.read_rgb(), c.rgb)
+    # depth kept only where colour is: each written depth frame is its colour frame's
+    np.testing.assert_array_equal(trial.read_depth_stream(), c.depth[keep])
+    # 15 Hz by timestamp picks, for each tick, the nearest frame that is there
+    from walkintent.data.cache import PrepParams
+
+    chosen = PrepParams().frames(trial).rgb
+    ticks = np.arange(0, keep[-1] / 30.0 + 1e-9, 1 / 15)
+    nearest = np.abs(trial.rgb_timestamps[None, :] - ticks[:, None]).argmin(axis=1)
+    close = np.abs(trial.rgb_timestamps[nearest] - ticks) <= 0.5 / 30 + 1e-9
+    np.testing.assert_array_equal(np.asarray(chosen), nearest[close])
+
+
+def test_round_trip_of_a_synthetic_trial_prepares_the_same_windows(tmp_path: Path) -> None:
+    from bagmaker import BagContent
+
+    from walkintent.data.cache import FrameCache
+    from walkintent.data.schema import DatasetInfo
+    from walkintent.data.writer import write_dataset_info, write_trial
+    from walkintent.synthetic.camera import crop_roi, make_camera
+    from walkintent.synthetic.circuits import schedule
+    from walkintent.synthetic.generator import synthesize_trial
+    from walkintent.synthetic.participants import sample_participants
+
+    camera = make_camera(32)
+    (person,) = sample_participants(1, 5)
+    spec = schedule(person.info.id, 1, 5)[0]
+    trial = synthesize_trial(person, spec, camera, [5, person.info.id, spec.index])
+    original = tmp_path / "original"
+    write_dataset_info(original, DatasetInfo("orig", camera, crop_roi(32), (person.info,)))
+    write_trial(original, trial, rgb_format="png", fps=camera.fps)
+
+    n = trial.meta.n_frames
+    t = stamps(n)
+    c = BagContent(
+        rgb=trial.rgb,
+        depth=trial.depth,
+        rgb_t=t,
+        depth_t=t + 1_000_000,
+        joy=trial.joy,
+        vel=trial.vel,
+        fx=camera.fx,
+        cx=camera.cx,
+        distortion=(0.0,) * 5,
+    )
+    circuit = spec.circuit
+    name = f"P{person.info.id:02d}_{circuit.turn}_{circuit.radius}_{spec.speed_mps}_{spec.light}"
+    bag = write_bag(tmp_path / f"{name}.bag", c, ros=1)
+    sync_s = trial.meta.sync_frame / camera.fps
+    rows = "".join(f"{x.time_s + sync_s:.4f},{x.foot},{x.event}\n" for x in trial.contacts or [])
+    (tmp_path / f"{name}_contacts.csv").write_text("time_s,foot,event\n" + rows)
+    imap = write_map(
+        tmp_path / "m.yaml",
+        extra="contacts: {pattern: '{stem}_contacts.csv'}\n"
+        f"camera: {{fps: 30, crop_roi: {list(crop_roi(32))}}}\n",
+    )
+    text = (tmp_path / "m.yaml").read_text().replace("camera:\n  fps: 30\n", "")
+    text = text.replace(
+        "  defaults: {participant: 1, turn: right, radius: wide, speed_mps: 0.7, light: indoor}",
+        "  pattern: '^P(?P<participant>\\d+)_(?P<turn>right|left)_(?P<radius>wide|tight)_"
+        "(?P<speed_mps>[0-9.]+)_(?P<light>\\w+)'\n  defaults: {}",
+    )
+    imap.write_text(text)
+    out = tmp_path / "imported"
+    result = _import(str(bag), str(out), "--map", str(imap), "--rgb-format", "png")
+    assert result.exit_code == 0, result.output
+
+    (a,), (b,) = open_dataset(original).trials, open_dataset(out).trials
+    assert (b.meta.participant, b.meta.circuit, b.meta.speed_mps, b.meta.light) == (
+        a.meta.participant,
+        a.meta.circuit,
+        a.meta.speed_mps,
+        a.meta.light,
+    )
+    np.testing.assert_array_equal(b.joy, a.joy)
+    np.testing.assert_array_equal(b.vel, a.vel)
+    assert len(b.contacts or []) == len(a.contacts or [])
+    np.testing.assert_array_equal(b.contact_frames(), a.contact_frames())
+    assert open_dataset(out).info.crop_roi == open_dataset(original).info.crop_roi
+    for position in range(4):
+        sa = FrameCache(tmp_path / "cache-a").sequences(a, position)
+        sb = FrameCache(tmp_path / "cache-b").sequences(b, position)
+        assert sa.shape == sb.shape and sa.shape[0] > 0
+        np.testing.assert_array_equal(sb.labels, sa.labels)
+        np.testing.assert_array_equal(sb.camera_frames, sa.camera_frames)
+        np.testing.assert_array_equal(np.load(sb.frames_path), np.load(sa.frames_path))
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def test_missing_topic_is_one_line_naming_bag_and_topic(tmp_path: Path) -> None:
+    bag = write_bag(tmp_path / "a.bag", content(n=12), ros=1)
+    imap = write_map(tmp_path / "m.yaml", joystick="/teleop/joy")
+    line = _one_line_error(
+        _import(str(bag), str(tmp_path / "o"), "--map", str(imap)), "a.bag", "/teleop/joy"
+    )
+    assert "not in the bag" in line
+
+
+def test_depth_without_scale_is_an_error(tmp_path: Path) -> None:
+    bag = write_bag(tmp_path / "a.bag", content(n=12), ros=1)
+    imap = write_map(tmp_path / "m.yaml")
+    imap.write_text(imap.read_text().replace("  scale_mm: 1.0\n", "  registration: aligned\n"))
+    line = _one_line_error(
+        _import(str(bag), str(tmp_path / "o"), "--map", str(imap)), "a.bag", TOPICS["depth"]
+    )
+    assert "depth.scale_mm" in line
+
+
+def test_truncated_bag_is_an_error(tmp_path: Path) -> None:
+    bag = write_bag(tmp_path / "a.bag", content(n=12), ros=1)
+    raw = bag.read_bytes()
+    bag.write_bytes(raw[: len(raw) // 2])
+    line = _one_line_error(
+        _import(str(bag), str(tmp_path / "o"), "--map", str(write_map(tmp_path / "m.yaml"))),
+        "a.bag",
+    )
+    assert "cannot be read" in line
+
+
+def test_unknown_message_type_is_an_error(tmp_path: Path) -> None:
+    c = content(n=12)
+    c.extra = [("/camera/status", "std_msgs/msg/String")]
+    bag = write_bag(tmp_path / "a.bag", c, ros=1)
+    imap = write_map(tmp_path / "m.yaml", velocity="/camera/status")
+    line = _one_line_error(
+        _import(str(bag), str(tmp_path / "o"), "--map", str(imap)), "a.bag", "/camera/status"
+    )
+    assert "std_msgs/msg/String is not supported for velocity" in line
+
+
+def test_labels_that_never_change_are_an_error(tmp_path: Path) -> None:
+    c = content(n=12)
+    c.joy[:] = 0
+    bag = write_bag(tmp_path / "P02", c, ros=2)
+    line = _one_line_error(
+        _import(str(bag), str(tmp_path / "o"), "--map", str(write_map(tmp_path / "m.yaml"))),
+        str(bag),
+        "/joy",
+    )
+    assert "JOY labels never change" in line and "labels.joy" in line
+
+
+def test_non_empty_out_dir_needs_force(tmp_path: Path) -> None:
+    bag = write_bag(tmp_path / "a.bag", content(n=12), ros=1)
+    imap = str(write_map(tmp_path / "m.yaml"))
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "keep.txt").write_text("x")
+    _one_line_error(_import(str(bag), str(out), "--map", imap), "not empty", "--force")
+    assert (out / "keep.txt").exists()
+    result = _import(str(bag), str(out), "--map", imap, "--force")
+    assert result.exit_code == 0, result.output
+    assert not (out / "keep.txt").exists() and (out / "dataset.json").is_file()
+
+
+@pytest.mark.parametrize(
+    ("yaml_text", "key"),
+    [
+        ("depth: {scale_mm: '1e-3x'}\n", "depth.scale_mm"),
+        ("labels: {joy: {dead_zone: 1.5}}\n", "labels.joy.dead_zone"),
+        ("topics: {color: /c}\n", "topics.color"),
+        ("camera: {fps: 25}\n", "camera.fps"),
+        ("trials: {pattern: '(?P<who>x)'}\n", "trials.pattern"),
+    ],
+)
+def test_bad_map_is_one_line_naming_file_and_key(tmp_path: Path, yaml_text: str, key: str) -> None:
+    bag = write_bag(tmp_path / "a.bag", content(n=8), ros=1)
+    imap = tmp_path / "bad.yaml"
+    imap.write_text(yaml_text)
+    _one_line_error(_import(str(bag), str(tmp_path / "o"), "--map", str(imap)), "bad.yaml", key)
+    assert not (tmp_path / "o").exists()  # nothing written before the map is valid
+
+
+def test_map_reads_exponents_as_floats(tmp_path: Path) -> None:
+    path = tmp_path / "m.yaml"
+    path.write_text("depth: {scale_mm: 1e-1}\n")
+    assert load_map(path).depth.scale_mm == pytest.approx(0.1)
+
+
+def test_shipped_maps_load() -> None:
+    assert {"realsense_ros", "realsense_sdk"} <= set(shipped_maps())
+    ros = load_map("realsense_ros")
+    assert ros.topics.depth == "/camera/aligned_depth_to_color/image_raw"
+    assert ros.depth.scale_mm == 1.0
+    sdk = load_map("realsense_sdk")
+    assert sdk.depth.scale_mm is None and sdk.topics.depth_units is not None
