@@ -41,7 +41,7 @@ class BagContent:
     depth_encoding: str = "16UC1"  # 16UC1, 32FC1, compressedDepth
     velocity_type: str = "geometry_msgs/msg/Twist"
     topics: dict[str, str] = field(default_factory=lambda: dict(TOPICS))
-    extra: Sequence[tuple[str, str]] = ()  # (topic, msgtype) with one default message
+    extra: Sequence[tuple[str, str, object]] = ()  # (topic, msgtype, data): one message each
 
 
 def stamps(n: int, fps: float = 30.0, t0: int = T0_NS) -> np.ndarray:
@@ -176,8 +176,8 @@ def write_bag(path: Path, c: BagContent, ros: int = 1, storage: str = "sqlite3")
     for j, ns in enumerate(c.depth_t):
         msg, kind = _image(ts, ros, int(ns), c.depth[j], c.depth_encoding)
         messages.append((int(ns) + 1000, top["depth"], kind, msg))
-    for topic, msgtype in c.extra:
-        messages.append((int(c.rgb_t[0]), topic, msgtype, ts.types[msgtype](data="x")))
+    for topic, msgtype, value in c.extra:
+        messages.append((int(c.rgb_t[0]) - 2, topic, msgtype, ts.types[msgtype](data=value)))
     messages.sort(key=lambda m: m[0])
     if ros == 1:
         from rosbags.rosbag1 import Writer

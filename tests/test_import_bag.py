@@ -265,6 +265,93 @@ def test_round_trip_of_a_synthetic_trial_prepares_the_same_windows(tmp_path: Pat
         np.testing.assert_array_equal(np.load(sb.frames_path), np.load(sa.frames_path))
 
 
+SDK = {
+    "colour": "/device_0/sensor_1/Color_0/image/data",
+    "depth": "/device_0/sensor_0/Depth_0/image/data",
+    "camera_info": "/device_0/sensor_1/Color_0/info/camera_info",
+}
+UNITS = "/device_0/sensor_0/option/Depth Units/value"
+
+
+def test_sdk_bag_depth_units_labels_file_and_trials_csv_cutting(tmp_path: Path) -> None:
+    """A RealSense SDK-style bag: its topic names (the shipped realsense_sdk map), the depth
+    scale from the SDK's Depth Units option, labels from a CSV, cut into two trials by CSV."""
+    c = content(n=60, topics=dict(SDK), depth_encoding="mono16")
+    c.extra = [(UNITS, "std_msgs/msg/Float32", 0.0001)]  # 0.1 mm per unit (a D405)
+    bag = write_bag(tmp_path / "session1.bag", c, ros=1)
+    # label changes, seconds after the first colour frame
+    (tmp_path / "session1_labels.csv").write_text(
+        "time_s,joy,vel\n0,stop,stop\n0.3,walk,stop\n0.4,walk,walk\n1.0,stop,walk\n"
+        "1.1,stop,stop\n1.4,turn_left,turn_left\n1.7,stop,stop\n"
+    )
+    (tmp_path / "trials.csv").write_text(
+        "source,trial_id,participant,turn,radius,speed_mps,light,start_s,end_s\n"
+        "session1.bag,P04_A,4,left,tight,0.5,sunlight,0,0.95\n"
+        "session1.bag,P04_B,4,left,tight,1.0,,1.0,1.9667\n"
+    )
+    (tmp_path / "participants.csv").write_text("id,sex,age,mass_kg,height_cm\n4,F,31,60,165\n")
+    text = Path(str(load_map("realsense_sdk").path)).name  # the shipped map, edited as a user would
+    from importlib.resources import files
+
+    shipped = (files("walkintent.importers") / "maps" / text).read_text()
+    imap = tmp_path / "sdk.yaml"
+    imap.write_text(
+        shipped.replace("  pattern:", "  csv: trials.csv\n  #pattern:")
+        + "participants: participants.csv\n"
+    )
+    out = tmp_path / "data"
+    result = runner.invoke(
+        app,
+        ["import", "bag", str(bag), str(out), "--map", str(imap), "--json", "--rgb-format", "png"],
+    )
+    assert result.exit_code == 0, result.output
+    rows = {r["trial_id"]: r for r in json.loads(result.output)["trials"]}
+    data = open_dataset(out)
+    assert data.info.camera.depth_scale_mm == pytest.approx(0.1)
+    assert data.info.participants[0].sex == "F"
+    a, b = data.trials
+    assert (a.meta.trial_id, a.meta.n_frames, a.meta.light, b.meta.speed_mps) == (
+        "P04_A",
+        29,
+        "sunlight",
+        1.0,
+    )
+    assert b.meta.n_frames == 30 and rows["P04_B"]["frames"] == 30
+    np.testing.assert_array_equal(a.read_rgb(), c.rgb[:29])
+    np.testing.assert_array_equal(a.read_depth_stream(), c.depth[:29])
+    np.testing.assert_array_equal(b.read_depth_stream(), c.depth[30:])
+    np.testing.assert_allclose(b.rgb_timestamps, np.arange(30) / 30.0, atol=1e-6)
+    t = np.arange(60) / 30.0
+    joy = np.where((t >= 0.3 - 1e-9) & (t < 1.0 - 1e-9), 1, 0)
+    joy[(t >= 1.4 - 1e-9) & (t < 1.7 - 1e-9)] = 3
+    np.testing.assert_array_equal(np.concatenate([a.joy, b.joy]), np.delete(joy, 29))
+    assert rows["P04_A"]["joy"] == {"stop": 9, "walk": 20, "turn_right": 0, "turn_left": 0}
+
+
+def test_depth_registered_by_extrinsics_and_resized(tmp_path: Path) -> None:
+    """A 16x16 depth camera shifted 0.1 m sideways: its pixels land on the colour camera's
+    where the pinhole model says, nearest first; then both are resized to 16x16."""
+    from walkintent.importers.recording import Intrinsics
+    from walkintent.importers.register import register_depth
+
+    lens_d = Intrinsics(16, 16, 15.0, 15.0, 8.0, 8.0)
+    lens_c = Intrinsics(32, 32, 30.0, 30.0, 16.0, 16.0)
+    depth = np.zeros((16, 16), np.uint16)
+    depth[8, 8] = 2000  # 2 m straight ahead of the depth camera
+    depth[4, 4] = 1000
+    out = register_depth(depth, lens_d, lens_c, np.eye(3).ravel(), (0.1, 0.0, 0.0), 1.0)
+    assert out.shape == (32, 32)
+    u = round(30.0 * 0.1 / 2.0 + 16.0)  # X_c = 0.1 m at 2 m
+    assert out[16, u] == 2000
+    x, y = (4 - 8) / 15 * 1.0 + 0.1, (4 - 8) / 15 * 1.0
+    assert out[round(30 * y + 16), round(30 * x + 16)] == 1000
+    assert np.count_nonzero(out) == 2
+    two = np.zeros((16, 16), np.uint16)
+    two[8, 8], two[8, 9] = 3000, 1500  # both fall on one colour pixel at 0 shift: nearest wins
+    folded = register_depth(two, lens_d, Intrinsics(8, 8, 7.5, 7.5, 4.0, 4.0), None, None, 1.0)
+    assert folded.max() == 1500
+
+
 # --------------------------------------------------------------------------- bad input
 
 
@@ -300,7 +387,7 @@ def test_truncated_bag_is_an_error(tmp_path: Path) -> None:
 
 def test_unknown_message_type_is_an_error(tmp_path: Path) -> None:
     c = content(n=12)
-    c.extra = [("/camera/status", "std_msgs/msg/String")]
+    c.extra = [("/camera/status", "std_msgs/msg/String", "ok")]
     bag = write_bag(tmp_path / "a.bag", c, ros=1)
     imap = write_map(tmp_path / "m.yaml", velocity="/camera/status")
     line = _one_line_error(

@@ -202,7 +202,9 @@ def read_bag(path: Path, imap: ImportMap, *, progress: Callable[[int], None] | N
     import cv2
 
     with open_bag(path) as reader:
-        roles = ("colour", "depth", "camera_info", "depth_camera_info", "joystick", "velocity")
+        roles = ("colour", "depth", "camera_info", "joystick", "velocity")
+        if imap.depth.registration == "extrinsics":
+            roles += ("depth_camera_info",)
         if imap.topics.depth_units is not None:
             roles += ("depth_units",)
         for needed in ("colour", "depth"):

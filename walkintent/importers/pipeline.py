@@ -230,7 +230,7 @@ def build_trial(
     if imap.contacts is not None:
         path = beside(rec.source, imap.contacts.pattern, spec.trial_id)
         raw = read_contacts(path, origin, imap.contacts.time_base)
-        contacts, outside = trial_contacts(raw, t0, int(stamps[-1]), fps, int(idx.size))
+        contacts, outside = trial_contacts(raw, t0, int(stamps[-1]))
     values = {
         "meta": meta,
         "rgb": np.stack([rec.colour[i] for i in idx]),

@@ -233,17 +233,13 @@ def read_contacts(path: Path, first_ns: int, time_base: str) -> list[tuple[int, 
 
 
 def trial_contacts(
-    contacts: list[tuple[int, str, str]], t0_ns: int, last_ns: int, fps: float, n_frames: int
+    contacts: list[tuple[int, str, str]], t0_ns: int, last_ns: int
 ) -> tuple[list[FootContact], int]:
-    """The contacts within a trial, seconds after its first frame; and how many fell outside.
-
-    A contact must also fall on a frame number of the trial at the nominal rate (the format's
-    check), which after dropped frames ends a little before the last stamp.
-    """
+    """The contacts within a trial, seconds after its first frame; and how many fell outside."""
     inside = [
         FootContact(round((t - t0_ns) / 1e9, 4), foot, event)
         for t, foot, event in contacts
-        if t0_ns <= t <= last_ns and round((t - t0_ns) / 1e9 * fps) < n_frames
+        if t0_ns <= t <= last_ns
     ]
     inside.sort(key=lambda c: c.time_s)
     return inside, len(contacts) - len(inside)
