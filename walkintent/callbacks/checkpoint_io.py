@@ -74,6 +74,39 @@ class FlushLoggersOnCheckpoint(L.Callback):
             logger.save()  # rank-zero only in Lightning's loggers
 
 
+class RestoreRngState(L.Callback):
+    """Keep torch's global random state in every checkpoint and restore it on resume.
+
+    Dropout (VGG16-BN's classifier, approach 4's temporal head) draws from the global generator,
+    which Lightning does not checkpoint: without this a resumed fit trains on with other dropout
+    masks than the uninterrupted one. The state is put back in ``on_train_start``, after the
+    sanity validation, so the first training step after a resume draws exactly what the
+    uninterrupted run drew after that checkpoint.
+    """
+
+    def __init__(self) -> None:
+        self._pending: dict[str, Any] | None = None
+
+    def state_dict(self) -> dict[str, Any]:
+        state: dict[str, Any] = {"torch": torch.get_rng_state()}
+        if torch.cuda.is_available():
+            state["cuda"] = torch.cuda.get_rng_state_all()
+        return state
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self._pending = dict(state_dict)
+
+    def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if self._pending is None:
+            return
+        torch.set_rng_state(self._pending["torch"])
+        cuda = self._pending.get("cuda")
+        same_gpus = torch.cuda.is_available() and len(cuda or ()) == torch.cuda.device_count()
+        if cuda is not None and same_gpus:
+            torch.cuda.set_rng_state_all(cuda)
+        self._pending = None
+
+
 class ResumeWarning(UserWarning):
     """``--resume`` skips a checkpoint that does not load, or finds none that does."""
 
