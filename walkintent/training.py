@@ -65,7 +65,11 @@ def _trainer(
 ) -> L.Trainer:
     from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 
-    from walkintent.callbacks.checkpoint_io import AtomicCheckpointIO, FlushLoggersOnCheckpoint
+    from walkintent.callbacks.checkpoint_io import (
+        AtomicCheckpointIO,
+        FlushLoggersOnCheckpoint,
+        RestoreRngState,
+    )
 
     callbacks = stage_callbacks(
         config, stage_dir, monitor=monitor, mode=mode, progress=progress, export=export
@@ -76,7 +80,7 @@ def _trainer(
         # checkpoints: temp file beside the final name, fsync, rename; the log rows they cover
         # are on disk before they are
         plugins=[AtomicCheckpointIO()],
-        callbacks=[*callbacks, FlushLoggersOnCheckpoint(), *extra_callbacks],
+        callbacks=[*callbacks, FlushLoggersOnCheckpoint(), RestoreRngState(), *extra_callbacks],
         logger=[
             CSVLogger(save_dir=stage_dir, name="logs", version=""),
             TensorBoardLogger(save_dir=stage_dir / "logs", name="tensorboard", version=""),
