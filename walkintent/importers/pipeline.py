@@ -120,7 +120,7 @@ def _participants(imap: ImportMap, specs: list[TrialSpec]) -> tuple[Participant,
 def _camera(rec: Recording, imap: ImportMap, fps: float) -> CameraInfo:
     height, width = rec.colour[0].shape[:2]
     lens = rec.intrinsics
-    if imap.camera.intrinsics is not None:
+    if lens is None and imap.camera.intrinsics is not None:  # no camera info: the map's lens
         fx, fy, cx, cy = imap.camera.intrinsics
         lens = Intrinsics(width, height, fx, fy, cx, cy)
     if lens is None:

@@ -22,7 +22,7 @@ from walkintent.data.format import read_text
 from walkintent.errors import RecordingFormatError
 from walkintent.importers.errors import SourceError
 from walkintent.importers.mapping import ImportMap
-from walkintent.importers.recording import Recording
+from walkintent.importers.recording import Intrinsics, Recording
 from walkintent.importers.trials import beside
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
@@ -52,6 +52,16 @@ def _frames(path: Path, size: tuple[int, int] | None, grey: bool) -> tuple[list[
     if not frames:
         raise SourceError(path, "holds no frames that OpenCV can decode")
     return frames, fps
+
+
+def _size(path: Path) -> tuple[int, int]:
+    capture = cv2.VideoCapture(str(path))
+    try:
+        return int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)), int(
+            capture.get(cv2.CAP_PROP_FRAME_HEIGHT)
+        )
+    finally:
+        capture.release()
 
 
 def _depth(path: Path, imap: ImportMap, size: tuple[int, int]) -> tuple[list[np.ndarray], float]:
@@ -121,6 +131,10 @@ def read_video_source(source: Path, imap: ImportMap) -> Recording:
         raise SourceError(source, "does not exist")
     colour, video_fps = _frames(source, imap.camera.size, grey=False)
     height, width = colour[0].shape[:2]
+    lens = None
+    if imap.camera.intrinsics is not None:  # given at the video's own size
+        source_w, source_h = _size(source)
+        lens = Intrinsics(source_w, source_h, *imap.camera.intrinsics).scaled(width, height)
     depth_path = beside(source, imap.video.depth)
     depth, scale = _depth(depth_path, imap, (width, height))
     if len(depth) != len(colour):
@@ -144,7 +158,7 @@ def read_video_source(source: Path, imap: ImportMap) -> Recording:
         depth_t=stamps.copy(),
         depth=depth,
         depth_scale_mm=float(scale),
-        intrinsics=None,
+        intrinsics=lens,
         joy=None,
         vel=None,
         topics={"depth": str(depth_path.name)},
