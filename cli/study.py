@@ -63,6 +63,15 @@ def study(
             "run), simulate them with the filter rule and compare them with the selected cell.",
         ),
     ] = False,
+    trial: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--trial",
+            help="A representative trial of the simulation, LABEL=PARTICIPANT,TURN,SPEED "
+            "(repeatable; default the paper's A=11,left,0.5 and B=15,right,1): its delays and "
+            "Grad-CAM sequences go into the report.",
+        ),
+    ] = None,
     list_cells: Annotated[
         bool,
         typer.Option(
@@ -95,7 +104,9 @@ def study(
         return
 
     from walkintent.study.runner import run_study
+    from walkintent.study.trials import parse_trial_spec
 
+    specs = [parse_trial_spec(text) for text in trial] if trial else None
     result = run_study(
         data_dir=data,
         preset=preset,
@@ -107,6 +118,7 @@ def study(
         progress=not quiet,
         echo=typer.echo,
         beyond=beyond,
+        trials=specs,
     )
     best = "none" if result.best is None else result.best.cell.name
     extra = f" (+{len(result.beyond)} beyond the paper)" if result.beyond else ""

@@ -141,7 +141,8 @@ def test_tables_keep_the_papers_layout() -> None:
     ]
     seg = segmentation_table([a2, *a3])
     assert [row[:2] for row in seg.rows] == [["DIF", "False"], ["ADD", "True"]]
-    assert seg.rows[0][2:4] == ["90.00 (± 2.00)", "95.00 (± 1.00)"]
+    assert seg.rows[0][2:4] == ["—", "—"]  # pixel accuracy and loss: not in this metrics.json
+    assert seg.rows[0][4:6] == ["90.00 (± 2.00)", "95.00 (± 1.00)"]
     assert seg.rows[0][-1] == "1.11 h"
     focus = focus_table([a2, *a3])  # input forms x models, "—" where a cell was not run
     assert focus.columns[2] == "ResNet-50 + attention (approach 2) Dice (± std)"
@@ -588,9 +589,11 @@ def _fake_fit(calls: list[dict[str, Any]]):  # type: ignore[no-untyped-def]
     return fit
 
 
-def _fake_focus(run_dir: Path, **_: Any) -> dict[str, Any]:
+def _fake_focus(run_dir: Path, out: Path | None = None, **_: Any) -> dict[str, Any]:
     focus = {"dice_mean": 0.3, "dice_std": 0.1, "iou_mean": 0.2, "iou_std": 0.1}
-    (Path(run_dir) / "focus.json").write_text(json.dumps(focus))
+    folder = Path(out) if out is not None else Path(run_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "focus.json").write_text(json.dumps(focus))
     return focus
 
 

@@ -12,8 +12,9 @@ source: >-
 
 # Tables "Validation results of the VGG16 and ResNet-50 ..." (approaches 1 and 2) and
 # "Validation results of the adapted UNET classification model ..." (approach 3, with its loss).
-# P >= ACC >= R in every row and F1 = 2PR/(P+R) of these P and R: Keras' default thresholded
-# micro Precision()/Recall(), not macro averages (issue 13).
+# P >= ACC >= R in every row and F1 close to 2PR/(P+R) of these P and R (up to 0.06 off, more
+# than rounding: probably averaged over batches): Keras' default thresholded micro
+# Precision()/Recall(), not macro averages (issue 13).
 validation:
   a1-vgg16_bn-dif-nocrop: {acc: 97.02, f1: 96.80, precision: 97.38, recall: 96.23, train_time_h: 4.45}
   a1-vgg16_bn-dif-crop: {acc: 94.76, f1: 95.02, precision: 95.66, recall: 94.37, train_time_h: 4.47}

@@ -1,15 +1,16 @@
 """``<out>/report.md``: one page that says how the study was produced and links everything.
 
-It embeds the tables (each also linked as Markdown and CSV), links each finished cell's figures
-(``curves.png``, ``confusion.png``, ``focus.png``, approach 3's segmentation curves) and shows the
-simulation's ``delays.png`` with two trial plots: the slowest and the fastest trial, as the
-paper's trials A and B. With approach-4 cells (``--beyond``) a last section, "Beyond the paper",
-holds their tables, figures and simulations, apart from the paper's.
+It embeds the tables (each also linked as Markdown and CSV), puts the paper's headline figures
+beside the study's (and links every ``paper_*`` comparison table), links each finished cell's
+figures (``curves.png``, ``confusion.png``, ``focus.png`` on validation and test, approach 3's
+segmentation curves) and shows the simulation's ``delays.png`` with the paper's trials A and B:
+their trial plots and Grad-CAM sequences (:mod:`walkintent.study.figures`), with a note when
+the dataset has no such trial. With approach-4 cells (``--beyond``) a last section, "Beyond the
+paper", holds their tables, figures and simulations, apart from the paper's.
 """
 
 from __future__ import annotations
 
-import csv
 import datetime as dt
 import os
 import platform
@@ -18,9 +19,10 @@ from pathlib import Path
 from typing import Any
 
 from walkintent import atomic
+from walkintent.study.figures import TrialFigures
 from walkintent.study.grid import Cell
 from walkintent.study.markdown import MISSING, Table
-from walkintent.study.results import CellResult
+from walkintent.study.results import FOCUS_TEST, CellResult
 from walkintent.study.selection import F1_TIE
 
 __all__ = ["environment", "write_report"]
@@ -28,10 +30,12 @@ __all__ = ["environment", "write_report"]
 TABLE_TITLES = {
     "validation": "Validation results per model and input form",
     "focus": "Focus evaluation (validation Grad-CAMs vs masks)",
+    "focus_test": "Focus evaluation (test Grad-CAMs vs masks)",
     "segmentation": "Approach 3: segmentation",
     "test_wrong": "Wrong predictions on the test set",
     "simulation": "Trial simulations of the selected cell",
     "rules": "Online results per decision rule (the selected cell, beyond the paper)",
+    "trials": "Delays of trials A and B (the paper's layout)",
     "beyond": "Approach 4 beside the paper's best cell, per decision rule",
     "beyond_windows": "Approach 4: window-level results over whole trials",
 }
@@ -94,8 +98,9 @@ def _link(out: Path, path: Path, text: str) -> str:
 
 def _figures(out: Path, results: Sequence[CellResult]) -> list[str]:
     lines = [
-        "| Cell | Training curves | Test confusion | Focus (val) | Segmentation curves |",
-        "| --- | --- | --- | --- | --- |",
+        "| Cell | Training curves | Test confusion | Focus (val) | Focus (test) | "
+        "Segmentation curves |",
+        "| --- | --- | --- | --- | --- | --- |",
     ]
     for r in results:
         d = r.run_dir
@@ -103,37 +108,20 @@ def _figures(out: Path, results: Sequence[CellResult]) -> list[str]:
             _link(out, d / "curves.png", "curves"),
             _link(out, d / "confusion.png", "confusion"),
             _link(out, d / "focus.png", "focus"),
+            _link(out, d / FOCUS_TEST / "focus.png", "focus"),
             _link(out, d / "segmentation" / "curves.png", "curves"),
         ]
         lines.append(f"| {r.cell.name} | " + " | ".join(links) + " |")
     return lines
 
 
-def _trials_a_b(sim_dir: Path) -> list[tuple[str, Path]]:
-    """The slowest and the fastest simulated trial that have a plot (the paper's A and B)."""
-    table = sim_dir / "trials.csv"
-    if not table.is_file():
-        return []
-    with table.open(newline="", encoding="utf-8") as handle:
-        rows = list(csv.DictReader(handle))
-    rows = [r for r in rows if _trial_png(sim_dir, r).is_file()]
-    rows.sort(key=lambda r: (float(r.get("speed_mps") or 0.0), r["trial_id"]))
-    if not rows:
-        return []
-    chosen = (
-        [("A (slowest)", rows[0]), ("B (fastest)", rows[-1])] if len(rows) > 1 else [("A", rows[0])]
-    )
-    return [
-        (f"Trial {label}: {r['trial_id']} at {r.get('speed_mps')} m/s", _trial_png(sim_dir, r))
-        for label, r in chosen
-    ]
+def _trial_png(sim_dir: Path, trial_id: str) -> Path:
+    return sim_dir / "trials" / f"{trial_id}.png"
 
 
-def _trial_png(sim_dir: Path, row: dict[str, str]) -> Path:
-    return sim_dir / "trials" / f"{row['trial_id']}.png"
-
-
-def _simulation(out: Path, sim_dir: Path | None, best: CellResult | None) -> list[str]:
+def _simulation(
+    out: Path, sim_dir: Path | None, best: CellResult | None, trials: TrialFigures
+) -> list[str]:
     if best is None:
         return ["No cell has finished yet, so nothing was simulated."]
     if sim_dir is None or not (sim_dir / "summary.json").is_file():
@@ -145,8 +133,55 @@ def _simulation(out: Path, sim_dir: Path | None, best: CellResult | None) -> lis
     delays = sim_dir / "delays.png"
     if delays.is_file():
         lines += ["", f"![delays per transition]({delays.relative_to(out).as_posix()})"]
-    for title, png in _trials_a_b(sim_dir):
-        lines += ["", f"{title}:", "", f"![{title}]({png.relative_to(out).as_posix()})"]
+    if trials.notes:
+        lines += ["", "The representative trials, as the paper chose them:", ""]
+        lines += [f"- {note}" for note in trials.notes]
+    for c in trials.chosen:
+        label = f"Trial {c.spec.label}: {c.trial_id} at {c.row.get('speed_mps')} m/s"
+        png = _trial_png(sim_dir, c.trial_id)
+        if png.is_file():
+            lines += ["", f"{label}:", "", f"![{label}]({png.relative_to(out).as_posix()})"]
+        cams = trials.cams.get(c.spec.label)
+        if cams is not None and cams.is_file():
+            caption = (
+                f"Grad-CAM sequences of trial {c.spec.label} around each transition, temporally "
+                "ordered: from the first frame of the action (late detection) or the first "
+                "correct accepted prediction (early detection) to the other, with the two "
+                "preceding decisions; green: first accepted prediction of the action that "
+                "begins, blue: its first ground-truth frame, orange: raw predictions the rule "
+                "did not accept (P = predicted class)."
+            )
+            lines += ["", caption, "", f"![{label}: Grad-CAMs]({cams.relative_to(out).as_posix()})"]
+    return lines
+
+
+def _paper(
+    out: Path, info: dict[str, Any], tables: dict[str, tuple[Path, Path, Table]]
+) -> list[str]:
+    """The "paper beside the study" section: the headline table, links to every comparison."""
+    lines = [
+        "The paper's published figures (shipped as `walkintent/study/paper_results.yaml`) "
+        "beside this study's, with the difference (study - paper). *Compares* says whether the "
+        "two are the same measure on the same network: the paper's precision, recall and F1 "
+        "are Keras' thresholded micro values (compare `*_keras`, not the macro ones), its wIA "
+        "and cIP use a per-class dynamic w, training times never compare."
+    ]
+    if info.get("preset") != "paper":
+        lines.append(
+            f"This study ran the **{info.get('preset')}** preset (smaller networks or images, "
+            "fewer epochs): its figures show the pipeline at work, they are not a reproduction; "
+            "only the paper preset on the paper's recordings reproduces the paper's setup."
+        )
+    headline = tables.get("paper_headline")
+    if headline is not None:
+        lines += ["", headline[2].markdown(level=3).rstrip()]
+    links = [
+        f"- {_link(out, md, table.title)} ({_link(out, csv_path, 'CSV')})"
+        for stem, (md, csv_path, table) in tables.items()
+        if stem != "paper_headline"
+    ]
+    if links:
+        lines += ["", "Every published figure beside the study's:", "", *links]
     return lines
 
 
@@ -213,6 +248,8 @@ def write_report(
     beyond_cells: Sequence[Cell] = (),
     beyond: Sequence[CellResult] = (),
     beyond_tables: dict[str, tuple[Path, Path, Table]] | None = None,
+    trials: TrialFigures | None = None,
+    paper_tables: dict[str, tuple[Path, Path, Table]] | None = None,
 ) -> Path:
     """Write ``<out>/report.md`` (atomically) and return its path; the "Beyond the paper"
     section comes when ``beyond_cells`` (the approach-4 cells of the study) is not empty."""
@@ -239,8 +276,11 @@ def write_report(
         lines.append(f"{n}. {_link(out, md, title)} ({_link(out, csv_path, 'CSV')})")
     for _md, _csv, table in tables.values():
         lines += ["", table.markdown(level=3).rstrip()]
+    if paper_tables:
+        lines += ["", "## The paper beside the study", "", *_paper(out, info, paper_tables)]
     lines += ["", "## Figures", "", *_figures(out, results)]
-    lines += ["", "## Trial simulations", "", *_simulation(out, sim_dir, best)]
+    shown = trials or TrialFigures()
+    lines += ["", "## Trial simulations", "", *_simulation(out, sim_dir, best, shown)]
     if beyond_cells:
         section = _beyond(out, beyond_cells, beyond, best, beyond_tables or {})
         lines += ["", "## Beyond the paper", "", *section]

@@ -6,15 +6,26 @@ Everything lands in one folder (default ``runs/study-<preset>``)::
       study.json         preset, dataset, overrides, finished cells, the selected cell (a record
                          of the last invocation; the cells' own folders are the state)
       runs/<cell>/       one ``walkintent fit`` run per cell, plus focus.json / focus.png
+                         (validation) and focus-test/ (the same on the test split)
       simulation/        ``walkintent simulate-trials`` of the selected cell
       simulation-<cell>/ the same of each beyond-the-paper cell (``--beyond``)
-      tables/*.md|csv    the paper's tables (walkintent.study.tables), and beyond.md /
+      figures/           the Grad-CAM sequences of trials A and B (gradcam-trial-<label>.png)
+      tables/*.md|csv    the paper's tables (walkintent.study.tables) with trials.md (the
+                         delays of trials A and B), the paper's published figures beside the
+                         study's (paper_*.md, walkintent.study.compare), and beyond.md /
                          beyond_windows.md with ``--beyond``
       report.md          how it was produced, the tables, links to every figure
 
-Rerunning is cheap: a finished cell (``metrics.json`` and ``focus.json``) is skipped, an
-interrupted one resumed from its last checkpoint (see :mod:`walkintent.study.runs`), and the
-simulation is redone only when the selected cell changed or was retrained.
+Rerunning is cheap: a finished cell (``metrics.json`` and ``focus.json``) is skipped (its test
+focus computed if it has none yet), an interrupted one resumed from its last checkpoint (see
+:mod:`walkintent.study.runs`), and the simulation is redone only when the selected cell changed
+or was retrained. The tables, the comparison with the paper and the trial figures are the
+report stage's: made from the finished cells and simulation on every run, without training
+(:mod:`walkintent.study.figures`).
+
+The representative trials are the paper's A and B (participant 11 turning left at 0.5 m/s,
+participant 15 turning right at 1 m/s) unless ``trials`` names others
+(:mod:`walkintent.study.trials`); a dataset without them shows the nearest, with a note.
 
 With ``beyond=True`` the approach-4 cells (:func:`walkintent.study.grid.beyond_cells`) run after
 the grid's, by the same machinery but without focus (approach 4 computes none); each starts
@@ -40,6 +51,14 @@ from walkintent.errors import ConfigError
 from walkintent.focus import evaluate_focus
 from walkintent.replay.run import run_simulation
 from walkintent.run_folder import RunFolder
+from walkintent.study.compare import (
+    cell_comparisons,
+    headline_table,
+    online_comparisons,
+    paper_tables,
+    trial_comparisons,
+)
+from walkintent.study.figures import TrialFigures, trial_figures
 from walkintent.study.grid import (
     APPROACHES,
     BEYOND_APPROACH,
@@ -51,9 +70,11 @@ from walkintent.study.grid import (
     select_cells,
     study_grid,
 )
-from walkintent.study.markdown import Table
+from walkintent.study.markdown import Table, write_table
+from walkintent.study.paper import load_paper_results
 from walkintent.study.report import environment, write_report
 from walkintent.study.results import (
+    FOCUS_TEST,
     CellResult,
     best_cell,
     finished_beyond,
@@ -62,7 +83,8 @@ from walkintent.study.results import (
 )
 from walkintent.study.runs import check_same_config, ensure_run
 from walkintent.study.selection import F1_TIE
-from walkintent.study.tables import write_beyond_tables, write_study_tables
+from walkintent.study.tables import trial_delays_table, write_beyond_tables, write_study_tables
+from walkintent.study.trials import TrialSpec, paper_trials
 
 __all__ = ["StudyResult", "default_study_dir", "run_study"]
 
@@ -90,6 +112,8 @@ class StudyResult:
     #: Beyond the paper: the finished approach-4 cells and their simulation summaries by name.
     beyond: list[CellResult] = field(default_factory=list)
     beyond_simulations: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: Trials A and B of the simulation and their Grad-CAM figures.
+    trials: TrialFigures = field(default_factory=TrialFigures)
 
 
 def default_study_dir(preset: str) -> Path:
@@ -132,18 +156,29 @@ def _run_cell(
     run = RunFolder(run_dir)
     state = run.state()
     focus_file = run.focus_file
+    test_dir = run_dir / FOCUS_TEST
     if state == "finished" and _newer(focus_file, run.metrics_file):
         check_same_config(run_dir, config)
         dice = 100 * json.loads(focus_file.read_text(encoding="utf-8"))["dice_mean"]
-        say(f"skipped (finished: {_f1(run.metrics())}, focus Dice {dice:.2f} %)")
+        if _newer(test_dir / "focus.json", run.metrics_file):
+            say(f"skipped (finished: {_f1(run.metrics())}, focus Dice {dice:.2f} %)")
+            return
+        test = evaluate_focus(run_dir, split="test", data_dir=data_dir,
+                              max_images=focus_max_images, out=test_dir)  # fmt: skip
+        say(
+            f"skipped training (finished: {_f1(run.metrics())}, focus Dice {dice:.2f} %); "
+            f"test focus Dice {100 * test['dice_mean']:.2f} %"
+        )
         return
     stopped_early = state in ("failed", "interrupted") and not run.checkpoints()
     say(STARTED_AGAIN if stopped_early else STARTING[state])
     outcome = ensure_run(config, run_dir, data_dir=data_dir, progress=progress, callbacks=callbacks)
     focus = evaluate_focus(run_dir, split="val", data_dir=data_dir, max_images=focus_max_images)
-    dice = 100 * focus["dice_mean"]
+    test = evaluate_focus(run_dir, split="test", data_dir=data_dir, max_images=focus_max_images,
+                          out=test_dir)  # fmt: skip
+    dice = f"focus Dice {100 * focus['dice_mean']:.2f} % (test {100 * test['dice_mean']:.2f} %)"
     minutes = float(outcome.metrics.get("train_time_s", 0.0)) / 60
-    say(f"finished: {_f1(outcome.metrics)}, focus Dice {dice:.2f} %, training {minutes:.1f} min")
+    say(f"finished: {_f1(outcome.metrics)}, {dice}, training {minutes:.1f} min")
 
 
 def _run_beyond_cell(
@@ -241,21 +276,23 @@ def run_study(
     echo: Echo = print,
     callbacks: Sequence[L.Callback] = (),
     beyond: bool = False,
+    trials: Sequence[TrialSpec] | None = None,
 ) -> StudyResult:
     """Run the cells of the grid that ``only`` selects (all by default), then the selection,
     the simulation, the tables and the report over every finished cell (see the module doc).
 
     ``beyond`` adds the approach-4 cells after the grid's (``only`` selects among both);
-    ``callbacks`` are given to every ``fit`` (e.g. custom logging).
+    ``callbacks`` are given to every ``fit`` (e.g. custom logging); ``trials``: the
+    representative trials (default the paper's A and B, :func:`paper_trials`).
     """
     from walkintent.data.api import load_recordings
     from walkintent.experiment import default_preset
 
     preset = preset or default_preset()
     grid = study_grid(preset)
-    extra = beyond_cells(preset)
+    beyond_extra = beyond_cells(preset)
     approaches = (*APPROACHES, BEYOND_APPROACH) if beyond else APPROACHES
-    chosen = select_cells([*grid, *extra] if beyond else grid, only)
+    chosen = select_cells([*grid, *beyond_extra] if beyond else grid, only)
     overrides = list(overrides)
     scope = override_scope(preset, overrides, approaches)
     out = Path(out) if out is not None else default_study_dir(preset)
@@ -308,9 +345,14 @@ def run_study(
     if best is not None:
         summary = _simulate(best, sim_dir, data_dir=data_dir, run=simulate, say=echo)
     simulation = (best.cell.name, summary) if best is not None and summary is not None else None
-    tables = write_study_tables(results, out / "tables", simulation)
+    shown = trial_figures(
+        out, best, sim_dir, paper_trials() if trials is None else trials, data_dir=data_dir,
+        say=echo,
+    )  # fmt: skip
+    extra, paper = _paper_tables(grid, results, best, summary, shown)
+    tables = write_study_tables(results, out / "tables", simulation, extra)
 
-    beyond_results = finished_beyond(out, extra)
+    beyond_results = finished_beyond(out, beyond_extra)
     beyond_sims: dict[str, dict[str, Any]] = {}
     for r in beyond_results:
         sim = out / f"simulation-{r.cell.name}"
@@ -328,6 +370,9 @@ def run_study(
         beyond=[r.cell.name for r in beyond_results],
     )
     atomic.write_json(out / "study.json", info)
+    paper_written = {
+        stem: (*write_table(table, out / "tables", stem), table) for stem, table in paper.items()
+    }
     report = write_report(
         out,
         info=info,
@@ -336,17 +381,43 @@ def run_study(
         best=best,
         tables=tables,
         sim_dir=sim_dir,
-        beyond_cells=extra if beyond or beyond_results else [],
+        beyond_cells=beyond_extra if beyond or beyond_results else [],
         beyond=beyond_results,
         beyond_tables=beyond_tables,
+        trials=shown,
+        paper_tables=paper_written,
     )
     return StudyResult(
         out,
         results,
         best,
         summary,
-        {**tables, **beyond_tables},
+        {**tables, **paper_written, **beyond_tables},
         report,
         beyond_results,
         beyond_sims,
+        shown,
     )
+
+
+def _paper_tables(
+    grid: Sequence[Cell],
+    results: Sequence[CellResult],
+    best: CellResult | None,
+    summary: dict[str, Any] | None,
+    shown: TrialFigures,
+) -> tuple[dict[str, Table], dict[str, Table]]:
+    """The report stage's extra paper-layout table (``trials``) and the comparisons with the
+    paper's published figures (``paper_headline`` first, then ``paper_<section>``)."""
+    published = load_paper_results()
+    extra: dict[str, Table] = {}
+    comparisons = cell_comparisons(grid, results, published)
+    if best is not None and summary is not None:
+        name = best.cell.name
+        comparisons += online_comparisons(name, summary, published, best.cell)
+        if shown.chosen:
+            published_trials = list(published.trials.values())
+            extra["trials"] = trial_delays_table(name, shown.chosen, published_trials)
+            comparisons += trial_comparisons(name, shown.chosen, published, best.cell)
+    paper = {"paper_headline": headline_table(comparisons, published), **paper_tables(comparisons)}
+    return extra, paper

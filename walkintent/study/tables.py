@@ -1,24 +1,31 @@
 """The study's tables, in the layout of the paper's Results tables.
 
-1. ``validation`` — validation ACC / F1 / precision / recall and training time per model and
-   input form (the paper's Tables 3 and 6);
-2. ``focus`` — validation Grad-CAM focus, Dice and IoU mean ± std, input forms × models
-   (Tables 4 and 7);
-3. ``segmentation`` — approach 3's UNET, IoU and Dice mean ± std per input form (Table 5);
+1. ``validation`` — validation ACC, the paper's F1 / precision / recall (Keras' thresholded
+   micro ``*_keras``, the ones that compare with the paper's) beside the macro ones, the loss
+   and training time per model and input form (the paper's Tables 3 and 6);
+2. ``focus`` and ``focus_test`` — Grad-CAM focus on validation and on test, Dice and IoU mean ±
+   std, input forms × models (Tables 4 and 7, and the appendix's test table);
+3. ``segmentation`` — approach 3's UNET: pixel accuracy, loss, IoU and Dice mean ± std per
+   input form (Table 5 and the appendix's test table);
 4. ``test_wrong`` — wrongly classified test windows (%), input forms × models (Table 8, there for
    the final model only);
 5. ``simulation`` — the selected cell's trial simulations: mean IA / wIA / IP / cIP, median delay
    per transition, share within the 0.64 s budget (Table 9 and the text around it), and beyond
    the paper the share within ±0.64 s, the false switches per trial and the per-frame mAP;
 6. ``rules`` — beyond the paper: the same cell's online results per decision rule (raw, the
-   paper's, the filter, re-applied to the same probabilities: the summary's ``by_rule``).
+   paper's, the filter, re-applied to the same probabilities: the summary's ``by_rule``);
+7. ``trials`` — the delays of the representative trials A and B in the paper's layout (Walk,
+   Turn, Walk, Stop), the paper's rows beside (:func:`trial_delays_table`).
+
+The paper's published figures beside the study's are :mod:`walkintent.study.compare`'s
+``paper_*`` tables.
 
 Beyond the paper (``walkintent study --beyond``, :func:`write_beyond_tables`):
 
-7. ``beyond`` — approach 4 beside the paper's best cell: one row per cell and decision rule from
+8. ``beyond`` — approach 4 beside the paper's best cell: one row per cell and decision rule from
    each simulation summary's ``by_rule`` (whole-trial ACC, IA, within ±0.64 s, missed
    transitions, false switches per trial, median delays, the per-frame mAP);
-8. ``beyond_windows`` — the approach-4 cells' window-level val/test ACC and F1, which are over
+9. ``beyond_windows`` — the approach-4 cells' window-level val/test ACC and F1, which are over
    every window of whole trials and do not compare with tables 1 and 4 (balanced sequences).
 
 The Markdown shows percentages as the paper does; the CSV holds the raw figures in [0, 1] (and
@@ -28,13 +35,16 @@ The Markdown shows percentages as the paper does; the CSV holds the raw figures 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from walkintent.data.schema import TRANSITIONS
 from walkintent.study.grid import INPUT_FORMS, Cell
 from walkintent.study.markdown import MISSING, Table, duration, pct, pct_pm, write_table
+from walkintent.study.paper import PaperTrial
 from walkintent.study.results import CellResult
+from walkintent.study.trials import ChosenTrial
 
 __all__ = [
     "TRANSITION_LABELS",
@@ -46,6 +56,7 @@ __all__ = [
     "segmentation_table",
     "simulation_table",
     "test_wrong_table",
+    "trial_delays_table",
     "validation_table",
     "write_beyond_tables",
     "write_study_tables",
@@ -108,51 +119,85 @@ def _wide(
     return columns, rows
 
 
+#: The validation columns: the accuracy, the paper's (Keras') P/R/F1, then the macro ones.
+VALIDATION_KEYS = (
+    ("acc", "ACC (%)"),
+    ("f1_keras", "F1 Keras (%)"),
+    ("precision_keras", "Precision Keras (%)"),
+    ("recall_keras", "Recall Keras (%)"),
+    ("f1", "F1 macro (%)"),
+    ("precision", "Precision macro (%)"),
+    ("recall", "Recall macro (%)"),
+)
+
+
+def _number_or_missing(value: Any, digits: int = 2) -> str:
+    return MISSING if value is None else f"{float(value):.{digits}f}"
+
+
 def validation_table(results: Sequence[CellResult]) -> Table:
     rows, records = [], []
     for r in results:
         val = r.metrics["val"]
         label = f"{r.cell.model_label} (approach {r.cell.approach})"
-        figures = [pct(val.get(k)) for k in ("acc", "f1", "precision", "recall")]
-        rows.append([label, *_form(r.cell), *figures, duration(r.metrics.get("train_time_s"))])
+        figures = [pct(val.get(k)) for k, _ in VALIDATION_KEYS]
+        loss = _number_or_missing(val.get("loss"), 3)
+        train_time = duration(r.metrics.get("train_time_s"))
+        rows.append([label, *_form(r.cell), *figures, loss, train_time])
         records.append(
             {
                 **_ident(r.cell),
-                **{f"val_{k}": val.get(k) for k in ("acc", "f1", "precision", "recall")},
+                **{f"val_{k}": val.get(k) for k, _ in VALIDATION_KEYS},
                 "val_macro_f1": val.get("macro_f1"),
+                "val_loss": val.get("loss"),
                 "train_time_s": r.metrics.get("train_time_s"),
             }
         )
-    columns = ["Model", "Input", "Crop", "ACC (%)", "F1 (%)", "Precision (%)", "Recall (%)"]
+    columns = ["Model", "Input", "Crop", *(label for _, label in VALIDATION_KEYS), "Loss"]
     columns.append("Training time")
     notes = [
-        "F1 is the paper's: the harmonic mean of the macro precision and recall. Each run keeps "
-        "its best checkpoint by validation F1. Training time: the classifier stage (approach "
-        "3's segmentation stage is in the segmentation table)."
+        "The Keras columns are what the paper's tables report (P >= ACC >= R in all its rows): "
+        "Keras' default Precision()/Recall(), micro over the one-hot outputs thresholded at 0.5, "
+        "and their harmonic mean; compare those with the paper. The macro columns are the "
+        "macro averages and the harmonic mean of the macro precision and recall (the paper's "
+        "formulas as written; macro recall equals accuracy on a balanced split). A run whose "
+        "metrics.json predates the Keras figures shows — there. Loss: the cross-entropy of the "
+        "best checkpoint (from the training log where metrics.json has none). Each run keeps "
+        "its best checkpoint by validation F1 (macro). Training time: the classifier stage "
+        "(approach 3's segmentation stage is in the segmentation table)."
     ]
     return Table("Validation results", columns, rows, records, notes)
 
 
-def focus_table(results: Sequence[CellResult]) -> Table:
+def focus_table(results: Sequence[CellResult], split: str = "val") -> Table:
+    """Grad-CAM focus of each cell on ``split`` (``val``: ``focus.json``; ``test``:
+    ``focus-test/focus.json``), input forms × models; cells without it are left out."""
+
+    def figures(r: CellResult) -> dict[str, Any]:
+        return r.focus if split == "val" else r.focus_test
+
+    present = [r for r in results if figures(r)]
     columns, rows = _wide(
-        results,
+        present,
         ("Dice (± std)", "IoU (± std)"),
         lambda r: [
-            pct_pm(r.focus.get("dice_mean"), r.focus.get("dice_std")),
-            pct_pm(r.focus.get("iou_mean"), r.focus.get("iou_std")),
+            pct_pm(figures(r).get("dice_mean"), figures(r).get("dice_std")),
+            pct_pm(figures(r).get("iou_mean"), figures(r).get("iou_std")),
         ],
     )
     keys = ("split", "n", "dice_mean", "dice_std", "iou_mean", "iou_std")
     keys += ("masks", "threshold", "target", "layer")
-    records = [{**_ident(r.cell), **{k: r.focus.get(k) for k in keys}} for r in results]
-    first = results[0].focus if results else {}
+    records = [{**_ident(r.cell), **{k: figures(r).get(k) for k in keys}} for r in present]
+    first = figures(present[0]) if present else {}
+    name = "validation" if split == "val" else "test"
     notes = [
         f"Grad-CAM of the predicted class at each network's last convolutional layer, "
         f"thresholded at {first.get('threshold', 0.5)} of its maximum, against the person's "
-        f"{first.get('masks', 'depth')} masks on the validation windows (%, mean ± std over "
+        f"{first.get('masks', 'depth')} masks on the {name} windows (%, mean ± std over "
         "windows)."
     ]
-    return Table("Focus evaluation (validation Grad-CAMs)", columns, rows, records, notes)
+    title = f"Focus evaluation ({name} Grad-CAMs)"
+    return Table(title, columns, rows, records, notes)
 
 
 def segmentation_table(results: Sequence[CellResult]) -> Table:
@@ -165,6 +210,8 @@ def segmentation_table(results: Sequence[CellResult]) -> Table:
         rows.append(
             [
                 *_form(r.cell),
+                pct(val.get("accuracy")),
+                _number_or_missing(val.get("loss"), 3),
                 pct_pm(val.get("iou"), val.get("iou_std")),
                 pct_pm(val.get("dice"), val.get("dice_std")),
                 pct_pm(test.get("iou"), test.get("iou_std")),
@@ -174,12 +221,18 @@ def segmentation_table(results: Sequence[CellResult]) -> Table:
         )
         record: dict[str, Any] = {**_ident(r.cell), "masks": seg.get("masks")}
         for part, figures in (("val", val), ("test", test)):
-            for key in ("iou", "iou_std", "dice", "dice_std"):
+            for key in ("accuracy", "loss", "iou", "iou_std", "dice", "dice_std"):
                 record[f"{part}_{key}"] = figures.get(key)
         records.append({**record, "train_time_s": seg.get("train_time_s")})
-    columns = ["Input", "Crop", "Val IoU (± std)", "Val Dice (± std)"]
-    columns += ["Test IoU (± std)", "Test Dice (± std)", "Training time"]
-    notes = ["Approach 3, stage 1: the UNET's leg segmentation (%, mean ± std over images)."]
+    columns = ["Input", "Crop", "Val pixel accuracy (%)", "Val loss", "Val IoU (± std)"]
+    columns += ["Val Dice (± std)", "Test IoU (± std)", "Test Dice (± std)", "Training time"]
+    notes = [
+        "Approach 3, stage 1: the UNET's leg segmentation (%, mean ± std over images). Pixel "
+        "accuracy: the share of pixels classified right, pooled over the split (— for a run "
+        "trained before it was computed); loss: the binary cross-entropy of the best "
+        "checkpoint (the lowest validation loss of the training log where metrics.json has "
+        "none)."
+    ]
     return Table("Segmentation (approach 3, UNET)", columns, rows, records, notes)
 
 
@@ -327,15 +380,68 @@ def rules_table(cell: str, summary: dict[str, Any]) -> Table:
     return Table(f"Online results per decision rule ({cell})", columns, rows, records, notes)
 
 
+def _csv_delay(row: dict[str, str], name: str) -> float | None:
+    value = (row.get(f"delay_{name}_s") or "").strip()
+    return float(value) if value else None
+
+
+def trial_delays_table(
+    cell: str, chosen: Sequence[ChosenTrial], paper: Sequence[PaperTrial] = ()
+) -> Table:
+    """The paper's table of trials A and B: the delay of each transition in circuit order
+    (Walk, Turn, Walk, Stop), the paper's row above the study's (missed: "missed")."""
+    published = {t.label: t for t in paper}
+    rows, records = [], []
+    for c in chosen:
+        theirs = published.get(c.spec.label)
+        if theirs is not None:
+            rows.append(
+                [c.spec.label, "paper", theirs_text(theirs),
+                 *[f"{theirs.delays_s[n]:+.2f}" for n in TRANSITIONS]]
+            )  # fmt: skip
+        ours = {n: _csv_delay(c.row, n) for n in TRANSITIONS}
+        shown = [MISSING if ours[n] is None else f"{ours[n]:+.2f}" for n in TRANSITIONS]
+        what = f"{c.trial_id} ({c.row.get('circuit', '?')}, {c.row.get('speed_mps', '?')} m/s)"
+        rows.append([c.spec.label, f"study ({cell})", what, *shown])
+        record: dict[str, Any] = {
+            "label": c.spec.label,
+            "cell": cell,
+            "trial_id": c.trial_id,
+            "exact": c.exact,
+            "participant": c.row.get("participant"),
+            "circuit": c.row.get("circuit"),
+            "speed_mps": c.row.get("speed_mps"),
+        }
+        for n in TRANSITIONS:
+            record[f"{n}_delay_s"] = ours[n]
+            record[f"paper_{n}_delay_s"] = None if theirs is None else theirs.delays_s[n]
+        records.append(record)
+    columns = ["Trial", "Source", "Which", "Walk (s)", "Turn (s)", "Walk (s)", "Stop (s)"]
+    notes = [
+        "Delay of the decisions after the rule against the ground truth, per transition in "
+        "circuit order (stop → walk, walk → turn, turn → walk, walk → stop); negative = early; "
+        "—: missed (or a transition the trial's ground truth does not have). "
+        + " ".join(c.note for c in chosen)
+    ]
+    return Table("Delays of trials A and B", columns, rows, records, notes)
+
+
+def theirs_text(trial: PaperTrial) -> str:
+    return f"participant {trial.participant}, turn {trial.turn}, {trial.speed_mps:g} m/s"
+
+
 def write_study_tables(
     results: Sequence[CellResult],
     folder: Path,
     simulation: tuple[str, dict[str, Any]] | None = None,
+    extra: Mapping[str, Table] | None = None,
 ) -> dict[str, tuple[Path, Path, Table]]:
-    """Write every table that has rows; returns ``stem -> (md path, csv path, table)``."""
+    """Write every table that has rows, then ``extra`` (e.g. ``trials`` and the ``paper_*``
+    comparisons); returns ``stem -> (md path, csv path, table)``."""
     tables: dict[str, Table] = {
         "validation": validation_table(results),
         "focus": focus_table(results),
+        "focus_test": focus_table(results, "test"),
         "segmentation": segmentation_table(results),
         "test_wrong": test_wrong_table(results),
     }
@@ -343,6 +449,7 @@ def write_study_tables(
         tables["simulation"] = simulation_table(*simulation)
         if simulation[1].get("by_rule"):
             tables["rules"] = rules_table(*simulation)
+    tables.update(extra or {})
     return {
         stem: (*write_table(table, folder, stem), table)
         for stem, table in tables.items()
