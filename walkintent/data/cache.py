@@ -54,11 +54,15 @@ import numpy as np
 from walkintent import atomic
 from walkintent.data.format import TrialRecording
 from walkintent.data.sequences import (
+    FrameSelection,
     SkippedSequence,
     TrialPlan,
-    downsample_indices,
+    check_tolerance,
+    default_tolerance,
     plan_trial,
     selected_phases,
+    timestamp_selection,
+    uniform_selection,
 )
 from walkintent.errors import ConfigError
 
@@ -75,12 +79,44 @@ CACHE_ENV = "WALKINTENT_CACHE"
 
 @dataclass(frozen=True)
 class PrepParams:
-    """The preparation parameters the cached frames depend on."""
+    """The preparation parameters the cached frames depend on.
+
+    ``tolerance_s``: how far from a 1/15 s tick a frame may be and still be taken for it, for
+    trials with timestamps (format 1.1); None = half a camera frame period
+    (:func:`~walkintent.data.sequences.default_tolerance`).  Trials without timestamps ignore it.
+    """
 
     target_fps: float = 15.0
     seq_len: int = 40
     window: int = 4
     selection: str = "paper-alternation"
+    tolerance_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.tolerance_s is not None:
+            check_tolerance(self.tolerance_s, self.target_fps)
+
+    def key(self) -> dict[str, Any]:
+        """The parameters as a cache key's part: ``tolerance_s`` only when set, so that every
+        entry made before it existed keeps its key."""
+        data = asdict(self)
+        if data["tolerance_s"] is None:
+            del data["tolerance_s"]
+        return data
+
+    def frames(self, trial: TrialRecording) -> FrameSelection:
+        """The trial's target-rate frames: by timestamp when it has timestamps, else every
+        ``fps / target_fps``-th camera frame (version 1.0)."""
+        if trial.rgb_timestamps is None:
+            return uniform_selection(
+                trial.meta.n_frames, trial.fps, self.target_fps, where=trial.dataset_file
+            )
+        tolerance = (
+            self.tolerance_s if self.tolerance_s is not None else default_tolerance(trial.fps)
+        )
+        return timestamp_selection(
+            trial.rgb_timestamps, trial.depth_timestamps, self.target_fps, tolerance
+        )
 
     def plan(self, trial: TrialRecording, position: int) -> TrialPlan:
         """The trial's selected sequences under these parameters (one place, so the cached
@@ -93,6 +129,7 @@ class PrepParams:
             target_fps=self.target_fps,
             seq_len=self.seq_len,
             where=trial.dataset_file,
+            selection=None if trial.rgb_timestamps is None else self.frames(trial),
         )
 
 
@@ -158,6 +195,9 @@ class CachedTrialFrames(_MappedEntry):
     frames_path: Path
     shape: tuple[int, ...]  # (T15, H, W, 3)
     camera_frames: np.ndarray  # int64 [T15]
+    #: int64 [T15]: the tick of each frame when selected by timestamp (a jump = a gap: no
+    #: window spans it); None for version-1.0 trials (every tick kept).
+    ticks: np.ndarray | None = None
 
 
 @dataclass(eq=False)
@@ -266,7 +306,7 @@ class FrameCache:
                 "kind": "sequences",
                 "version": CACHE_VERSION,
                 "fingerprint": trial.fingerprint(),
-                "params": asdict(self.params),
+                "params": self.params.key(),
                 "phases": list(selected_phases(position)),
             }
         )
@@ -278,8 +318,13 @@ class FrameCache:
                 "version": CACHE_VERSION,
                 "fingerprint": trial.fingerprint(),
                 "target_fps": self.params.target_fps,
+                **self._tolerance_key(),
             }
         )
+
+    def _tolerance_key(self) -> dict[str, float]:
+        tolerance = self.params.tolerance_s
+        return {} if tolerance is None else {"tolerance_s": tolerance}
 
     def masks_key(self, trial: TrialRecording, position: int, source: MaskSource) -> str:
         return _digest(
@@ -288,7 +333,7 @@ class FrameCache:
                 "version": MASK_CACHE_VERSION,
                 "source": source.key(),
                 "fingerprint": trial.fingerprint(),
-                "params": asdict(self.params),
+                "params": self.params.key(),
                 "phases": list(selected_phases(position)),
             }
         )
@@ -301,6 +346,7 @@ class FrameCache:
                 "source": source.key(),
                 "fingerprint": trial.fingerprint(),
                 "target_fps": self.params.target_fps,
+                **self._tolerance_key(),
             }
         )
 
@@ -360,7 +406,7 @@ class FrameCache:
             "trial_id": trial.meta.trial_id,
             "participant": trial.meta.participant,
             "fingerprint": trial.fingerprint(),
-            "params": asdict(p),
+            "params": p.key(),
             "shape": list(shape),
             "labels": [s.label for s in plan.sequences],
             "phases": [s.phase for s in plan.sequences],
@@ -382,22 +428,21 @@ class FrameCache:
         npy, meta = self.root / f"trial-{key}.npy", self.root / f"trial-{key}.json"
         entry = self._read_trial(npy, meta)
         if entry is None:
-            idx = downsample_indices(
-                trial.meta.n_frames, trial.fps, self.params.target_fps, where=trial.dataset_file
-            )
+            selection = self.params.frames(trial)
+            idx = selection.rgb
             rgb = trial.read_rgb(idx.tolist())
             _save_npy(npy, rgb)
-            atomic.write_json(
-                meta,
-                {
-                    "version": CACHE_VERSION,
-                    "trial_id": trial.meta.trial_id,
-                    "fingerprint": trial.fingerprint(),
-                    "target_fps": self.params.target_fps,
-                    "shape": list(rgb.shape),
-                    "camera_frames": idx.tolist(),
-                },
-            )
+            data: dict[str, Any] = {
+                "version": CACHE_VERSION,
+                "trial_id": trial.meta.trial_id,
+                "fingerprint": trial.fingerprint(),
+                "target_fps": self.params.target_fps,
+                "shape": list(rgb.shape),
+                "camera_frames": idx.tolist(),
+            }
+            if selection.by_timestamp:
+                data["ticks"] = selection.ticks.tolist()
+            atomic.write_json(meta, data)
             entry = self._read_trial(npy, meta)
             if entry is None:  # pragma: no cover
                 raise OSError(f"{npy}: cache entry cannot be read back after writing it")
@@ -409,11 +454,13 @@ class FrameCache:
             return None
         try:
             shape = tuple(int(v) for v in data["shape"])
+            ticks = data.get("ticks")
             entry = CachedTrialFrames(
                 trial_id=str(data["trial_id"]),
                 frames_path=npy,
                 shape=shape,
                 camera_frames=np.asarray(data["camera_frames"], dtype=np.int64).reshape(shape[0]),
+                ticks=None if ticks is None else np.asarray(ticks, np.int64).reshape(shape[0]),
             )
         except (KeyError, TypeError, ValueError, IndexError):
             return None
@@ -454,9 +501,7 @@ class FrameCache:
         npy, meta = self.root / f"trialmask-{key}.npy", self.root / f"trialmask-{key}.json"
         entry = self._read_masks(npy, meta, frame_axes=1)
         if entry is None:
-            idx = downsample_indices(
-                trial.meta.n_frames, trial.fps, self.params.target_fps, where=trial.dataset_file
-            )
+            idx = self.params.frames(trial).rgb
             entry = self._build_masks(trial, source, np.asarray(idx, np.int64), npy, meta, 1)
         return entry
 

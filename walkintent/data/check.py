@@ -6,6 +6,15 @@ trials wants the whole list before a long preparation.  The dataset-level files
 them); past them each trial is checked on its own (``trial.json``, ``labels.csv``,
 ``contacts.csv``, every RGB, depth and silhouette frame), so that one broken trial does not hide
 the others, and each problem names its file.
+
+Format 1.1: the timestamp files are checked like the labels (one per frame, finite, strictly
+increasing; the depth stream's frame count is its timestamps' count), and each trial with
+timestamps gets a :class:`TrialTiming` line: frames dropped per stream (from the intervals) and
+the gaps the 15 Hz selection by timestamp finds with the default tolerance
+(:func:`~walkintent.data.sequences.timestamp_selection`), where no window will be made.
+Drops and gaps are facts about the recording, not problems: they do not fail the check.  A
+camera whose depth is not registered to colour gets a warning (depth-based leg masks assume
+registered depth).
 """
 
 from __future__ import annotations
@@ -24,11 +33,19 @@ from walkintent.data.format import (
     read_contacts,
     read_dataset_info,
     read_labels,
+    read_timestamps,
     read_trial_meta,
     silhouette_path,
+    timestamps_path,
     trial_folders,
 )
-from walkintent.data.schema import CameraInfo, DatasetInfo, TrialMeta
+from walkintent.data.schema import FORMAT_VERSION_1_1, CameraInfo, DatasetInfo, TrialMeta
+from walkintent.data.sequences import (
+    BASE_TARGET_FPS,
+    default_tolerance,
+    dropped_frames,
+    timestamp_selection,
+)
 from walkintent.errors import RecordingFormatError
 
 #: Bad frames of one PNG folder reported one by one; the rest are counted in one more line.
@@ -52,18 +69,68 @@ class Problem:
         return {"path": str(self.path), "problem": self.problem}
 
 
+@dataclass(frozen=True)
+class TrialTiming:
+    """The timestamps of one format-1.1 trial: frames, drops and the 15 Hz selection's gaps."""
+
+    path: Path  # the trial folder
+    rgb_frames: int
+    rgb_dropped: int
+    depth_frames: int | None  # None without depth timestamps
+    depth_dropped: int | None
+    ticks: int  # 15 Hz ticks from the first to the last kept frame
+    missing_ticks: int
+    gaps: tuple[tuple[float, int], ...]  # (time_s of the first missing tick, ticks missing)
+    tolerance_s: float
+
+    def __str__(self) -> str:
+        depth = ""
+        if self.depth_frames is not None:
+            depth = f", depth {self.depth_frames} frames ({self.depth_dropped} dropped)"
+        where = ", ".join(f"{t:.3f} s ({n} tick{'s' if n > 1 else ''})" for t, n in self.gaps[:5])
+        more = f" and {len(self.gaps) - 5} more" if len(self.gaps) > 5 else ""
+        gaps = f"; gaps at {where}{more}" if self.gaps else "; no gap"
+        return (
+            f"{self.path}: colour {self.rgb_frames} frames ({self.rgb_dropped} dropped){depth}; "
+            f"{self.missing_ticks} of {self.ticks} ticks at {BASE_TARGET_FPS:g} Hz missing "
+            f"(tolerance {self.tolerance_s * 1e3:.1f} ms){gaps}"
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "path": str(self.path),
+            "rgb_frames": self.rgb_frames,
+            "rgb_dropped": self.rgb_dropped,
+            "depth_frames": self.depth_frames,
+            "depth_dropped": self.depth_dropped,
+            "ticks": self.ticks,
+            "missing_ticks": self.missing_ticks,
+            "gaps": [{"time_s": t, "missing_ticks": n} for t, n in self.gaps],
+            "tolerance_s": self.tolerance_s,
+        }
+
+
 @dataclass
 class CheckReport:
-    """What :func:`check_dataset` found: trials checked, frames read per stream, problems."""
+    """What :func:`check_dataset` found: trials checked, frames read per stream, problems;
+    warnings and the timestamps of format-1.1 trials (neither fails the check)."""
 
     root: Path
     trials: int = 0
     frames: dict[str, int] = field(default_factory=lambda: dict.fromkeys(STREAMS, 0))
     problems: list[Problem] = field(default_factory=list)
+    warnings: list[Problem] = field(default_factory=list)
+    timing: list[TrialTiming] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
         return not self.problems
+
+    def notes(self) -> list[str]:
+        """Human lines for the warnings and the trials whose timestamps show drops or gaps."""
+        lines = [f"warning: {w}" for w in self.warnings]
+        lines += [str(t) for t in self.timing if t.rgb_dropped or t.depth_dropped or t.gaps]
+        return lines
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -72,6 +139,8 @@ class CheckReport:
             "trials": self.trials,
             "frames": dict(self.frames),
             "problems": [p.to_dict() for p in self.problems],
+            "warnings": [w.to_dict() for w in self.warnings],
+            "timestamps": [t.to_dict() for t in self.timing],
         }
 
 
@@ -91,6 +160,20 @@ def check_dataset(
     info = read_dataset_info(root)
     folders = trial_folders(root)
     report = CheckReport(root=root)
+    if not info.camera.depth_registered:
+        extrinsics = (
+            "its extrinsics are given (camera.depth_to_colour), but walkintent does not register "
+            "depth itself"
+            if info.camera.depth_to_colour is not None
+            else "and no extrinsics are given (camera.depth_to_colour)"
+        )
+        report.warnings.append(
+            Problem(
+                root / "dataset.json",
+                f"depth is not registered to colour (camera.depth_registered false); {extrinsics}:"
+                " depth-based leg masks will not line up with the colour frames",
+            )
+        )
     seen: dict[str, Path] = {}
     for folder in progress(folders) if progress is not None else folders:
         report.trials += 1
@@ -114,27 +197,50 @@ def check_trial(folder: Path, info: DatasetInfo, report: CheckReport) -> str | N
         return None
     camera = info.camera
 
-    def attempt(step: Callable[[], object]) -> None:
+    def attempt(step: Callable[[], object]) -> Any:
         try:
-            step()
+            return step()
         except RecordingFormatError as error:
             report.problems.append(Problem.of(error))
+            return None
 
+    if data.get("format_version") == FORMAT_VERSION_1_1 != info.format_version:
+        report.problems.append(
+            Problem(
+                folder / "trial.json",
+                f"is a format 1.1 trial but dataset.json says format_version "
+                f'{info.format_version!r} (set it to "1.1")',
+            )
+        )
     attempt(lambda: read_labels(folder / "labels.csv", meta.n_frames))
+    rgb_file = timestamps_path(folder, data, "rgb_timestamps")
+    depth_file = timestamps_path(folder, data, "depth_timestamps")
+    rgb_times = (
+        None if rgb_file is None else attempt(lambda: read_timestamps(rgb_file, meta.n_frames))
+    )
+    depth_times = None if depth_file is None else attempt(lambda: read_timestamps(depth_file))
+    if rgb_times is not None:
+        report.timing.append(_timing(folder, rgb_times, depth_times, camera.fps))
 
     def contacts() -> None:
         path = contacts_path(folder, data)
         if path is not None:
-            read_contacts(path, meta, camera.fps)
+            read_contacts(path, meta, camera.fps, rgb_times)
 
-    attempt(contacts)
+    if rgb_file is None or rgb_times is not None:  # contacts need the colour times when named
+        attempt(contacts)
     for key, default in (("rgb", "rgb.mp4"), ("depth", "depth.npz")):
         try:
             source = frame_source(folder, data, key, default)
         except RecordingFormatError as error:
             report.problems.append(Problem.of(error))
             continue
-        _check_stream(key, source, meta, camera, report)
+        if key == "depth" and depth_file is not None:
+            if depth_times is None:  # its count is unknown: the timestamps' problem is listed
+                continue
+            _check_stream(key, source, meta, camera, report, len(depth_times), depth_file.name)
+        else:
+            _check_stream(key, source, meta, camera, report)
 
     def silhouettes() -> None:
         path = silhouette_path(folder, data)
@@ -145,14 +251,39 @@ def check_trial(folder: Path, info: DatasetInfo, report: CheckReport) -> str | N
     return meta.trial_id
 
 
+def _timing(
+    folder: Path, rgb_times: np.ndarray, depth_times: np.ndarray | None, fps: float
+) -> TrialTiming:
+    tolerance = default_tolerance(fps)
+    selection = timestamp_selection(rgb_times, depth_times, BASE_TARGET_FPS, tolerance)
+    return TrialTiming(
+        path=folder,
+        rgb_frames=len(rgb_times),
+        rgb_dropped=dropped_frames(rgb_times, fps),
+        depth_frames=None if depth_times is None else len(depth_times),
+        depth_dropped=None if depth_times is None else dropped_frames(depth_times, fps),
+        ticks=selection.n_ticks,
+        missing_ticks=selection.missing_ticks,
+        gaps=tuple((g.time_s, g.missing) for g in selection.gaps),
+        tolerance_s=tolerance,
+    )
+
+
 def _check_stream(
-    key: str, source: Path, meta: TrialMeta, camera: CameraInfo, report: CheckReport
+    key: str,
+    source: Path,
+    meta: TrialMeta,
+    camera: CameraInfo,
+    report: CheckReport,
+    n_frames: int | None = None,
+    count_from: str | None = None,
 ) -> None:
-    """Read every frame of one stream, counting them into ``report.frames[key]``."""
-    n = meta.n_frames
+    """Read every frame of one stream, counting them into ``report.frames[key]``
+    (``n_frames``: the stream's frame count when ``count_from``, a timestamps file, sets it)."""
+    n = meta.n_frames if n_frames is None else n_frames
     try:
         if source.is_dir():
-            _check_png_folder(key, source, n, camera, report)
+            _check_png_folder(key, source, n, camera, report, count_from)
         elif key == "rgb":
             for _ in frame_io.iter_video(source, n, camera):
                 report.frames[key] += 1
@@ -161,17 +292,22 @@ def _check_stream(
                 dtype, shape = np.uint16, (camera.height, camera.width)
             else:
                 dtype, shape = np.uint8, (camera.height, (camera.width + 7) // 8)
-            for chunk in frame_io.iter_npz_frames(source, key, dtype, shape, n):
+            for chunk in frame_io.iter_npz_frames(source, key, dtype, shape, n, 64, count_from):
                 report.frames[key] += len(chunk)
     except RecordingFormatError as error:
         report.problems.append(Problem.of(error))
 
 
 def _check_png_folder(
-    key: str, folder: Path, n_frames: int, camera: CameraInfo, report: CheckReport
+    key: str,
+    folder: Path,
+    n_frames: int,
+    camera: CameraInfo,
+    report: CheckReport,
+    count_from: str | None = None,
 ) -> None:
     try:
-        frame_io.check_png_names(folder, n_frames)
+        frame_io.check_png_names(folder, n_frames, count_from)
     except RecordingFormatError as error:
         report.problems.append(Problem.of(error))
     bad: list[RecordingFormatError] = []

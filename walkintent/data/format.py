@@ -7,6 +7,10 @@ when asked for, and are checked then (size, type, frame count, decodability);
 
 Every error is a :class:`RecordingFormatError` naming the file at fault.  Text files are UTF-8
 (a byte-order mark, as Excel writes, is accepted); numbers must be finite and in range.
+
+Version 1.0 reads exactly as it always has; version 1.1 adds optional per-frame timestamps
+(``rgb_timestamps.csv`` / ``depth_timestamps.csv``), lens distortion and the depth-to-colour
+registration statement, each checked here (``docs/data-format.md``, "Version 1.1").
 """
 
 from __future__ import annotations
@@ -29,18 +33,23 @@ from walkintent.data.schema import (
     CLASS_INDEX,
     CLASSES,
     CONTACT_EVENTS,
+    DISTORTION_MODELS,
     FEET,
     FORMAT_VERSION,
+    FORMAT_VERSION_1_1,
     RADII,
+    READABLE_VERSIONS,
     TRANSITIONS,
     TURNS,
     CameraInfo,
     Circuit,
     DatasetInfo,
+    Distortion,
     FootContact,
     Participant,
     TrialMeta,
 )
+from walkintent.data.sequences import nearest_frames
 from walkintent.errors import RecordingFormatError
 
 #: The dataset-level files, beside ``trials/``.
@@ -68,8 +77,7 @@ def read_text(path: Path) -> str:
         line = raw[: exc.start].count(b"\n") + 1
         raise RecordingFormatError(
             path,
-            f"line {line}: byte 0x{raw[exc.start]:02x} is not UTF-8 text "
-            "(save the file as UTF-8)",
+            f"line {line}: byte 0x{raw[exc.start]:02x} is not UTF-8 text (save the file as UTF-8)",
         ) from None
 
 
@@ -190,7 +198,73 @@ def _read_csv_rows(path: Path, columns: Sequence[str]) -> list[tuple[int, dict[s
 # --------------------------------------------------------------------------- dataset level
 
 
-def _read_camera(cam: dict[str, Any], path: Path) -> CameraInfo:
+def _read_distortion(cam: dict[str, Any], path: Path) -> Distortion | None:
+    value = cam.get("distortion")
+    if value is None:
+        return None
+    if not isinstance(value, dict) or set(value) != {"model", "coefficients"}:
+        raise RecordingFormatError(
+            path, '\'camera.distortion\' must be {"model": …, "coefficients": [...]}'
+        )
+    model = _choice(value["model"], list(DISTORTION_MODELS), "distortion model", path)
+    coefficients = value["coefficients"]
+    want = DISTORTION_MODELS[model]
+    if not isinstance(coefficients, list) or len(coefficients) != want:
+        raise RecordingFormatError(
+            path, f"distortion model {model!r} takes {want} coefficients, got {coefficients!r}"
+        )
+    numbers = {f"camera.distortion.coefficients[{i}]": c for i, c in enumerate(coefficients)}
+    return Distortion(
+        model=model, coefficients=tuple(_coefficient(numbers, k, path) for k in numbers)
+    )
+
+
+def _coefficient(numbers: dict[str, Any], key: str, path: Path) -> float:
+    value = _number(numbers, key, path)
+    assert value is not None  # required
+    return value
+
+
+def _read_extrinsics(cam: dict[str, Any], path: Path) -> tuple[tuple[float, ...], ...] | None:
+    value = cam.get("depth_to_colour")
+    if value is None:
+        return None
+    ok = isinstance(value, list) and len(value) == 4
+    ok = ok and all(isinstance(row, list) and len(row) == 4 for row in value)
+    ok = ok and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+        for row in value
+        for v in row
+    )
+    if not ok:
+        raise RecordingFormatError(
+            path, f"'camera.depth_to_colour' must be a 4x4 list of finite numbers: {value!r}"
+        )
+    if [float(v) for v in value[3]] != [0.0, 0.0, 0.0, 1.0]:
+        raise RecordingFormatError(
+            path, f"'camera.depth_to_colour' last row must be [0, 0, 0, 1], got {value[3]}"
+        )
+    return tuple(tuple(float(v) for v in row) for row in value)
+
+
+#: ``camera`` keys that need format 1.1.
+CAMERA_KEYS_1_1 = ("distortion", "depth_registered", "depth_to_colour")
+
+
+def _read_camera(
+    cam: dict[str, Any], path: Path, version: int | str = FORMAT_VERSION
+) -> CameraInfo:
+    used = [k for k in CAMERA_KEYS_1_1 if k in cam]
+    if used and version != FORMAT_VERSION_1_1:
+        raise RecordingFormatError(
+            path, f'camera.{used[0]} needs "format_version": "1.1" (this file says {version!r})'
+        )
+    registered = cam.get("depth_registered", True)
+    if not isinstance(registered, bool):
+        raise RecordingFormatError(
+            path, f"'camera.depth_registered' must be true or false, not {registered!r}"
+        )
+
     def number(key: str, **bounds: Any) -> Any:
         return _number(cam, key, path, label=f"camera.{key}", **bounds)
 
@@ -219,23 +293,35 @@ def _read_camera(cam: dict[str, Any], path: Path) -> CameraInfo:
         depth_scale_mm=number("depth_scale_mm", positive=True, required=False, default=1.0),
         height_m=number("height_m", positive=True, required=False),
         pitch_deg=number("pitch_deg", minimum=-90.0, maximum=90.0, required=False),
+        distortion=_read_distortion(cam, path),
+        depth_registered=registered,
+        depth_to_colour=_read_extrinsics(cam, path),
     )
+
+
+def _read_version(data: dict[str, Any], path: Path) -> int | str:
+    """``format_version``: 1 for version 1.0 (written ``1`` or ``"1.0"``), else ``"1.1"``."""
+    if "format_version" not in data:
+        raise RecordingFormatError(path, "missing key 'format_version'")
+    version = data["format_version"]
+    if isinstance(version, bool) or version not in READABLE_VERSIONS:
+        raise RecordingFormatError(
+            path,
+            f"format_version {version} is not supported (this walkintent reads "
+            f'{FORMAT_VERSION} and "{FORMAT_VERSION_1_1}")',
+        )
+    return FORMAT_VERSION_1_1 if version == FORMAT_VERSION_1_1 else FORMAT_VERSION
 
 
 def read_dataset_info(root: Path) -> DatasetInfo:
     """Parse ``dataset.json`` and ``participants.csv`` of the dataset at ``root``."""
     path = root / "dataset.json"
     data = _read_json(path)
-    version = _require(data, "format_version", path, int)
-    if version != FORMAT_VERSION:
-        raise RecordingFormatError(
-            path,
-            f"format_version {version} is not supported (this walkintent reads {FORMAT_VERSION})",
-        )
+    version = _read_version(data, path)
     labels = _require(data, "labels", path, list)
     if tuple(labels) != CLASSES:
         raise RecordingFormatError(path, f"'labels' must be exactly {list(CLASSES)}, got {labels}")
-    camera = _read_camera(_require(data, "camera", path, dict), path)
+    camera = _read_camera(_require(data, "camera", path, dict), path, version)
     roi = _require(data, "crop_roi", path, list)
     if len(roi) != 4 or not all(isinstance(v, int) and not isinstance(v, bool) for v in roi):
         raise RecordingFormatError(
@@ -357,8 +443,18 @@ def read_trial_meta(folder: Path, participant_ids: set[int]) -> tuple[TrialMeta,
         sync_frame=sync_frame,
         true_onsets=None if onsets is None else dict(onsets),
     )
-    for key in ("rgb", "depth", "contacts", "silhouette"):
+    for key in ("rgb", "depth", "contacts", "silhouette", *TIMESTAMP_KEYS):
         _file_name(data, key, path)
+    version = data.get("format_version")
+    if version is not None and version != FORMAT_VERSION_1_1:
+        raise RecordingFormatError(
+            path, f'format_version {version!r} is not supported in trial.json (only "1.1")'
+        )
+    used = [k for k in TIMESTAMP_KEYS if k in data]
+    if used and version != FORMAT_VERSION_1_1:
+        raise RecordingFormatError(path, f'\'{used[0]}\' needs "format_version": "1.1"')
+    if "depth_timestamps" in data and "rgb_timestamps" not in data:
+        raise RecordingFormatError(path, "'depth_timestamps' needs 'rgb_timestamps'")
     return meta, data
 
 
@@ -366,6 +462,36 @@ def _require_trial_json(path: Path) -> dict[str, Any]:
     if not path.parent.is_dir():
         raise RecordingFormatError(path.parent, "trial folder is missing")
     return _read_json(path)
+
+
+#: ``trial.json`` keys naming the per-frame timestamp files (format 1.1).
+TIMESTAMP_KEYS = ("rgb_timestamps", "depth_timestamps")
+
+
+def read_timestamps(path: Path, n_frames: int | None = None) -> np.ndarray:
+    """float64 ``time_s`` of a timestamps CSV (``frame,time_s``): one row per frame, numbered
+    0, 1, … without gaps, finite and strictly increasing; ``n_frames`` rows when given."""
+    rows = _read_csv_rows(path, ["frame", "time_s"])
+    if n_frames is not None and len(rows) != n_frames:
+        raise RecordingFormatError(
+            path, f"has {len(rows)} timestamps but trial.json says n_frames = {n_frames}"
+        )
+    if not rows:
+        raise RecordingFormatError(path, "holds no timestamps")
+    times = np.empty(len(rows), dtype=np.float64)
+    for i, (line, row) in enumerate(rows):
+        if row["frame"].strip() != str(i):
+            raise RecordingFormatError(
+                path, f"line {line}: expected frame {i}, got {row['frame']!r}"
+            )
+        times[i] = _float_cell(row["time_s"], path, line, "time_s")
+        if i and times[i] <= times[i - 1]:
+            raise RecordingFormatError(
+                path,
+                f"line {line}: time_s {times[i]!r} is not after the previous frame's "
+                f"{times[i - 1]!r} (timestamps must be strictly increasing)",
+            )
+    return times
 
 
 def read_labels(path: Path, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
@@ -394,8 +520,12 @@ def read_labels(path: Path, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
     return joy, vel
 
 
-def read_contacts(path: Path, meta: TrialMeta, fps: float) -> list[FootContact]:
-    """Foot contacts of ``contacts.csv``, each inside the trial (``sync_frame`` + time × fps)."""
+def read_contacts(
+    path: Path, meta: TrialMeta, fps: float, rgb_timestamps: np.ndarray | None = None
+) -> list[FootContact]:
+    """Foot contacts of ``contacts.csv``, each inside the trial: camera frame ``sync_frame +
+    round(time_s × fps)`` (version 1.0), or with ``rgb_timestamps`` within half a camera frame
+    of the first to the last colour frame's time."""
     rows = _read_csv_rows(path, ["time_s", "foot", "event"])
     contacts: list[FootContact] = []
     last = -math.inf
@@ -404,18 +534,34 @@ def read_contacts(path: Path, meta: TrialMeta, fps: float) -> list[FootContact]:
         if t < last:
             raise RecordingFormatError(path, f"line {line}: contacts are not in time order")
         last = t
-        frame = meta.sync_frame + round(t * fps)
-        if not 0 <= frame < meta.n_frames:
-            raise RecordingFormatError(
-                path,
-                f"line {line}: time_s {t:g} is camera frame {frame} (sync_frame "
-                f"{meta.sync_frame} + time_s × {fps:g} fps), outside the trial's frames "
-                f"0..{meta.n_frames - 1}",
-            )
+        if rgb_timestamps is not None:
+            half = 0.5 / fps
+            lo, hi = float(rgb_timestamps[0]), float(rgb_timestamps[-1])
+            if not lo - half <= t <= hi + half:
+                raise RecordingFormatError(
+                    path,
+                    f"line {line}: time_s {t:g} is outside the trial's colour frames "
+                    f"({lo:g} … {hi:g} s in rgb_timestamps)",
+                )
+        else:
+            frame = meta.sync_frame + round(t * fps)
+            if not 0 <= frame < meta.n_frames:
+                raise RecordingFormatError(
+                    path,
+                    f"line {line}: time_s {t:g} is camera frame {frame} (sync_frame "
+                    f"{meta.sync_frame} + time_s × {fps:g} fps), outside the trial's frames "
+                    f"0..{meta.n_frames - 1}",
+                )
         foot = _choice(row["foot"].strip(), FEET, f"foot (line {line})", path)
         event = _choice(row["event"].strip(), CONTACT_EVENTS, f"event (line {line})", path)
         contacts.append(FootContact(time_s=t, foot=foot, event=event))
     return contacts
+
+
+def timestamps_path(folder: Path, data: dict[str, Any], key: str) -> Path | None:
+    """The trial's ``rgb_timestamps`` / ``depth_timestamps`` file named in ``trial.json``."""
+    name = _file_name(data, key, folder / "trial.json")
+    return None if name is None else folder / name
 
 
 def contacts_path(folder: Path, data: dict[str, Any]) -> Path | None:
@@ -453,6 +599,12 @@ class TrialRecording:
     silhouette_source: Path | None
     #: :func:`dataset_digest` of the dataset the trial belongs to (part of :meth:`fingerprint`).
     dataset_digest: str = ""
+    #: float64 ``[n_frames]``: each colour frame's time, s since the sync pulse (format 1.1).
+    rgb_timestamps: np.ndarray | None = None
+    #: float64 ``[n_depth_frames]``: each depth frame's time, same clock (format 1.1).
+    depth_timestamps: np.ndarray | None = None
+    #: The timestamp files read (hashed by :meth:`fingerprint`).
+    timestamp_files: tuple[Path, ...] = ()
 
     @property
     def fps(self) -> float:
@@ -463,15 +615,41 @@ class TrialRecording:
         return self.meta.trial_id
 
     @property
+    def n_depth_frames(self) -> int:
+        """Frames of the depth stream: one per depth timestamp, else one per colour frame."""
+        if self.depth_timestamps is None:
+            return self.meta.n_frames
+        return len(self.depth_timestamps)
+
+    def frame_times(self, frames: Sequence[int] | np.ndarray) -> np.ndarray:
+        """Seconds from the trial's first colour frame to each colour frame of ``frames``:
+        ``rgb_timestamps[f] - rgb_timestamps[0]`` with timestamps, else ``f / fps``."""
+        idx = np.asarray(frames, dtype=np.int64)
+        if self.rgb_timestamps is None:
+            return idx / self.fps
+        return self.rgb_timestamps[idx] - self.rgb_timestamps[0]
+
+    def depth_frames_of(self, frames: Sequence[int] | np.ndarray) -> np.ndarray:
+        """The depth frame belonging to each colour frame of ``frames``: the same index, or with
+        ``depth_timestamps`` the depth frame nearest the colour frame's time."""
+        idx = np.asarray(frames, dtype=np.int64)
+        if self.depth_timestamps is None or self.rgb_timestamps is None:
+            return idx
+        return nearest_frames(self.depth_timestamps, self.rgb_timestamps[idx])
+
+    @property
     def dataset_file(self) -> Path:
         """The ``dataset.json`` the trial's camera facts come from (``DATASET/trials/NAME``)."""
         return self.path.parent.parent / "dataset.json"
 
     def contact_frames(self) -> np.ndarray:
-        """Camera frame of each foot contact (``sync_frame + round(time_s * fps)``)."""
+        """Camera frame of each foot contact (``sync_frame + round(time_s * fps)``, or with
+        timestamps the colour frame nearest ``time_s``)."""
         if not self.contacts:
             return np.empty(0, dtype=np.int64)
         times = np.array([c.time_s for c in self.contacts])
+        if self.rgb_timestamps is not None:
+            return nearest_frames(self.rgb_timestamps, times)
         return self.meta.sync_frame + np.round(times * self.fps).astype(np.int64)
 
     # -- frames -------------------------------------------------------------------------------
@@ -494,17 +672,29 @@ class TrialRecording:
         )
 
     def read_depth(self, frames: Sequence[int] | None = None) -> np.ndarray:
-        """Depth frames as uint16 ``[N, H, W]`` in camera units (``depth_scale_mm`` mm each)."""
-        idx = self._indices(frames)
+        """Depth frames as uint16 ``[N, H, W]`` in camera units (``depth_scale_mm`` mm each),
+        of the colour frames ``frames`` (:meth:`depth_frames_of`; all colour frames when None)."""
+        return self.read_depth_stream(self.depth_frames_of(self._indices(frames)))
+
+    def read_depth_stream(self, frames: Sequence[int] | np.ndarray | None = None) -> np.ndarray:
+        """Depth frames by their own index in the depth stream (all of them when None)."""
+        n = self.n_depth_frames
+        idx = np.arange(n) if frames is None else np.asarray(frames, dtype=np.int64)
+        if idx.size and (idx.min() < 0 or idx.max() >= n):
+            raise IndexError(f"{self.depth_source}: depth frame index outside 0..{n - 1}")
+        named = self.depth_count_from
         if self.depth_source.suffix.lower() == ".npz":
             array = frame_io.read_npz_array(self.depth_source, "depth", np.uint16)
-            frame_io.check_stack(
-                array, self.depth_source, self.meta.n_frames, self.camera, channels=None
-            )
+            frame_io.check_stack(array, self.depth_source, n, self.camera, None, named)
             return array[idx]
         return frame_io.read_png_folder(
-            self.depth_source, idx, self.meta.n_frames, self.camera, depth=True
+            self.depth_source, idx, n, self.camera, depth=True, count_from=named
         )
+
+    @property
+    def depth_count_from(self) -> str | None:
+        """The depth timestamps' file name (it sets the depth frame count), else None."""
+        return None if self.depth_timestamps is None else self.timestamp_files[-1].name
 
     def read_silhouette(self, frames: Sequence[int] | None = None) -> np.ndarray | None:
         """Rendered leg silhouettes (synthetic data only) as bool ``[N, H, W]``, else None."""
@@ -537,6 +727,9 @@ class TrialRecording:
             if file.is_file():
                 digest.update(name.encode())
                 digest.update(file.read_bytes())
+        for file in self.timestamp_files:  # format 1.1 only: a 1.0 trial's digest is unchanged
+            digest.update(file.name.encode())
+            digest.update(file.read_bytes())
         for source in (self.rgb_source, self.depth_source, self.silhouette_source):
             if source is None:
                 continue
@@ -566,8 +759,14 @@ def dataset_digest(info: DatasetInfo) -> str:
     """Digest of the dataset-level facts that frames and labels are read with (camera, depth
     scale, ROI, format version), so that editing ``dataset.json`` in place invalidates every
     cache entry built from its trials; the name and the participants do not take part."""
+    camera = asdict(info.camera)
+    for key, default in (("distortion", None), ("depth_registered", True)):
+        if camera[key] == default:  # format 1.1 facts, left out at their 1.0 values so that a
+            del camera[key]  # 1.0 dataset keeps every cache key it had
+    if camera["depth_to_colour"] is None:
+        del camera["depth_to_colour"]
     facts = {
-        "camera": asdict(info.camera),
+        "camera": camera,
         "crop_roi": list(info.crop_roi),
         "synthetic": info.synthetic,
         "format_version": info.format_version,
@@ -579,11 +778,21 @@ def dataset_digest(info: DatasetInfo) -> str:
 def read_trial(folder: Path, info: DatasetInfo) -> TrialRecording:
     """Read one trial folder's metadata and labels (frames stay on disk)."""
     meta, data = read_trial_meta(folder, {p.id for p in info.participants})
+    if data.get("format_version") == FORMAT_VERSION_1_1 != info.format_version:
+        raise RecordingFormatError(
+            folder / "trial.json",
+            f"is a format 1.1 trial but dataset.json says format_version {info.format_version!r} "
+            '(set it to "1.1")',
+        )
     joy, vel = read_labels(folder / "labels.csv", meta.n_frames)
+    rgb_file = timestamps_path(folder, data, "rgb_timestamps")
+    depth_file = timestamps_path(folder, data, "depth_timestamps")
+    rgb_times = None if rgb_file is None else read_timestamps(rgb_file, meta.n_frames)
+    depth_times = None if depth_file is None else read_timestamps(depth_file)
     contacts_file = contacts_path(folder, data)
     contacts = None
     if contacts_file is not None:
-        contacts = read_contacts(contacts_file, meta, info.camera.fps)
+        contacts = read_contacts(contacts_file, meta, info.camera.fps, rgb_times)
     return TrialRecording(
         path=folder,
         meta=meta,
@@ -595,6 +804,9 @@ def read_trial(folder: Path, info: DatasetInfo) -> TrialRecording:
         depth_source=frame_source(folder, data, "depth", "depth.npz"),
         silhouette_source=silhouette_path(folder, data),
         dataset_digest=dataset_digest(info),
+        rgb_timestamps=rgb_times,
+        depth_timestamps=depth_times,
+        timestamp_files=tuple(f for f in (rgb_file, depth_file) if f is not None),
     )
 
 

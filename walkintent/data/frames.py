@@ -39,13 +39,26 @@ _frame_name = frame_file_name
 # --------------------------------------------------------------------------- checks
 
 
+def expected_count(n_frames: int, count_from: str | None = None) -> str:
+    """Where a stream's frame count comes from, for an error: ``trial.json``'s ``n_frames``, or
+    (``count_from``, a file name) a timestamps file's rows (format 1.1's depth stream)."""
+    if count_from is None:
+        return f"trial.json says n_frames = {n_frames}"
+    return f"{count_from} lists {n_frames} timestamps"
+
+
 def check_stack(
-    array: np.ndarray, path: Path, n_frames: int, camera: CameraInfo, channels: int | None
+    array: np.ndarray,
+    path: Path,
+    n_frames: int,
+    camera: CameraInfo,
+    channels: int | None,
+    count_from: str | None = None,
 ) -> None:
     """Refuse a frame stack whose count or size disagrees with the metadata."""
     if array.shape[0] != n_frames:
         raise RecordingFormatError(
-            path, f"holds {array.shape[0]} frames but trial.json says n_frames = {n_frames}"
+            path, f"holds {array.shape[0]} frames but {expected_count(n_frames, count_from)}"
         )
     expected = (camera.height, camera.width) + ((channels,) if channels else ())
     if array.shape[1:] != expected:
@@ -150,10 +163,16 @@ def write_video(path: Path, frames: Iterable[np.ndarray], fps: float, size: tupl
 
 
 def read_png_folder(
-    folder: Path, indices: np.ndarray, n_frames: int, camera: CameraInfo, *, depth: bool
+    folder: Path,
+    indices: np.ndarray,
+    n_frames: int,
+    camera: CameraInfo,
+    *,
+    depth: bool,
+    count_from: str | None = None,
 ) -> np.ndarray:
     """Read frames ``indices`` from a folder of PNGs named ``000000.png`` …"""
-    check_png_names(folder, n_frames)
+    check_png_names(folder, n_frames, count_from)
     shape = _png_shape(camera, depth)
     out = np.empty((len(indices),) + shape, dtype=np.uint16 if depth else np.uint8)
     for slot, frame in enumerate(indices.tolist()):
@@ -165,12 +184,12 @@ def _png_shape(camera: CameraInfo, depth: bool) -> tuple[int, ...]:
     return (camera.height, camera.width) if depth else (camera.height, camera.width, 3)
 
 
-def check_png_names(folder: Path, n_frames: int) -> None:
+def check_png_names(folder: Path, n_frames: int, count_from: str | None = None) -> None:
     """Refuse a PNG folder that does not hold exactly ``000000.png`` … ``n_frames - 1``."""
     names = sorted(p.name for p in folder.glob("*.png"))
     if len(names) != n_frames:
         raise RecordingFormatError(
-            folder, f"holds {len(names)} PNG frames but trial.json says n_frames = {n_frames}"
+            folder, f"holds {len(names)} PNG frames but {expected_count(n_frames, count_from)}"
         )
     if names and (names[0] != _frame_name(0) or names[-1] != _frame_name(n_frames - 1)):
         raise RecordingFormatError(
@@ -232,6 +251,7 @@ def iter_npz_frames(
     frame_shape: tuple[int, ...],
     n_frames: int,
     chunk: int = 64,
+    count_from: str | None = None,
 ) -> Iterator[np.ndarray]:
     """Stream array ``key`` of an ``.npz`` in chunks of ``chunk`` frames, checking its dtype,
     shape, length and the archive's checksum, without loading it whole (a check of a long
@@ -255,7 +275,7 @@ def iter_npz_frames(
                     )
                 if len(shape) and shape[0] != n_frames:
                     raise RecordingFormatError(
-                        path, f"holds {shape[0]} frames but trial.json says n_frames = {n_frames}"
+                        path, f"holds {shape[0]} frames but {expected_count(n_frames, count_from)}"
                     )
                 if tuple(shape) != expected:
                     raise RecordingFormatError(

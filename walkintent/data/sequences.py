@@ -9,7 +9,11 @@ The rules (the paper's, made precise):
 
 * **Down-sampling.** The 30 Hz camera stream is used at 15 Hz by keeping every 2nd frame (camera
   frames 0, 2, 4 ...).  In general ``step = round(fps / target_fps)`` and ``fps`` must be an
-  integer multiple of ``target_fps``.
+  integer multiple of ``target_fps``.  A trial with per-frame timestamps (format 1.1) is
+  down-sampled **by timestamp** instead (:func:`timestamp_selection`): the colour frame nearest
+  each ``1 / target_fps`` tick from the first frame, within a tolerance; ticks without one are
+  gaps, and no window or sequence is made across a gap (a :class:`FrameSelection` carries the
+  tick of each kept frame so that windows can tell).
 * **Action segments.** Each label timeline (JOY, VEL) is cut into runs of one class.  A circuit
   gives both the same run order (stop, walk, turn, walk, stop); the runs are paired in that order
   and an action segment spans the *later* of the two starts to the *earlier* of the two ends, i.e.
@@ -42,6 +46,8 @@ import numpy as np
 from walkintent.data.schema import STOP, TURN_LEFT, TURN_RIGHT, WALK, FootContact
 from walkintent.errors import ConfigError
 
+#: The rate the models see (the camera rate must be a multiple of it).
+BASE_TARGET_FPS = 15.0
 #: Circuit phases a trial can contribute, in time order.
 PHASES: tuple[str, ...] = ("stop_initial", "walk_before", "turn", "walk_after", "stop_final")
 #: The stop/walk phase of the j-th trial of a participant is ``ALTERNATION[j % 4]``.
@@ -94,9 +100,7 @@ def downsample_step(fps: float, target_fps: float = 15.0, *, where: object = Non
     """
     at = "" if where is None else f"{where}: "
     if target_fps <= 0 or fps <= 0:
-        raise ConfigError(
-            f"{at}frame rates must be positive (fps={fps}, target_fps={target_fps})"
-        )
+        raise ConfigError(f"{at}frame rates must be positive (fps={fps}, target_fps={target_fps})")
     step = round(fps / target_fps)
     if step < 1 or abs(step * target_fps - fps) > 1e-6 * fps:
         raise ConfigError(
@@ -110,6 +114,147 @@ def downsample_indices(
 ) -> np.ndarray:
     """Camera frame indices kept at the target rate: 0, step, 2*step, ..."""
     return np.arange(0, n_frames, downsample_step(fps, target_fps, where=where), dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class Gap:
+    """A run of ``missing`` consecutive target-rate ticks with no frame within the tolerance."""
+
+    first_tick: int  # tick number of the first missing tick (tick 0 = the first colour frame)
+    missing: int  # how many ticks in a row
+    time_s: float  # the first missing tick's time, on the timestamps' clock (s since sync)
+
+
+@dataclass(frozen=True)
+class FrameSelection:
+    """The target-rate (15 Hz) frames of one trial: which colour (and depth) frame each kept
+    tick uses, and the tick it belongs to.
+
+    Without timestamps every tick is kept and ``rgb`` is camera frames 0, step, 2·step …;
+    ``ticks[i + 1] - ticks[i] > 1`` marks a gap between kept frames ``i`` and ``i + 1``.
+    """
+
+    rgb: np.ndarray  # int64 [K] colour (camera) frame of each kept tick
+    depth: np.ndarray  # int64 [K] depth-stream frame of each kept tick
+    ticks: np.ndarray  # int64 [K] tick number of each kept frame, increasing
+    gaps: tuple[Gap, ...] = ()
+    target_fps: float = 15.0
+    by_timestamp: bool = False
+
+    @property
+    def n_ticks(self) -> int:
+        """Ticks from the first to the last kept one, missing ticks included."""
+        return int(self.ticks[-1]) + 1 if self.ticks.size else 0
+
+    @property
+    def missing_ticks(self) -> int:
+        return sum(g.missing for g in self.gaps)
+
+    def gap_seconds(self, gap: Gap) -> float:
+        """How long a gap lasts: its missing ticks × the tick period."""
+        return gap.missing / self.target_fps
+
+    def breaks(self) -> np.ndarray:
+        """Kept-frame index of the first frame after each gap (int64, increasing)."""
+        return np.flatnonzero(np.diff(self.ticks) > 1).astype(np.int64) + 1
+
+    def stretches(self) -> list[tuple[int, int]]:
+        """Gap-free ``[start, end)`` runs of kept frames, in order."""
+        edges = [0, *self.breaks().tolist(), len(self.ticks)]
+        return [(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+
+
+def uniform_selection(
+    n_frames: int, fps: float, target_fps: float = 15.0, *, where: object = None
+) -> FrameSelection:
+    """Version 1.0's rule as a selection: camera frames 0, step, 2·step …, no gaps."""
+    idx = downsample_indices(n_frames, fps, target_fps, where=where)
+    return FrameSelection(idx, idx, np.arange(len(idx), dtype=np.int64), (), target_fps)
+
+
+def default_tolerance(fps: float) -> float:
+    """Half a camera frame period (1/60 s at 30 fps): a tick takes only its own frame."""
+    return 0.5 / fps
+
+
+def check_tolerance(tolerance_s: float, target_fps: float) -> float:
+    """``tolerance_s``, refused unless ``0 < tolerance_s < half a tick`` (so no frame can be
+    the nearest of two ticks)."""
+    if not (0 < tolerance_s < 0.5 / target_fps):
+        raise ConfigError(
+            f"the 15 Hz selection tolerance must be positive and less than half a tick "
+            f"({0.5 / target_fps:g} s at {target_fps:g} Hz), got {tolerance_s!r}"
+        )
+    return float(tolerance_s)
+
+
+def nearest_frames(timestamps: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Index of the frame whose timestamp is nearest each of ``times`` (the earlier one on a
+    tie); ``timestamps`` strictly increasing."""
+    times = np.asarray(times, dtype=np.float64)
+    if len(timestamps) == 1:
+        return np.zeros(len(times), dtype=np.int64)
+    right = np.searchsorted(timestamps, times, side="left").clip(1, len(timestamps) - 1)
+    left = right - 1
+    take_right = (timestamps[right] - times) < (times - timestamps[left])
+    return np.where(take_right, right, left).astype(np.int64)
+
+
+#: Slack on the tolerance for float rounding of ``t0 + k / target_fps``.
+_EPS = 1e-9
+
+
+def timestamp_selection(
+    rgb_timestamps: np.ndarray,
+    depth_timestamps: np.ndarray | None = None,
+    target_fps: float = 15.0,
+    tolerance_s: float = 1.0 / 60.0,
+) -> FrameSelection:
+    """Down-sample by timestamp: ticks ``t0 + k / target_fps`` from the first colour frame's
+    time ``t0`` up to the last colour frame (+ tolerance); each tick takes the colour frame
+    nearest it, and the depth frame nearest the same tick, when both lie within
+    ``tolerance_s``; a tick without them is missing, and runs of missing ticks are the
+    selection's gaps."""
+    check_tolerance(tolerance_s, target_fps)
+    rgb_t = np.asarray(rgb_timestamps, dtype=np.float64)
+    if rgb_t.ndim != 1 or rgb_t.size == 0:
+        raise ValueError("rgb_timestamps must be a non-empty 1-D array")
+    t0 = float(rgb_t[0])
+    n_ticks = int(np.floor((float(rgb_t[-1]) + tolerance_s - t0) * target_fps + _EPS)) + 1
+    ticks_t = t0 + np.arange(n_ticks, dtype=np.float64) / target_fps
+    rgb = nearest_frames(rgb_t, ticks_t)
+    ok = np.abs(rgb_t[rgb] - ticks_t) <= tolerance_s + _EPS
+    if depth_timestamps is None:
+        depth = rgb
+    else:
+        depth_t = np.asarray(depth_timestamps, dtype=np.float64)
+        depth = nearest_frames(depth_t, ticks_t)
+        ok &= np.abs(depth_t[depth] - ticks_t) <= tolerance_s + _EPS
+    kept = np.flatnonzero(ok).astype(np.int64)
+    gaps = []
+    missing = np.flatnonzero(~ok)
+    if missing.size:
+        cuts = np.flatnonzero(np.diff(missing) > 1) + 1
+        for run in np.split(missing, cuts):
+            first = int(run[0])
+            gaps.append(Gap(first, len(run), float(ticks_t[first])))
+    return FrameSelection(
+        rgb=rgb[kept],
+        depth=depth[kept],
+        ticks=kept,
+        gaps=tuple(gaps),
+        target_fps=target_fps,
+        by_timestamp=True,
+    )
+
+
+def dropped_frames(timestamps: np.ndarray, fps: float) -> int:
+    """Frames a stream at nominal ``fps`` lost, from its timestamps: each interval between two
+    frames counts ``round(interval × fps) − 1`` missing frames."""
+    times = np.asarray(timestamps, dtype=np.float64)
+    if times.size < 2:
+        return 0
+    return int(np.clip(np.round(np.diff(times) * fps) - 1, 0, None).sum())
 
 
 def label_runs(labels: np.ndarray) -> list[Run]:
@@ -211,10 +356,22 @@ def plan_trial(
     target_fps: float = 15.0,
     seq_len: int = 40,
     where: object = None,
+    selection: FrameSelection | None = None,
 ) -> TrialPlan:
     """The classification sequences of one trial, from its camera-rate labels only (``where``:
-    the file the camera rate comes from, named in an error)."""
-    idx = downsample_indices(len(joy), fps, target_fps, where=where)
+    the file the camera rate comes from, named in an error).
+
+    ``selection``: the trial's target-rate frames when it has timestamps
+    (:func:`timestamp_selection`); the labels are then those of the chosen colour frames, and a
+    sequence is centred in the longest gap-free stretch of its segment.  None: every
+    ``fps / target_fps``-th frame (version 1.0).
+    """
+    if selection is None:
+        idx = downsample_indices(len(joy), fps, target_fps, where=where)
+        stretches = None
+    else:
+        idx = selection.rgb
+        stretches = selection.stretches() if selection.gaps else None
     joy_t, vel_t = np.asarray(joy)[idx], np.asarray(vel)[idx]
     phases = circuit_phases(action_segments(joy_t, vel_t))
     wanted = set(selected_phases(position))
@@ -223,6 +380,8 @@ def plan_trial(
         if phase not in wanted:
             continue
         seg = phases.get(phase)
+        if seg is not None and stretches is not None:
+            seg = _longest_gap_free(seg, stretches)
         start = None if seg is None else centred_start(seg, seq_len)
         if seg is None or start is None:
             skipped.append(SkippedSequence(phase, 0 if seg is None else seg.length))
@@ -230,6 +389,16 @@ def plan_trial(
         cam = tuple(int(i) for i in idx[start : start + seq_len])
         sequences.append(SequencePlan(phase, seg.label, start, cam))
     return TrialPlan(tuple(sequences), tuple(skipped))
+
+
+def _longest_gap_free(segment: Run, stretches: Sequence[tuple[int, int]]) -> Run:
+    """The longest part of ``segment`` inside one gap-free stretch (the earliest on a tie)."""
+    best = Run(segment.label, segment.start, segment.start)
+    for a, b in stretches:
+        lo, hi = max(a, segment.start), min(b, segment.end)
+        if hi - lo > best.length:
+            best = Run(segment.label, lo, hi)
+    return best
 
 
 def participant_positions(trials: Sequence[tuple[str, int]]) -> dict[str, int]:
@@ -264,9 +433,20 @@ def kept_window_starts(
     return [w for w in starts if not rejected[w : w + window].any()]
 
 
-def trial_window_ends(n_target_frames: int, window: int = 4) -> np.ndarray:
-    """Target-rate index of the last frame of every stride-1 window of a whole trial."""
-    return np.arange(window - 1, n_target_frames, dtype=np.int64)
+def trial_window_ends(
+    n_target_frames: int, window: int = 4, ticks: np.ndarray | None = None
+) -> np.ndarray:
+    """Target-rate index of the last frame of every stride-1 window of a whole trial.
+
+    ``ticks``: the tick of each target-rate frame (:attr:`FrameSelection.ticks`) when the trial
+    was selected by timestamp; a window whose frames are not consecutive ticks spans a gap and
+    is left out.
+    """
+    ends = np.arange(window - 1, n_target_frames, dtype=np.int64)
+    if ticks is None or ends.size == 0:
+        return ends
+    ticks = np.asarray(ticks, dtype=np.int64)
+    return ends[ticks[ends] - ticks[ends - window + 1] == window - 1]
 
 
 def contact_frames(
@@ -274,13 +454,15 @@ def contact_frames(
     sync_frame: int,
     fps: float,
     events: Sequence[str] | None = None,
+    timestamps: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Camera frame of each contact event: ``sync_frame + round(time_s * fps)``."""
-    frames = [
-        sync_frame + round(c.time_s * fps)
-        for c in contacts
-        if events is None or c.event in events
-    ]
+    """Camera frame of each contact event: ``sync_frame + round(time_s * fps)``, or with the
+    colour frames' ``timestamps`` (format 1.1) the frame nearest ``time_s``."""
+    chosen = [c.time_s for c in contacts if events is None or c.event in events]
+    if timestamps is not None:
+        times = np.asarray(timestamps, dtype=np.float64)
+        return np.sort(nearest_frames(times, np.asarray(chosen, dtype=np.float64)))
+    frames = [sync_frame + round(t * fps) for t in chosen]
     return np.asarray(sorted(frames), dtype=np.int64)
 
 
@@ -291,16 +473,19 @@ def snap_labels(
     fps: float,
     max_snap_s: float = 0.5,
     events: Sequence[str] | None = None,
+    timestamps: np.ndarray | None = None,
 ) -> np.ndarray:
     """JOY labels (camera rate) with each transition moved to the nearest foot contact.
 
     A transition moves only when a contact lies within ``max_snap_s`` and the move keeps it
     strictly between the previous (already snapped) and next transitions; otherwise it stays.
+    ``timestamps``: the colour frames' times (format 1.1): contacts are placed on the nearest
+    frame and the distance is measured in seconds, so dropped frames do not shift them.
     """
     joy = np.asarray(joy)
     if not contacts or joy.size < 2:
         return joy.copy()
-    cf = contact_frames(contacts, sync_frame, fps, events)
+    cf = contact_frames(contacts, sync_frame, fps, events, timestamps)
     cf = cf[(cf >= 1) & (cf <= joy.size - 1)]
     runs = label_runs(joy)
     bounds = [r.start for r in runs[1:]]  # transition frames
@@ -309,10 +494,17 @@ def snap_labels(
     max_d = max_snap_s * fps
     new: list[int] = []
     for k, b in enumerate(bounds):
-        nearest = int(cf[np.argmin(np.abs(cf - b))])
+        if timestamps is None:
+            nearest = int(cf[np.argmin(np.abs(cf - b))])
+        else:
+            nearest = int(cf[np.argmin(np.abs(timestamps[cf] - timestamps[b]))])
         lo = new[-1] if new else 0
         hi = bounds[k + 1] if k + 1 < len(bounds) else joy.size
-        new.append(nearest if abs(nearest - b) <= max_d and lo < nearest < hi else b)
+        if timestamps is None:
+            near = abs(nearest - b) <= max_d
+        else:
+            near = abs(float(timestamps[nearest]) - float(timestamps[b])) <= max_snap_s + _EPS
+        new.append(nearest if near and lo < nearest < hi else b)
     out = np.empty_like(joy)
     edges = [0, *new, joy.size]
     for r, s, e in zip(runs, edges[:-1], edges[1:], strict=True):
