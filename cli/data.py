@@ -81,6 +81,8 @@ def check(
     else:
         for problem in report.problems:
             typer.echo(str(problem))
+        for note in report.notes():  # warnings, drops and gaps (format 1.1): not problems
+            typer.echo(note)
         frames = ", ".join(f"{n} {key}" for key, n in report.frames.items() if n)
         verdict = "no problems" if report.ok else f"{len(report.problems)} problem(s)"
         typer.echo(
@@ -119,3 +121,10 @@ def _print_table(root: Path, result: dict) -> None:
     skipped = result.get("skipped_sequences", 0)
     if skipped:
         console.print(f"[yellow]{skipped} action sequence(s) too short for 40 frames were skipped")
+    timed = result.get("timestamps")
+    if timed and timed["gaps"]:
+        console.print(
+            f"[yellow]{timed['trials']} trial(s) with timestamps: {timed['gaps']} gap(s), "
+            f"{timed['missing_ticks']} missing 15 Hz tick(s); no window spans a gap "
+            "(walkintent data check lists them)"
+        )

@@ -147,9 +147,10 @@ class TrialWindowDataset(Dataset):
     (the trial's :meth:`~walkintent.data.cache.FrameCache.trial_masks`) is given.  Per-window
     arrays for simulations: ``labels`` (snapped JOY), ``joy_raw``, ``vel`` (raw VEL),
     ``camera_frames`` (camera-rate index of the last frame) and ``times_s``
-    (``camera_frames / fps``, seconds from the trial's first frame).  With masks whose source
-    rejected frames, the windows containing one are left out (``rejected_windows`` counts them):
-    the remaining windows stay in time order but are no longer contiguous.
+    (seconds from the trial's first frame: ``camera_frames / fps``, or from the timestamps).
+    With masks whose source rejected frames, the windows containing one are left out
+    (``rejected_windows`` counts them): the remaining windows stay in time order but are no
+    longer contiguous; so are the windows of a trial with gaps (format 1.1 timestamps).
     """
 
     def __init__(
@@ -178,9 +179,11 @@ class TrialWindowDataset(Dataset):
         joy = trial.joy
         if snap and trial.contacts:
             joy = snap_labels(
-                trial.joy, trial.contacts, trial.meta.sync_frame, trial.fps, max_snap_s
-            )
-        self.ends = trial_window_ends(frames.shape[0], window)  # target-rate index
+                trial.joy, trial.contacts, trial.meta.sync_frame, trial.fps, max_snap_s,
+                timestamps=trial.rgb_timestamps,
+            )  # fmt: skip
+        # target-rate index; with timestamps (format 1.1) no window spans a gap
+        self.ends = trial_window_ends(frames.shape[0], window, frames.ticks)
         #: Windows left out because one of their frames' masks was rejected.
         self.rejected_windows = 0
         if masks is not None and masks.rejected is not None:
@@ -193,7 +196,9 @@ class TrialWindowDataset(Dataset):
         self.labels = np.asarray(joy, dtype=np.int64)[self.camera_frames]
         self.joy_raw = np.asarray(trial.joy, dtype=np.int64)[self.camera_frames]
         self.vel = np.asarray(trial.vel, dtype=np.int64)[self.camera_frames]
-        self.times_s = self.camera_frames / self.fps
+        #: Seconds from the first frame of every cached frame (timestamps when the trial has).
+        self.frame_times_s = trial.frame_times(frames.camera_frames)
+        self.times_s = self.frame_times_s[self.ends]
 
     def __len__(self) -> int:
         return len(self.ends)

@@ -56,7 +56,10 @@ def snapped_joy(trial: TrialRecording, max_snap_s: float = 0.5) -> np.ndarray:
     contacts), int64 camera rate."""
     joy = np.asarray(trial.joy, dtype=np.int64)
     if trial.contacts:
-        joy = snap_labels(joy, trial.contacts, trial.meta.sync_frame, trial.fps, max_snap_s)
+        joy = snap_labels(
+            joy, trial.contacts, trial.meta.sync_frame, trial.fps, max_snap_s,
+            timestamps=getattr(trial, "rgb_timestamps", None),
+        )  # fmt: skip
     return np.asarray(joy, dtype=np.int64)
 
 

@@ -87,7 +87,8 @@ def summarize(
     cache: FrameCache | None = None,
     progress: Any = None,
 ) -> dict[str, Any]:
-    """Windows per class and split, trials per split and the number of skipped sequences;
+    """Windows per class and split, trials per split and the number of skipped sequences
+    (and ``timestamps``: the gaps of the trials selected by timestamp, format 1.1);
     with ``masks`` (a mask source name) also ``segmentation`` (:func:`segmentation_counts`)
     and ``mask_source``."""
     split = split or PAPER_SPLIT
@@ -109,6 +110,13 @@ def summarize(
         "trials": {part: len(parts[part]) for part in SPLIT_NAMES},
         "skipped_sequences": skipped,
     }
+    timed = [params.frames(t) for t in recordings.trials if t.rgb_timestamps is not None]
+    if timed:  # format 1.1: the 15 Hz selection's gaps, where no window is made
+        result["timestamps"] = {
+            "trials": len(timed),
+            "gaps": sum(len(s.gaps) for s in timed),
+            "missing_ticks": sum(s.missing_ticks for s in timed),
+        }
     if masks is not None:
         result["mask_source"] = get_mask_source(masks).name
         result["segmentation"] = segmentation_counts(

@@ -199,6 +199,11 @@ class StreamingDecoder:
         if callable(reset_model):
             reset_model()
 
+    def restart_window(self) -> None:
+        """Forget the buffered frames only (a gap in the stream: no window may span it); the
+        model's and the decision rule's state go on."""
+        self._frames.clear()
+
     def push(self, frame: np.ndarray, time_s: float) -> Decision | None:
         """Add one RGB frame taken at ``time_s``; a decision once ``window`` frames are in."""
         start = time.perf_counter()

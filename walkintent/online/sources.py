@@ -21,7 +21,7 @@ from types import TracebackType
 import cv2
 import numpy as np
 
-from walkintent.data.sequences import downsample_step
+from walkintent.data.sequences import check_tolerance, default_tolerance, downsample_step
 from walkintent.errors import WalkIntentError
 
 __all__ = ["FrameSource", "camera_frames", "downsample", "open_source", "video_frames"]
@@ -117,10 +117,41 @@ def open_source(source: Path | str | int, fps: float | None = None) -> FrameSour
 
 
 def downsample(
-    frames: Iterable[Frame], source_fps: float, target_fps: float = 15.0
+    frames: Iterable[Frame],
+    source_fps: float,
+    target_fps: float = 15.0,
+    *,
+    by_time: bool = False,
+    tolerance_s: float | None = None,
 ) -> Iterator[Frame]:
-    """Keep every ``step``-th frame (0, step, 2·step, ...), the training rule."""
-    step = downsample_step(source_fps, target_fps)
-    for index, frame in enumerate(frames):
-        if index % step == 0:
-            yield frame
+    """Keep every ``step``-th frame (0, step, 2·step, ...), the training rule.
+
+    ``by_time``: pick by the frames' ``time_s`` instead, as preparation does for recordings
+    with timestamps (format 1.1, :func:`~walkintent.data.sequences.timestamp_selection`): the
+    frame nearest each ``1 / target_fps`` tick from the first frame, within ``tolerance_s``
+    (default half a source frame period); a tick without one is skipped.  Causal: a frame is
+    yielded once the next frame shows that no nearer one can come.
+    """
+    if not by_time:
+        step = downsample_step(source_fps, target_fps)
+        for index, frame in enumerate(frames):
+            if index % step == 0:
+                yield frame
+        return
+    tolerance = check_tolerance(
+        tolerance_s if tolerance_s is not None else default_tolerance(source_fps), target_fps
+    )
+    start: float | None = None
+    held: tuple[int, float, Frame] | None = None  # (tick, distance, frame) of the best so far
+    for frame in frames:
+        time_s = float(frame[1])
+        start = time_s if start is None else start
+        tick = round((time_s - start) * target_fps)
+        distance = abs(time_s - (start + tick / target_fps))
+        if held is not None and held[0] != tick:
+            yield held[2]
+            held = None
+        if distance <= tolerance + 1e-9 and (held is None or distance < held[1]):
+            held = (tick, distance, frame)
+    if held is not None:
+        yield held[2]
