@@ -164,9 +164,16 @@ def simulate_trial(decoder: StreamingDecoder, stream: TrialWindowDataset) -> Tri
     """Replay one trial (all its target-rate frames) through ``decoder`` (reset first)."""
     _check_frames(stream, decoder)
     frames = stream.cached.frames()
-    times = stream.cached.camera_frames / stream.fps
+    times = stream.frame_times_s
+    ticks = stream.cached.ticks  # format 1.1 timestamps: a tick jump is a gap
+    after_gap = set() if ticks is None else set((np.flatnonzero(np.diff(ticks) > 1) + 1).tolist())
     decoder.reset()
-    decisions = [d for d in (decoder.push(f, t) for f, t in zip(frames, times, strict=True)) if d]
+    decisions = []
+    for index, (frame, time_s) in enumerate(zip(frames, times, strict=True)):
+        if index in after_gap:
+            decoder.restart_window()  # no window spans a gap
+        if (decision := decoder.push(frame, time_s)) is not None:
+            decisions.append(decision)
     if len(decisions) != len(stream):
         raise WalkIntentError(
             f"{stream.meta.trial_id}: {len(decisions)} decisions for {len(stream)} windows"
