@@ -120,15 +120,47 @@ def export(
     run_dir: Annotated[Path, typer.Argument(help="A run folder written by walkintent fit.")],
     formats: Annotated[
         str,
-        typer.Option(help="Comma-separated: torchscript, export (model.pt2), onnx."),
+        typer.Option(
+            help="Comma-separated: torchscript, export (model.pt2), onnx, onnx-int8 "
+            "(model.int8.onnx: quantised from model.onnx, made too when missing)."
+        ),
     ] = "torchscript,export,onnx",
+    calibration: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="onnx-int8: class-balanced training windows to calibrate on (default: the "
+            "run config's export.int8_calibration, 256).",
+        ),
+    ] = None,
+    int8_tolerance: Annotated[
+        float | None,
+        typer.Option(
+            min=0.0,
+            help="onnx-int8: largest accepted drop of test accuracy or F1, points (default: "
+            "export.int8_tolerance, 0.5).",
+        ),
+    ] = None,
+    data: RunDataOption = None,
 ) -> None:
-    """Export a run's best network as model.ts / model.pt2 (/ model.onnx), each verified."""
-    from walkintent.training import export_run
+    """Export a run's best network as model.ts / model.pt2 / model.onnx (/ model.int8.onnx),
+    each verified (int8: against fp32 on the test split, kept only within the tolerance)."""
+    from walkintent.errors import WalkIntentError
+    from walkintent.quantize import export_run_formats, int8_summary
 
     chosen = [f.strip() for f in formats.split(",") if f.strip()]
-    for name, info in export_run(run_dir, formats=chosen).items():
-        if "skipped" in info:
+    results = export_run_formats(
+        run_dir, chosen, calibration=calibration, tolerance_points=int8_tolerance, data_dir=data
+    )
+    refused = ""
+    for name, info in results.items():
+        if "refused" in info:
+            refused = info["refused"]
+        elif "skipped" in info:
             typer.echo(f"{name}: skipped ({info['skipped']})")
+        elif "agreement" in info:
+            typer.echo(f"{name}: {info['path']} ({int8_summary(info)})")
         else:
             typer.echo(f"{name}: {info['path']} (max abs diff vs eager {info['max_abs_diff']:.2e})")
+    if refused:
+        raise WalkIntentError(refused)

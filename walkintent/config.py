@@ -33,7 +33,7 @@ from walkintent.errors import ConfigError
 
 INPUT_FORMS = ("dif", "add")
 MASK_SOURCES = ("depth", "silhouette")
-EXPORT_FORMATS = ("torchscript", "export", "onnx")
+EXPORT_FORMATS = ("torchscript", "export", "onnx", "onnx-int8")  # onnx-int8: walkintent.quantize
 
 
 
@@ -92,7 +92,7 @@ class OptimConfig:
     nesterov: bool = True
     weight_decay: float = 0.0
     lr_factor: float = 0.5
-    lr_patience: int = 4
+    lr_patience: int = 4  # epochs without improvement, in Keras' meaning (cut on the 4th)
     min_lr: float = 1.0e-4
 
     def __post_init__(self) -> None:
@@ -160,11 +160,15 @@ class FocusConfig:
 
 @dataclass
 class ExportConfig:
-    formats: list[str] = field(default_factory=lambda: list(EXPORT_FORMATS))
+    formats: list[str] = field(default_factory=lambda: list(EXPORT_FORMATS[:3]))
+    int8_calibration: int = 256  # class-balanced training windows calibrating onnx-int8
+    int8_tolerance: float = 0.5  # largest test accuracy / F1 drop of onnx-int8, points
 
     def __post_init__(self) -> None:
         for name in self.formats:
             _choice("export.formats", name, EXPORT_FORMATS)
+        _at_least("export.int8_calibration", self.int8_calibration, 1)
+        _at_least("export.int8_tolerance", self.int8_tolerance, 0.0)
 
 
 @dataclass

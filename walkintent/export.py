@@ -8,10 +8,15 @@
   ``torch.export.load(path).module()``;
 * ``model.onnx`` — only when ``onnx`` and ``onnxscript`` are importable (dynamo exporter,
   ``dynamic_shapes``), verified with ``onnxruntime`` when that is importable too;
-* ``contract.json`` — the :class:`PreprocessingContract` plus each format's verification.
+* ``contract.json`` — the :class:`PreprocessingContract` plus each format's verification (for
+  humans: every loader reads the contract from the model file itself).
 
-The contract also travels *inside* ``model.ts`` and ``model.pt2`` (the extra file
-``walkintent.json``), so a model file separated from its folder still says how to prepare its
+``model.int8.onnx`` (format ``onnx-int8``) needs calibration windows from the run's data and is
+made by :mod:`walkintent.quantize` from ``model.onnx``.
+
+The contract travels *inside* every model file: the extra file ``walkintent.json`` of
+``model.ts`` and ``model.pt2``, the metadata entry ``walkintent.json`` of the ONNX files
+(``metadata_props``), so a model file separated from its folder still says how to prepare its
 input.  On the walker::
 
     import json, torch
@@ -19,6 +24,10 @@ input.  On the walker::
     model = torch.jit.load("model.ts", _extra_files=files)
     contract = json.loads(files["walkintent.json"])
     logits = model(batch)          # batch: float32 [B, 3, S, S], prepared as the contract says
+
+    import onnxruntime as ort      # the same from an ONNX file
+    session = ort.InferenceSession("model.int8.onnx")
+    contract = json.loads(session.get_modelmeta().custom_metadata_map["walkintent.json"])
 
 Every file is first written under a temporary name in the output folder, reloaded and compared
 with the eager network on the example batch and on a random batch of another batch size; only
@@ -63,9 +72,13 @@ __all__ = [
     "DEFAULT_FORMATS",
     "FILE_NAMES",
     "ExportedModel",
+    "INT8_FORMAT",
+    "ORT_CPU",
     "PreprocessingContract",
+    "embed_onnx_contract",
     "export_model",
     "load_exported",
+    "ort_session",
     "read_contract",
     "silence_torchscript_deprecation",
 ]
@@ -79,6 +92,12 @@ FILE_NAMES: dict[str, str] = {
     "onnx": "model.onnx",
 }
 CONTRACT_FILE = "contract.json"
+#: The quantised ONNX export (made by :mod:`walkintent.quantize`, not by :func:`export_model`).
+INT8_FORMAT = "onnx-int8"
+INT8_FILE = "model.int8.onnx"
+#: Every file an export folder may hold, by format (``FILE_NAMES`` plus the int8 one).
+ALL_FILE_NAMES: dict[str, str] = {**FILE_NAMES, INT8_FORMAT: INT8_FILE}
+ORT_CPU = "CPUExecutionProvider"
 #: Upper bound of the dynamic batch dimension in ``model.pt2`` (any smaller batch works).
 MAX_BATCH = 4096
 
@@ -206,8 +225,41 @@ def _read_zip_entry(path: Path, name: str) -> bytes | None:
     return None
 
 
+def embed_onnx_contract(path: Path, contract_json: str) -> None:
+    """Store the contract in an ONNX file's ``metadata_props`` (key ``walkintent.json``),
+    rewriting the file in place (callers pass a temporary file, renamed after verification)."""
+    import onnx
+
+    model = onnx.load(str(path))
+    kept = [(p.key, p.value) for p in model.metadata_props if p.key != CONTRACT_ENTRY]
+    del model.metadata_props[:]
+    for key, value in [*kept, (CONTRACT_ENTRY, contract_json)]:
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
+    onnx.save(model, str(path))
+
+
+def _read_onnx_entry(path: Path) -> str | None:
+    """The contract in an ONNX file's metadata (through ``onnx``, else ONNX Runtime)."""
+    if importlib.util.find_spec("onnx") is not None:
+        import onnx
+        from google.protobuf.message import DecodeError
+
+        try:
+            model = onnx.load(str(path), load_external_data=False)
+        except (DecodeError, OSError, ValueError) as exc:
+            raise WalkIntentError(f"{path}: not a readable ONNX file ({exc})") from None
+        found = [p.value for p in model.metadata_props if p.key == CONTRACT_ENTRY]
+        return found[0] if found else None
+    if importlib.util.find_spec("onnxruntime") is not None:
+        meta = ort_session(path).get_modelmeta().custom_metadata_map
+        return meta.get(CONTRACT_ENTRY)
+    return None
+
+
 def read_contract(model_path: Path | str) -> PreprocessingContract:
-    """The contract stored in ``model.ts`` / ``model.pt2`` (or a ``contract.json`` beside it).
+    """The contract stored in the model file itself (``model.ts`` / ``model.pt2``: the archive's
+    extra file; ONNX: its metadata), else in a ``contract.json`` beside it.
 
     Reads the archive's extra file directly, without loading (or deserialising) the model.
     """
@@ -217,7 +269,10 @@ def read_contract(model_path: Path | str) -> PreprocessingContract:
     if path.suffix == ".json":
         data = json.loads(path.read_text(encoding="utf-8"))
         return PreprocessingContract.from_dict(data.get("contract", data))
-    raw = _read_zip_entry(path, CONTRACT_ENTRY)
+    if path.suffix == ".onnx":
+        raw: str | bytes | None = _read_onnx_entry(path)
+    else:
+        raw = _read_zip_entry(path, CONTRACT_ENTRY)
     if raw is not None:
         return PreprocessingContract.from_json(raw)
     beside = path.parent / CONTRACT_FILE
@@ -303,11 +358,7 @@ def export_model(
     :class:`~walkintent.errors.WalkIntentError` — with nothing written — when a reloaded export
     differs from the eager network by more than ``atol``.
     """
-    unknown = [f for f in formats if f not in FILE_NAMES]
-    if unknown or not formats:
-        raise ConfigError(
-            f"unknown export format(s) {unknown}; choose from {', '.join(FILE_NAMES)}"
-        )
+    check_formats(formats)
     spec = PreprocessingContract.from_dict(contract)
     if example.ndim != 4 or example.shape[1] != spec.in_channels:
         raise ConfigError(
@@ -322,7 +373,9 @@ def export_model(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # what a killed export left behind (``.model.<random>.tmp.ts`` ...)
-    atomic.remove_stale_temps(out, recursive=False, finals=[*FILE_NAMES.values(), CONTRACT_FILE])
+    atomic.remove_stale_temps(
+        out, recursive=False, finals=[*ALL_FILE_NAMES.values(), CONTRACT_FILE]
+    )
 
     net = copy.deepcopy(net).cpu().eval()
     example = example.detach().cpu()
@@ -354,7 +407,7 @@ def export_model(
             elif fmt == "export":
                 info = _stage_program(net, example, second, tmp, extra, check)
             else:
-                info = _stage_onnx(net, example, second, tmp, check)
+                info = _stage_onnx(net, example, second, tmp, extra, check)
             diff = info["max_abs_diff"]
             if diff is not None and not diff <= atol:
                 raise WalkIntentError(
@@ -377,6 +430,20 @@ def export_model(
         },
     )
     return results
+
+
+def check_formats(formats: Sequence[str]) -> None:
+    """Every format is one :func:`export_model` makes (int8 has its own exporter)."""
+    if INT8_FORMAT in formats:
+        raise ConfigError(
+            f"{INT8_FORMAT} needs calibration windows from the run's data: use "
+            "`walkintent export RUN --formats ...,onnx-int8` (walkintent.quantize.export_int8)"
+        )
+    unknown = [f for f in formats if f not in FILE_NAMES]
+    if unknown or not formats:
+        raise ConfigError(
+            f"unknown export format(s) {unknown}; choose from {', '.join(FILE_NAMES)}"
+        )
 
 
 def commit_staged(staged: Sequence[tuple[Path, Path]], out: Path) -> None:
@@ -469,12 +536,13 @@ def _static_batch_check(
 
 
 def _stage_onnx(
-    net: nn.Module, example: Tensor, second: Tensor, tmp: Path, check: Check
+    net: nn.Module, example: Tensor, second: Tensor, tmp: Path, extra: str, check: Check
 ) -> dict[str, Any]:
     """Dynamo ONNX exporter (``dynamic_shapes``, not ``dynamic_axes``); needs the ``onnx`` extra.
 
     The exporter may specialise the batch dimension silently (batch-dependent control flow);
     the graph's declared input shape says so, and such a file is checked at its own batch size.
+    The contract goes into the file's metadata before it is verified.
     """
     batch = torch.export.Dim("batch", min=1, max=MAX_BATCH)
     torch.onnx.export(
@@ -487,15 +555,14 @@ def _stage_onnx(
         output_names=["logits"],
         external_data=False,
     )
+    embed_onnx_contract(tmp, extra)
     if importlib.util.find_spec("onnxruntime") is None:
         return {
             "max_abs_diff": None,
             "verified": False,
             "reason": "onnxruntime not installed: written but not verified",
         }
-    import onnxruntime as ort
-
-    session = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
+    session = ort_session(tmp)
 
     def run(x: Tensor) -> Tensor:
         return torch.from_numpy(session.run(None, {"input": x.numpy()})[0])
@@ -532,9 +599,52 @@ class ExportedModel:
         yield self.contract
 
 
-def load_exported(path: Path | str) -> ExportedModel:
-    """Load ``model.ts`` / ``model.pt2`` / ``model.onnx``, or the best format in an export folder.
+def ort_session(path: Path | str, provider: str = ORT_CPU, threads: int | None = None) -> Any:
+    """An ONNX Runtime session on one execution provider.
 
+    ``threads`` pins it as the walker should: ``intra_op_num_threads`` (the calling thread is
+    one of them), one inter-op thread, sequential execution, no spinning after a run (the
+    walker's other work gets the cores back). ``None`` keeps ONNX Runtime's defaults.
+    """
+    if importlib.util.find_spec("onnxruntime") is None:
+        raise WalkIntentError(f"{path}: running ONNX needs onnxruntime, which is not installed")
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    if threads is not None:
+        if threads < 1:
+            raise ConfigError(f"threads must be >= 1, got {threads}")
+        options.intra_op_num_threads = int(threads)
+        options.inter_op_num_threads = 1
+        options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    providers = [provider] if provider == ORT_CPU else [provider, ORT_CPU]
+    try:
+        return ort.InferenceSession(str(path), sess_options=options, providers=providers)
+    except Exception as exc:  # noqa: BLE001  (ORT raises its own Fail/InvalidGraph types)
+        first = str(exc).strip().splitlines()[0] if str(exc) else type(exc).__name__
+        raise WalkIntentError(f"{path}: ONNX Runtime cannot load it ({first})") from None
+
+
+def _onnx_runner(
+    path: Path, provider: str = ORT_CPU, threads: int | None = None
+) -> Callable[[Tensor], Tensor]:
+    session = ort_session(path, provider, threads)
+    name = session.get_inputs()[0].name
+
+    def run(x: Tensor) -> Tensor:
+        return torch.from_numpy(session.run(None, {name: x.cpu().numpy()})[0])
+
+    return run
+
+
+def load_exported(
+    path: Path | str, provider: str = ORT_CPU, threads: int | None = None
+) -> ExportedModel:
+    """Load ``model.ts`` / ``model.pt2`` / ``model.onnx`` / ``model.int8.onnx`` (any ``.onnx``),
+    or the best format in an export folder; the contract comes from the file itself.
+
+    ``provider`` and ``threads`` apply to ONNX files (see :func:`ort_session`).
     ``model, contract = load_exported(p)`` also works (:class:`ExportedModel` unpacks to the
     callable and the contract).
     """
@@ -542,33 +652,26 @@ def load_exported(path: Path | str) -> ExportedModel:
     if path.is_dir():
         for fmt in ("export", "torchscript", "onnx"):
             if (path / FILE_NAMES[fmt]).is_file():
-                return load_exported(path / FILE_NAMES[fmt])
+                return load_exported(path / FILE_NAMES[fmt], provider, threads)
         raise WalkIntentError(f"{path}: no exported model ({', '.join(FILE_NAMES.values())})")
     if not path.is_file():
         raise WalkIntentError(f"{path}: no such model file")
     contract = read_contract(path)
     if contract.extra.get("stateful"):
-        return _load_stateful(path, contract)
+        return _load_stateful(path, contract, provider, threads)
     if path.suffix == ".ts":
         return ExportedModel(_load_torchscript(path), contract, path, "torchscript")
     if path.suffix == ".pt2":
         return ExportedModel(_load_program(path), contract, path, "export")
     if path.suffix == ".onnx":
-        if importlib.util.find_spec("onnxruntime") is None:
-            raise WalkIntentError(f"{path}: loading ONNX needs onnxruntime, which is not installed")
-        import onnxruntime as ort
-
-        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-        name = session.get_inputs()[0].name
-
-        def run(x: Tensor) -> Tensor:
-            return torch.from_numpy(session.run(None, {name: x.cpu().numpy()})[0])
-
-        return ExportedModel(run, contract, path, "onnx")
+        fmt = INT8_FORMAT if contract.extra.get("quantization") else "onnx"
+        return ExportedModel(_onnx_runner(path, provider, threads), contract, path, fmt)
     raise WalkIntentError(f"{path}: unknown model file type (expected .ts, .pt2 or .onnx)")
 
 
-def _load_stateful(path: Path, contract: PreprocessingContract) -> ExportedModel:
+def _load_stateful(
+    path: Path, contract: PreprocessingContract, provider: str = ORT_CPU, threads: int | None = None
+) -> ExportedModel:
     """An approach-4 per-step file (``(window, state) → (logits, state)``), wrapped so that it is
     called like the others (window → logits) and carries its state (``reset()``: a new stream)."""
     from walkintent.export_step import onnx_step, wrap_stateful
@@ -578,9 +681,8 @@ def _load_stateful(path: Path, contract: PreprocessingContract) -> ExportedModel
     elif path.suffix == ".pt2":
         step, fmt = _load_program(path), "export"
     elif path.suffix == ".onnx":
-        if importlib.util.find_spec("onnxruntime") is None:
-            raise WalkIntentError(f"{path}: loading ONNX needs onnxruntime, which is not installed")
-        step, fmt = onnx_step(path), "onnx"
+        step = onnx_step(path, provider, threads)
+        fmt = INT8_FORMAT if contract.extra.get("quantization") else "onnx"
     else:
         raise WalkIntentError(f"{path}: unknown model file type (expected .ts, .pt2 or .onnx)")
     return ExportedModel(wrap_stateful(step, contract), contract, path, fmt)

@@ -4,8 +4,10 @@ A temporal decoder streams: each new 15 Hz window is encoded once and the head's
 on by one step. What the walker runs is therefore :class:`~walkintent.models.temporal.TemporalStep`,
 written in the same files as the other approaches' exports (``model.ts``, ``model.pt2``,
 ``model.onnx`` with inputs ``window`` and ``state`` and outputs ``logits`` and ``state_out``),
-batch 1, the contract inside the TorchScript and ``torch.export`` archives and in
-``contract.json``. The contract adds ``stateful: true`` and ``state_shape``: a client starts a
+batch 1, the contract inside every file (the archives' extra file, the ONNX metadata) and in
+``contract.json``; ``model.int8.onnx`` is quantised from ``model.onnx`` by
+:mod:`walkintent.quantize`, its state still an input and an output. The contract adds
+``stateful: true`` and ``state_shape``: a client starts a
 stream with a zero tensor of that shape and feeds every returned state back in::
 
     files = {"walkintent.json": ""}
@@ -35,18 +37,23 @@ from torch import Tensor
 
 from walkintent import atomic
 from walkintent.atomic import write_json
-from walkintent.errors import ConfigError, WalkIntentError
+from walkintent.errors import WalkIntentError
 from walkintent.export import (
+    ALL_FILE_NAMES,
     CONTRACT_ENTRY,
     CONTRACT_FILE,
     FILE_NAMES,
+    ORT_CPU,
     PreprocessingContract,
     _load_program,
     _load_torchscript,
     _onnx_missing,
     _temp_beside,
+    check_formats,
     commit_staged,
+    embed_onnx_contract,
     export_record,
+    ort_session,
     silence_torchscript_deprecation,
 )
 from walkintent.models.temporal import StatefulModel, TemporalDecoder, TemporalStep
@@ -92,11 +99,10 @@ def _diff(got: Tensor, want: Tensor) -> float:
     return value if value == value else float("inf")  # NaN → inf
 
 
-def onnx_step(path: Path) -> StepFn:
-    """A per-step ONNX file as ``(window, state) → (logits, state)`` on ONNX Runtime's CPU."""
-    import onnxruntime as ort
-
-    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+def onnx_step(path: Path, provider: str = ORT_CPU, threads: int | None = None) -> StepFn:
+    """A per-step ONNX file as ``(window, state) → (logits, state)`` in ONNX Runtime
+    (``provider``, ``threads``: see :func:`walkintent.export.ort_session`)."""
+    session = ort_session(path, provider, threads)
     names = [i.name for i in session.get_inputs()]
 
     def run(window: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
@@ -131,6 +137,7 @@ def _stage(
         output_names=["logits", "state_out"],
         external_data=False,
     )
+    embed_onnx_contract(tmp, extra)
     return "dynamo (static batch 1)"
 
 
@@ -154,16 +161,14 @@ def export_step_model(
 ) -> dict[str, dict[str, Any]]:
     """Export ``decoder``'s step (a CPU eval copy) in ``formats`` to ``out_dir``; each file is
     verified against the eager clip forward before any is kept (see the module)."""
-    unknown = [f for f in formats if f not in FILE_NAMES]
-    if unknown or not formats:
-        raise ConfigError(
-            f"unknown export format(s) {unknown}; choose from {', '.join(FILE_NAMES)}"
-        )
+    check_formats(formats)
     spec = stateful_contract(decoder, contract)
     size, channels = spec.image_size, spec.in_channels
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    atomic.remove_stale_temps(out, recursive=False, finals=[*FILE_NAMES.values(), CONTRACT_FILE])
+    atomic.remove_stale_temps(
+        out, recursive=False, finals=[*ALL_FILE_NAMES.values(), CONTRACT_FILE]
+    )
     decoder = copy.deepcopy(decoder).cpu().eval()
     step = TemporalStep(decoder).eval()
     generator = torch.Generator().manual_seed(0)

@@ -304,7 +304,14 @@ def stage_callbacks(
     if export is not None:
         from walkintent.callbacks.export import ExportCallback
 
-        callbacks.append(ExportCallback(stage_dir, formats=export["formats"]))
+        callbacks.append(
+            ExportCallback(
+                stage_dir,
+                formats=export["formats"],
+                int8_calibration=export.get("int8_calibration", 256),
+                int8_tolerance=export.get("int8_tolerance", 0.5),
+            )
+        )
     return callbacks
 
 

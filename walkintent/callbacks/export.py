@@ -4,6 +4,10 @@ Attach :class:`ExportCallback` next to a ``ModelCheckpoint``; in ``on_fit_end`` 
 best checkpoint's weights into a copy of ``pl_module.net`` and writes ``model.ts``,
 ``model.pt2`` (and ``model.onnx`` when possible) with their preprocessing contract. An
 approach-4 network is exported as its per-step module (:mod:`walkintent.export_step`).
+With ``onnx-int8`` among the formats, ``model.onnx`` is then quantised on the run's own
+training windows and verified on its test split (:func:`walkintent.quantize.export_int8`,
+which reads the run folder's config: ``out_dir`` must be the run folder); a refusal is a
+warning, never a lost run.
 
 **Where the contract comes from.**  Sources are merged; a later one overrides an earlier one
 key by key:
@@ -35,12 +39,13 @@ from typing import Any
 
 import lightning.pytorch as L
 import torch
-from lightning.pytorch.utilities import rank_zero_info
+from lightning.pytorch.utilities import rank_zero_info, rank_zero_warn
 from torch import Tensor, nn
 
 from walkintent.errors import ConfigError, WalkIntentError
-from walkintent.export import DEFAULT_FORMATS, PreprocessingContract, export_model
+from walkintent.export import DEFAULT_FORMATS, INT8_FORMAT, PreprocessingContract, export_model
 from walkintent.models.temporal import is_stateful
+from walkintent.quantize import int8_summary
 
 try:
     from typing_extensions import override
@@ -117,10 +122,14 @@ class ExportCallback(L.Callback):
         formats: Sequence[str] = DEFAULT_FORMATS,
         contract: Mapping[str, Any] | None = None,
         atol: float = 1e-4,
+        int8_calibration: int = 256,
+        int8_tolerance: float = 0.5,
     ) -> None:
         super().__init__()
         self.out_dir = None if out_dir is None else Path(out_dir)
         self.formats = tuple(formats)
+        self.int8_calibration = int8_calibration
+        self.int8_tolerance = int8_tolerance
         self.contract = dict(contract or {})
         self.atol = atol
         self.dirpath: Path | None = None
@@ -193,20 +202,45 @@ class ExportCallback(L.Callback):
             self.source = "current weights"
         contract, example = self.resolve_contract(trainer, pl_module)
         assert self.dirpath is not None, "setup() resolves the output folder"
+        int8 = INT8_FORMAT in self.formats
+        formats = [f for f in self.formats if f != INT8_FORMAT]
+        if int8 and "onnx" not in formats:
+            formats.append("onnx")  # what int8 is quantised from
         if is_stateful(net):  # approach 4: the per-step module, state in and out
             from walkintent.export_step import export_step_model
 
             self.results = export_step_model(
-                net, self.dirpath, contract, formats=self.formats, atol=self.atol
+                net, self.dirpath, contract, formats=formats, atol=self.atol
             )
         else:
             self.results = export_model(
-                net, example, self.dirpath, contract, formats=self.formats, atol=self.atol
+                net, example, self.dirpath, contract, formats=formats, atol=self.atol
             )
+        if int8:
+            self.results[INT8_FORMAT] = self._export_int8()
         for fmt, info in self.results.items():
             if "skipped" in info:
                 message = f"export {fmt}: skipped ({info['skipped']})"
+            elif fmt == INT8_FORMAT:
+                message = f"export {fmt}: {info['path']} ({int8_summary(info)})"
             else:
                 message = f"export {fmt}: {info['path']} (max abs diff {info['max_abs_diff']:.3g})"
             rank_zero_info(message)
         rank_zero_info(f"exported from {self.source}")
+
+    def _export_int8(self) -> dict[str, Any]:
+        from walkintent.quantize import Int8Refused, export_int8
+
+        assert self.dirpath is not None
+        if "skipped" in (self.results or {}).get("onnx", {}):
+            return {"skipped": f"no model.onnx to quantise ({self.results['onnx']['skipped']})"}
+        try:
+            record = export_int8(
+                self.dirpath,
+                calibration=self.int8_calibration,
+                tolerance_points=self.int8_tolerance,
+            )
+        except Int8Refused as exc:
+            rank_zero_warn(str(exc))
+            return {"skipped": str(exc)}
+        return record
