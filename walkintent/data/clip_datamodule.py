@@ -32,7 +32,6 @@ from walkintent.data.datamodule import WalkIntentDataModule, worker_init
 from walkintent.data.format import TrialRecording
 from walkintent.data.labels import LABEL_SOURCES
 from walkintent.data.schema import CLASSES
-from walkintent.data.sequences import downsample_indices
 from walkintent.data.splits import SPLIT_NAMES, Split
 from walkintent.data.summary import split_trials
 from walkintent.errors import ConfigError
@@ -160,10 +159,7 @@ class ClipDataModule(WalkIntentDataModule):
     def clip_plan(self, part: str) -> ClipPlan:
         """The clips of a split from the trials' labels alone (no frame decoded)."""
         trials = self._trials(part)
-        frames = [
-            downsample_indices(t.meta.n_frames, t.fps, self.params.target_fps, where=t.dataset_file)
-            for t in trials
-        ]
+        frames = [self.params.frames(t).rgb for t in trials]  # by timestamp when it has them
         return plan_clips(trials, frames, **self._clip_args(part))
 
     def summary(self) -> dict[str, Any]:
