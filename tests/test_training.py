@@ -75,6 +75,10 @@ def test_fit_writes_every_output(finished_run: Path) -> None:
         figures = metrics[part]
         for key in ("acc", "precision", "recall", "f1", "macro_f1", "wrong_pct", "confusion"):
             assert key in figures, (part, key)
+        for key in ("precision_keras", "recall_keras", "f1_keras"):  # the paper's P/R columns
+            assert 0.0 <= figures[key] <= 1.0, (part, key)
+        p, r = figures["precision_keras"], figures["recall_keras"]
+        assert figures["f1_keras"] == pytest.approx(0.0 if p + r == 0 else 2 * p * r / (p + r))
         total = sum(map(sum, figures["confusion"]))
         assert total == 12 * 2 * 37  # one participant's 12 trials, 2 sequences of 37 windows
         assert figures["wrong_pct"] == pytest.approx(100 * (1 - figures["acc"]), abs=1e-4)
@@ -211,3 +215,91 @@ def test_approach3_runs_both_stages(tiny_data: Path, tmp_path: Path) -> None:
     first_conv = next(k for k in unet if k.startswith("net.encoder.") and k.endswith("weight"))
     torch.testing.assert_close(classifier[first_conv], unet[first_conv])
     assert (tmp_path / "a3" / "segmentation" / "curves.png").is_file()
+
+
+# --- the learning-rate plateau, counted as Keras counts it ------------------------------------
+
+
+def keras_cut_epochs(
+    losses: list[float], patience: int, lr: float = 1e-3, factor: float = 0.5,
+    min_lr: float = 1e-4, min_delta: float = 1e-4,
+) -> list[int]:  # fmt: skip
+    """The epochs at which Keras' ReduceLROnPlateau (mode min, no cooldown) cuts the LR: its
+    on_epoch_end rule, rewritten independently of the project's scheduler."""
+    best, wait, cuts = float("inf"), 0, []
+    for epoch, current in enumerate(losses):
+        if current < best - min_delta:
+            best, wait = current, 0
+            continue
+        wait += 1
+        if wait >= patience and lr > min_lr:
+            lr, wait = max(lr * factor, min_lr), 0
+            cuts.append(epoch)
+    return cuts
+
+
+def project_cut_epochs(losses: list[float], patience: int) -> list[int]:
+    """The epochs at which the classifier's own scheduler cuts the LR, stepped once per epoch."""
+    from torch import nn
+
+    from walkintent.tasks.classification import IntentClassifier
+
+    module = IntentClassifier(nn.Linear(3, 4), lr=1e-3, lr_factor=0.5, lr_patience=patience,
+                              min_lr=1e-4)  # fmt: skip
+    scheduler = module.configure_optimizers()["lr_scheduler"]["scheduler"]
+    cuts, lr = [], 1e-3
+    for epoch, loss in enumerate(losses):
+        scheduler.step(loss)
+        new = scheduler.optimizer.param_groups[0]["lr"]
+        if new < lr:
+            cuts.append(epoch)
+        lr = new
+    return cuts
+
+
+PLATEAU = [1.0, 0.9, 0.95, 0.96, 0.97, 0.98, 0.99, 0.8, 0.85, 0.85, 0.85, 0.79995, 0.85,
+           0.85, 0.85, 0.85, 0.7, 0.7, 0.7, 0.7, 0.7, 0.7, 0.7, 0.7, 0.7, 0.7]  # fmt: skip
+
+
+@pytest.mark.parametrize("patience", [0, 1, 2, 4])
+def test_plateau_cuts_at_the_epochs_keras_would(patience: int) -> None:
+    assert project_cut_epochs(PLATEAU, patience) == keras_cut_epochs(PLATEAU, patience)
+    rng = torch.Generator().manual_seed(patience)
+    noisy = (1.0 + 0.02 * torch.randn(40, generator=rng)).cumprod(0).tolist()
+    assert project_cut_epochs(noisy, patience) == keras_cut_epochs(noisy, patience)
+
+
+def test_plateau_of_four_cuts_on_the_fourth_bad_epoch() -> None:
+    # best at epoch 1, then four epochs without improvement: Keras cuts at epoch 5 (the 4th bad
+    # one); PyTorch's own patience=4 would wait for a 5th. 0.79995 is no improvement on 0.8
+    # (Keras' min_delta 1e-4 is absolute).
+    assert keras_cut_epochs(PLATEAU, 4)[:2] == [5, 11]
+    assert project_cut_epochs(PLATEAU, 4)[:2] == [5, 11]
+    optimizer = torch.optim.SGD([torch.zeros(1, requires_grad=True)], lr=1e-3)
+    plain = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=0.5, patience=4)
+    for loss in PLATEAU[:6]:
+        plain.step(loss)
+    assert optimizer.param_groups[0]["lr"] == 1e-3  # not cut yet: PyTorch's counting
+
+
+def test_plateau_state_round_trips_mid_plateau() -> None:
+    """A resumed scheduler (its state dict loaded into a fresh one) cuts where the unbroken
+    one does."""
+    from torch import nn
+
+    from walkintent.tasks.classification import IntentClassifier
+
+    def scheduler():  # type: ignore[no-untyped-def]
+        module = IntentClassifier(nn.Linear(3, 4), lr_patience=4)
+        return module.configure_optimizers()["lr_scheduler"]["scheduler"]
+
+    whole, first = scheduler(), scheduler()
+    for loss in PLATEAU[:4]:
+        whole.step(loss)
+        first.step(loss)
+    second = scheduler()
+    second.load_state_dict(first.state_dict())
+    for loss in PLATEAU[4:]:
+        whole.step(loss)
+        second.step(loss)
+        assert second.optimizer.param_groups[0]["lr"] == whole.optimizer.param_groups[0]["lr"]

@@ -1,9 +1,10 @@
 """``IntentClassifier``: the paper's classification recipe around any 4-way network.
 
 Cross-entropy; SGD with Nesterov momentum (lr 1e-3, momentum 0.9); the learning rate halves when
-the training loss has not improved for 4 epochs, down to 1e-4 (the plateau scheduler is stepped
-at each epoch's last batch, before the epoch's checkpoints, so a resumed run keeps its learning
-rate: see :mod:`walkintent.tasks.base`). The best checkpoint is chosen by
+the training loss has not improved for 4 epochs, down to 1e-4, counted as Keras'
+``ReduceLROnPlateau(patience=4)`` counts (:func:`keras_plateau`; the plateau scheduler is
+stepped at each epoch's last batch, before the epoch's checkpoints, so a resumed run keeps its
+learning rate: see :mod:`walkintent.tasks.base`). The best checkpoint is chosen by
 the validation F1 (the paper's: harmonic mean of macro precision and recall), which the training
 pipeline monitors as ``val/f1``.
 """
@@ -14,10 +15,43 @@ from typing import Any
 
 import torch
 from torch import Tensor, nn
+from torch.optim.lr_scheduler import ReduceLROnPlateau
 
 from walkintent.data.schema import CLASSES
 from walkintent.metrics import IntentMetrics
 from walkintent.tasks.base import StagedTask
+
+#: Keras' ``ReduceLROnPlateau`` default ``min_delta``: an improvement beats the best by this much.
+KERAS_MIN_DELTA = 1e-4
+
+
+def keras_plateau(
+    optimizer: torch.optim.Optimizer,
+    *,
+    factor: float,
+    patience: int,
+    min_lr: float,
+    min_delta: float = KERAS_MIN_DELTA,
+) -> ReduceLROnPlateau:
+    """A PyTorch plateau scheduler that cuts the learning rate at the epochs where Keras'
+    ``ReduceLROnPlateau(patience=patience, min_delta=min_delta)`` would (``mode="min"``,
+    no cooldown); ``patience`` is in Keras' meaning, as the paper's "within 4 epochs".
+
+    Keras counts ``wait += 1`` on each epoch without improvement and cuts once
+    ``wait >= patience``; PyTorch counts ``num_bad_epochs`` the same way but cuts once
+    ``num_bad_epochs > patience``, one epoch later. So PyTorch gets ``patience - 1`` (Keras'
+    0 and 1 both cut at the first bad epoch: PyTorch's 0). Keras' improvement test is absolute
+    (``current < best - min_delta``), PyTorch's default relative: ``threshold_mode="abs"``.
+    """
+    return ReduceLROnPlateau(
+        optimizer,
+        mode="min",
+        factor=factor,
+        patience=max(patience - 1, 0),
+        threshold=min_delta,
+        threshold_mode="abs",
+        min_lr=min_lr,
+    )
 
 
 class IntentClassifier(StagedTask):
@@ -84,8 +118,8 @@ class IntentClassifier(StagedTask):
             nesterov=hp.nesterov,
             weight_decay=hp.weight_decay,
         )
-        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
-            optimizer, mode="min", factor=hp.lr_factor, patience=hp.lr_patience, min_lr=hp.min_lr
+        scheduler = keras_plateau(
+            optimizer, factor=hp.lr_factor, patience=hp.lr_patience, min_lr=hp.min_lr
         )
         # StagedTask steps it (not Lightning), on the epoch's train/loss, before any checkpoint.
         return {
