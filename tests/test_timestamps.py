@@ -425,3 +425,17 @@ def test_data_summary_counts_the_gaps(tmp_path: Path) -> None:
         write_trial(root, replace(trial, rgb_timestamps=times), rgb_format="png")
     result = summarize(open_dataset(root), Split((1,), (2,), (3,)))
     assert result["timestamps"] == {"trials": 3, "gaps": 1, "missing_ticks": 1}
+
+
+def test_dataset_version_in_either_writing_order_and_fingerprint(tmp_path: Path) -> None:
+    trial = make_trial("P01_T01", 1, "right", tag=6)
+    stamped = replace(trial, rgb_timestamps=np.arange(trial.meta.n_frames) / FPS)
+    root = tmp_path / "trials-first"
+    write_trial(root, stamped, rgb_format="png")  # no dataset.json yet
+    write_dataset_info(root, _info())
+    assert json.loads((root / "dataset.json").read_text())["format_version"] == "1.1"
+    loaded = open_dataset(root).trials[0]
+    before = loaded.fingerprint()
+    file = root / "trials/P01_T01/rgb_timestamps.csv"
+    _rewrite(file, lambda lines: [*lines[:-1], f"{trial.meta.n_frames - 1},20.0"])
+    assert open_dataset(root).trials[0].fingerprint() != before  # a re-timed trial re-prepares
