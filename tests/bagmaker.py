@@ -41,6 +41,7 @@ class BagContent:
     depth_encoding: str = "16UC1"  # 16UC1, 32FC1, compressedDepth
     velocity_type: str = "geometry_msgs/msg/Twist"
     topics: dict[str, str] = field(default_factory=lambda: dict(TOPICS))
+    depth_lens: tuple[float, float] | None = None  # (fx, cx) of a separate depth camera info
     extra: Sequence[tuple[str, str, object]] = ()  # (topic, msgtype, data): one message each
 
 
@@ -93,9 +94,10 @@ def _image(ts, ros, ns, array, encoding):  # type: ignore[no-untyped-def]
     return msg, "sensor_msgs/msg/Image"
 
 
-def _camera_info(ts, ros, ns, c: BagContent):  # type: ignore[no-untyped-def]
-    height, width = c.rgb.shape[1:3]
-    k = np.array([c.fx, 0, c.cx, 0, c.fx, c.cx, 0, 0, 1], dtype=np.float64)
+def _camera_info(ts, ros, ns, c: BagContent, depth: bool = False):  # type: ignore[no-untyped-def]
+    height, width = (c.depth if depth else c.rgb).shape[1:3]
+    fx, cx = c.depth_lens if depth and c.depth_lens else (c.fx, c.cx)
+    k = np.array([fx, 0, cx, 0, fx, cx, 0, 0, 1], dtype=np.float64)
     fields = {
         "header": _header(ts, ros, ns),
         "height": height,
@@ -157,6 +159,15 @@ def write_bag(path: Path, c: BagContent, ros: int = 1, storage: str = "sqlite3")
                 top["camera_info"],
                 "sensor_msgs/msg/CameraInfo",
                 _camera_info(ts, ros, int(c.rgb_t[0]), c),
+            )
+        )
+    if "depth_camera_info" in top:
+        messages.append(
+            (
+                int(c.rgb_t[0]) - 1,
+                top["depth_camera_info"],
+                "sensor_msgs/msg/CameraInfo",
+                _camera_info(ts, ros, int(c.rgb_t[0]), c, depth=True),
             )
         )
     for i, ns in enumerate(c.rgb_t):

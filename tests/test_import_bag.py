@@ -352,6 +352,36 @@ def test_depth_registered_by_extrinsics_and_resized(tmp_path: Path) -> None:
     assert folded.max() == 1500
 
 
+def test_bag_with_unaligned_depth_is_registered_then_resized(tmp_path: Path) -> None:
+    """Depth from a 16x16 depth camera with the colour camera's field of view: registered to
+    the 32x32 colour frames (each depth pixel on colour pixel (2u, 2v)), then both resized to
+    16x16, which gives back the depth as recorded; the intrinsics are scaled."""
+    c = content(n=12)
+    c.depth = c.depth[:, ::2, ::2].copy()
+    c.depth_lens = (15.0, 8.0)
+    c.topics["depth"] = "/camera/depth/image_rect_raw"
+    c.topics["depth_camera_info"] = "/camera/depth/camera_info"
+    bag = write_bag(tmp_path / "a.bag", c, ros=1)
+    imap = write_map(tmp_path / "m.yaml", depth="/camera/depth/image_rect_raw")
+    text = imap.read_text().replace(
+        "  scale_mm: 1.0\n",
+        "  scale_mm: 1.0\n  registration: extrinsics\n  rotation: [1, 0, 0, 0, 1, 0, 0, 0, 1]\n"
+        "  translation_m: [0, 0, 0]\n",
+    )
+    text = text.replace("  fps: 30\n", "  fps: 30\n  size: [16, 16]\n")
+    imap.write_text(
+        text.replace("topics:\n", "topics:\n  depth_camera_info: /camera/depth/camera_info\n")
+    )
+    out = tmp_path / "data"
+    result = _import(str(bag), str(out), "--map", str(imap), "--rgb-format", "png")
+    assert result.exit_code == 0, result.output
+    data = open_dataset(out)
+    assert (data.info.camera.width, data.info.camera.fx, data.info.camera.cx) == (16, 15.0, 8.0)
+    (trial,) = data.trials
+    np.testing.assert_array_equal(trial.read_depth_stream(), c.depth)
+    assert trial.read_rgb().shape == (12, 16, 16, 3)
+
+
 # --------------------------------------------------------------------------- bad input
 
 
