@@ -439,3 +439,17 @@ def test_dataset_version_in_either_writing_order_and_fingerprint(tmp_path: Path)
     file = root / "trials/P01_T01/rgb_timestamps.csv"
     _rewrite(file, lambda lines: [*lines[:-1], f"{trial.meta.n_frames - 1},20.0"])
     assert open_dataset(root).trials[0].fingerprint() != before  # a re-timed trial re-prepares
+
+
+def test_the_documented_writer_example_runs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import re
+
+    text = (Path(__file__).resolve().parents[1] / "docs/data-format.md").read_text()
+    blocks = re.findall(r"^<!-- tested -->\n```python\n(.*?)^```$", text, re.S | re.M)
+    assert blocks
+    monkeypatch.chdir(tmp_path)
+    exec(compile("\n".join(blocks), "docs/data-format.md", "exec"), {})
+    report = check_dataset(tmp_path / "my-walker-data")
+    assert report.ok and report.timing[0].rgb_dropped == 15
