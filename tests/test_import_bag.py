@@ -404,15 +404,18 @@ def test_depth_without_scale_is_an_error(tmp_path: Path) -> None:
     assert "depth.scale_mm" in line
 
 
-def test_truncated_bag_is_an_error(tmp_path: Path) -> None:
-    bag = write_bag(tmp_path / "a.bag", content(n=12), ros=1)
-    raw = bag.read_bytes()
-    bag.write_bytes(raw[: len(raw) // 2])
-    line = _one_line_error(
-        _import(str(bag), str(tmp_path / "o"), "--map", str(write_map(tmp_path / "m.yaml"))),
-        "a.bag",
+@pytest.mark.parametrize(("ros", "storage"), [(1, ""), (2, "sqlite3"), (2, "mcap")])
+def test_truncated_bag_is_an_error(tmp_path: Path, ros: int, storage: str) -> None:
+    bag = write_bag(
+        tmp_path / ("a.bag" if ros == 1 else "a"), content(n=12), ros=ros, storage=storage
     )
-    assert "cannot be read" in line
+    data = bag if ros == 1 else next(p for p in bag.iterdir() if p.suffix in (".db3", ".mcap"))
+    raw = data.read_bytes()
+    data.write_bytes(raw[: len(raw) // 2])
+    imap = str(write_map(tmp_path / "m.yaml"))
+    for source in {bag, data}:  # the bag folder, or its storage file alone
+        result = _import(str(source), str(tmp_path / "o"), "--map", imap, "--force")
+        assert "cannot be read" in _one_line_error(result, str(source))
 
 
 def test_unknown_message_type_is_an_error(tmp_path: Path) -> None:
