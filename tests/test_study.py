@@ -247,6 +247,44 @@ class _CrashAfterTraining(L.Callback):
             raise RuntimeError("simulated interruption")
 
 
+#: Two trials of the tiny data's test participant: turning left at 0.5 m/s (the nearest to the
+#: paper's trial A) and turning right at 1 m/s (the nearest to trial B).
+FAKE_TRIALS = ("P03_T02", "P03_T04")
+
+
+def _fake_decisions(source: Path, out: Path) -> None:
+    """``trials.csv`` and ``decisions.csv`` of :data:`FAKE_TRIALS` as a simulation would write
+    them: the real windows' ground truth and times, decisions three windows late with one raw
+    flicker, and the delays these give."""
+    from walkintent.data.schema import TRANSITIONS
+    from walkintent.focus.sequences import trial_stream
+    from walkintent.replay.delays import ground_truth_transitions, transition_delays
+
+    trial_rows, decision_rows = [], []
+    for trial_id in FAKE_TRIALS:
+        stream = trial_stream(source, trial_id)
+        target, times = np.asarray(stream.labels), np.asarray(stream.times_s)
+        post = np.concatenate([target[:3], target[:-3]])
+        raw = post.copy()
+        raw[len(raw) // 2] = (raw[len(raw) // 2] + 1) % 4
+        delays = transition_delays(post, times, ground_truth_transitions(target, times))
+        m = stream.meta
+        row = {"trial_id": trial_id, "participant": m.participant,
+               "circuit": f"{m.circuit.turn}-{m.circuit.radius}", "speed_mps": m.speed_mps}
+        row.update({f"delay_{n}_s": "" if delays.get(n) is None else delays[n]
+                    for n in TRANSITIONS})  # fmt: skip
+        trial_rows.append(row)
+        decision_rows += [
+            {"trial_id": trial_id, "time_s": t, "target": g, "raw": r, "post": p}
+            for t, g, r, p in zip(times, target, raw, post, strict=True)
+        ]
+    for name, rows in (("trials.csv", trial_rows), ("decisions.csv", decision_rows)):
+        with (out / name).open("w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+
+
 def _fake_simulation(source: Path, *, out: Path, **_: Any) -> dict[str, Any]:
     """Writes what run_simulation writes (summary.json last), with made-up figures."""
     out = Path(out)
@@ -268,6 +306,17 @@ def _fake_simulation(source: Path, *, out: Path, **_: Any) -> dict[str, Any]:
         "within_budget": 1.0,
     }
     (out / "summary.json").write_text(json.dumps(summary))
+    return summary
+
+
+def _fake_simulation_with_decisions(source: Path, *, out: Path, **kwargs: Any) -> dict[str, Any]:
+    """``_fake_simulation`` with the real trials' decisions (:func:`_fake_decisions`)."""
+    summary = _fake_simulation(source, out=out, **kwargs)
+    _fake_decisions(Path(source), Path(out))
+    for trial_id in FAKE_TRIALS:
+        (Path(out) / "trials" / f"{trial_id}.png").write_bytes(b"png")
+    summary.update(w_reading="per_class")
+    (Path(out) / "summary.json").write_text(json.dumps(summary))  # last, as run_simulation
     return summary
 
 
@@ -296,7 +345,7 @@ def study(tiny_synthetic: Path, tmp_path_factory: pytest.TempPathFactory) -> Ite
     first: list[str] = []
     second: list[str] = []
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr("walkintent.study.runner.run_simulation", _fake_simulation)
+        mp.setattr("walkintent.study.runner.run_simulation", _fake_simulation_with_decisions)
         with pytest.raises(RuntimeError, match="simulated interruption"):
             _study(out, tiny_synthetic, first, callbacks=[_CrashAfterTraining(CELLS[1])])
         interrupted = out / "runs" / CELLS[1]
@@ -366,8 +415,39 @@ def test_study_writes_the_papers_tables_and_a_report(study: dict) -> None:
     links = [part.split(")")[0] for part in report.split("](")[1:]]
     assert "simulation/delays.png" in links and "simulation/trials/P03_T02.png" in links
     assert f"runs/{CELLS[1]}/focus.png" in links and "tables/validation.csv" in links
+    assert f"runs/{CELLS[1]}/focus-test/focus.png" in links
     for link in links:
         assert (out / link).is_file(), link
+    # the test split's focus, beside the validation's
+    for cell in CELLS:
+        test_focus = json.loads((out / "runs" / cell / "focus-test" / "focus.json").read_text())
+        assert test_focus["split"] == "test" and 0.0 <= test_focus["dice_mean"] <= 1.0
+    with (tables / "focus_test.csv").open() as handle:
+        assert [r["split"] for r in csv.DictReader(handle)] == ["test", "test"]
+    # trials A and B: not in the tiny data, so the nearest, said so; their delays and Grad-CAMs
+    assert "the simulated trials have no participant 11, turn left at 0.5 m/s" in report
+    assert "figures/gradcam-trial-A.png" in links and "figures/gradcam-trial-B.png" in links
+    assert "simulation/trials/P03_T04.png" in links
+    with (tables / "trials.csv").open() as handle:
+        trials = list(csv.DictReader(handle))
+    assert [(r["label"], r["trial_id"], r["exact"]) for r in trials] == [
+        ("A", "P03_T02", "false"), ("B", "P03_T04", "false")]  # fmt: skip
+    with (out / "simulation" / "trials.csv").open() as handle:
+        simulated = {r["trial_id"]: r for r in csv.DictReader(handle)}
+    for r in trials:
+        for name in ("walk", "turn", "walk_after_turn", "stop"):
+            assert r[f"{name}_delay_s"] == simulated[r["trial_id"]][f"delay_{name}_s"]
+    # the paper's figures beside the study's: every cell of the grid, this study's where run
+    with (tables / "paper_validation.csv").open() as handle:
+        compared = list(csv.DictReader(handle))
+    assert {r["paper_cell"] for r in compared} == {c.name for c in study_grid("paper")}
+    acc = next(r for r in compared if r["cell"] == CELLS[0] and r["measure"] == "ACC")
+    ours = 100 * result.results[0].metrics["val"]["acc"]
+    assert float(acc["ours"]) == pytest.approx(ours)
+    assert float(acc["difference"]) == pytest.approx(ours - float(acc["paper"]))
+    assert acc["comparable"] == "false" and "ResNet-18" in acc["why"]  # quick: another network
+    assert "## The paper beside the study" in report and "quick** preset" in report
+    assert (tables / "paper_headline.md").is_file() and (tables / "paper_online.csv").is_file()
 
 
 @pytest.mark.slow
@@ -377,15 +457,25 @@ def test_rerunning_a_finished_study_trains_nothing(
     def refuse(*args: Any, **kwargs: Any) -> None:
         raise AssertionError("nothing should be trained, evaluated or simulated again")
 
-    for target in ("study.runs.fit", "study.runner.evaluate_focus", "study.runner.run_simulation"):
+    for target in ("study.runs.fit", "study.runner.evaluate_focus", "study.runner.run_simulation",
+                   "focus.sequences.trial_cam_figure"):  # fmt: skip
         monkeypatch.setattr(f"walkintent.{target}", refuse)
     before = {cell: _mtimes(study["out"] / "runs" / cell) for cell in CELLS}
+    cams = study["out"] / "figures" / "gradcam-trial-A.png"
+    cams_before = cams.stat().st_mtime_ns
     lines: list[str] = []
     result = _study(study["out"], study["data"], lines)
     cell_lines = [line for line in lines if line.startswith("[")]
     assert len(cell_lines) == 2 and all(": skipped (finished: " in line for line in cell_lines)
     assert lines[-1] == f"simulation of {result.best.cell.name}: skipped (done)"
     assert {cell: _mtimes(study["out"] / "runs" / cell) for cell in CELLS} == before
+    assert cams.stat().st_mtime_ns == cams_before and set(result.trials.cams) == {"A", "B"}
+    # the report stage's files are made again from the finished cells, without training
+    for stem in ("trials", "paper_validation", "focus_test"):
+        (study["out"] / "tables" / f"{stem}.md").unlink()
+    _study(study["out"], study["data"], [])
+    for stem in ("trials", "paper_validation", "focus_test"):
+        assert (study["out"] / "tables" / f"{stem}.md").is_file(), stem
 
 
 @pytest.mark.slow

@@ -265,6 +265,7 @@ def test_delays_table_in_the_papers_layout_and_beside_the_papers() -> None:
     assert not any(c.comparable for c in comparisons[4:])  # trial B is not the paper's
     headline = headline_table(comparisons)
     assert len(headline.rows) == 8 and headline.records[0]["section"] == "trials"
+    assert headline.rows[0][1] == "Trials: Trial A (P11_T03) delay, stop → walk (s)"
 
 
 # --------------------------------------------------------------------------- Grad-CAM spans

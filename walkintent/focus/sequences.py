@@ -25,6 +25,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -32,7 +33,18 @@ from walkintent.data.schema import TRANSITIONS
 from walkintent.errors import WalkIntentError
 from walkintent.replay.delays import detection_indices, ground_truth_transitions
 
-__all__ = ["CamSpan", "TrialDecisions", "transition_spans", "trial_cam_figure"]
+if TYPE_CHECKING:
+    from walkintent.data.datasets import TrialWindowDataset
+
+__all__ = [
+    "CamSpan",
+    "TrialDecisions",
+    "read_trial_decisions",
+    "span_labels",
+    "transition_spans",
+    "trial_cam_figure",
+    "trial_stream",
+]
 
 
 @dataclass(frozen=True)
@@ -97,7 +109,9 @@ def transition_spans(
     return spans
 
 
-def _stream(run_dir: Path, trial_id: str, data_dir: str | Path | None):  # type: ignore[no-untyped-def]
+def trial_stream(
+    run_dir: str | Path, trial_id: str, data_dir: str | Path | None = None
+) -> TrialWindowDataset:
     """The run's whole-trial window dataset of ``trial_id``, built as the simulation builds it
     (:func:`walkintent.replay.run.trial_streams`: the run's export contract, its frame cache)."""
     from walkintent.data.api import load_recordings
@@ -107,6 +121,7 @@ def _stream(run_dir: Path, trial_id: str, data_dir: str | Path | None):  # type:
     from walkintent.online.rules import decision_rule
     from walkintent.run_folder import RunFolder
 
+    run_dir = Path(run_dir)
     run = RunFolder(run_dir)
     recordings = load_recordings(run.dataset(data_dir), progress=False)
     trials = recordings.trials_of(recordings.participant_ids())
@@ -140,7 +155,7 @@ def trial_cam_figure(
     from walkintent.run_folder import RunFolder
 
     run_dir = Path(run_dir)
-    stream = _stream(run_dir, decisions.trial_id, data_dir)
+    stream = trial_stream(run_dir, decisions.trial_id, data_dir)
     if len(stream) != decisions.target.size:
         raise WalkIntentError(
             f"{decisions.trial_id}: {decisions.target.size} decisions in the simulation but "

@@ -28,7 +28,7 @@ the paper's ResNet-50) makes none of its figures compare.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from walkintent.data.schema import TRANSITIONS
@@ -150,8 +150,9 @@ MEASURES: dict[str, tuple[_Measure, ...]] = {
         _Measure("Recall (Keras)", "recall", _get("val", "recall_keras")),
         _Measure("Loss", "loss", _get("val", "loss", scale=1.0), unit=""),
         _Measure("F1 (macro)", "f1", _get("val", "f1"), comparable=False, why=MACRO),
-        _Measure("Precision (macro)", "precision", _get("val", "precision"), comparable=False,
-                 why=MACRO),
+        _Measure(
+            "Precision (macro)", "precision", _get("val", "precision"), comparable=False, why=MACRO
+        ),
         _Measure("Recall (macro)", "recall", _get("val", "recall"), comparable=False, why=MACRO),
         _Measure("Training time", "train_time_h", _hours("train_time_s"), "h", False, TIME),
     ),
@@ -286,7 +287,13 @@ def _delay(row: dict[str, str], name: str) -> float | None:
     return float(value) if value else None
 
 
-DELAY_LABELS = {"walk": "Walk", "turn": "Turn", "walk_after_turn": "Walk", "stop": "Stop"}
+#: The transitions as the tables name them (the paper's columns: Walk, Turn, Walk, Stop).
+DELAY_NAMES = {
+    "walk": "stop → walk",
+    "turn": "walk → turn",
+    "walk_after_turn": "turn → walk",
+    "stop": "walk → stop",
+}
 
 
 def trial_comparisons(
@@ -309,7 +316,7 @@ def trial_comparisons(
         if theirs is None or theirs.name != paper.online["cell"]:
             reasons.append(f"the simulated cell is {cell}, the paper's {paper.online['cell']}")
         for name in TRANSITIONS:
-            measure = f"Trial {c.spec.label} ({c.trial_id}) {name} delay"
+            measure = f"Trial {c.spec.label} ({c.trial_id}) delay, {DELAY_NAMES[name]}"
             out.append(
                 Comparison("trials", cell, paper.online["cell"], measure, "s",
                            published.delays_s[name], _delay(c.row, name), not reasons,
@@ -345,9 +352,9 @@ def comparison_table(section: str, comparisons: Sequence[Comparison]) -> Table:
     columns = ["Cell", "Measure", "Paper", "Study", "Difference", "Compares", "Why / note"]
     notes = [
         "Difference = study - paper, in the measure's unit (percentage points for %). "
-        "Compares: the same metric definition on the same network; see walkintent.study.compare "
-        "and docs/training.md. The study's value is missing where the cell has not finished or "
-        "its files predate the figure."
+        "Compares: the same metric definition on the same network (docs/commands.md, "
+        "`walkintent study`; walkintent.study.compare). The study's value is missing where the "
+        "cell has not finished or its files predate the figure."
     ]
     records = [c.record() for c in comparisons]
     return Table(TITLES.get(section, section), columns, rows, records, notes)
@@ -361,6 +368,16 @@ def paper_tables(comparisons: Sequence[Comparison]) -> dict[str, Table]:
         for s in sections
     }
 
+
+#: What the headline table calls each section.
+SECTION_NAMES = {
+    "validation": "Validation",
+    "focus_val": "Focus (val)",
+    "focus_test": "Focus (test)",
+    "test_wrong": "Test",
+    "online": "Online",
+    "trials": "Trials",
+}
 
 #: The headline rows: these measures of the paper's selected cell, then the online figures
 #: and the trials' delays.
@@ -383,6 +400,7 @@ def headline_table(comparisons: Sequence[Comparison], paper: PaperResults | None
         if (c.paper_cell == cell and c.measure in HEADLINE.get(c.section, ()))
         or c.section in ("online", "trials")
     ]
-    table = comparison_table("headline", picked)
+    named = [replace(c, measure=f"{SECTION_NAMES[c.section]}: {c.measure}") for c in picked]
+    table = comparison_table("headline", named)
     table.title = f"The paper's headline figures ({cell}) beside the study's"
     return table
