@@ -777,3 +777,30 @@ def test_study_beyond_runs_approach_4_from_the_studys_own_approach_2(
     again = study([A2], lines, beyond=False)
     assert [r.cell.name for r in again.beyond] == [A4] and "beyond" in again.tables
     assert "## Beyond the paper" in (tmp_path / "report.md").read_text()
+
+
+@pytest.mark.slow
+def test_a_cell_finished_before_the_test_focus_gets_it_without_training(
+    tiny_synthetic: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    calls: list[dict[str, Any]] = []
+    focus_splits: list[str] = []
+
+    def focus(run_dir: Path, split: str = "val", **kwargs: Any) -> dict[str, Any]:
+        focus_splits.append(split)
+        return _fake_focus(run_dir, **kwargs)
+
+    monkeypatch.setattr("walkintent.study.runs.fit", _fake_fit(calls))
+    monkeypatch.setattr("walkintent.study.runner.evaluate_focus", focus)
+    monkeypatch.setattr("walkintent.study.runner.run_simulation", _fake_simulation_by_rule)
+    kwargs: dict[str, Any] = dict(data_dir=tiny_synthetic, preset="quick", out=tmp_path,
+                                  overrides=TINY, only=[A2], progress=False)  # fmt: skip
+    run_study(echo=lambda line: None, **kwargs)
+    assert focus_splits == ["val", "test"] and len(calls) == 1
+    (tmp_path / "runs" / A2 / "focus-test" / "focus.json").unlink()  # as a cell from before
+    lines: list[str] = []
+    result = run_study(echo=lines.append, **kwargs)
+    assert focus_splits == ["val", "test", "test"] and len(calls) == 1  # nothing trained
+    assert any(line.startswith(f"[1/1] {A2}: skipped training (finished:") for line in lines)
+    assert result.results[0].focus_test["dice_mean"] == 0.3
+    assert (tmp_path / "tables" / "focus_test.md").is_file()
