@@ -32,9 +32,20 @@ RgbFormat = Annotated[
 
 
 def _split(paths: list[Path], what: str) -> tuple[list[Path], Path]:
+    """SRC... and OUT_DIR; an OUT_DIR that is itself a recording is refused (``--force``
+    would empty it)."""
+    from walkintent.errors import OutputExistsError
+    from walkintent.importers.bags import is_bag
+    from walkintent.importers.video import VIDEO_SUFFIXES
+
     if len(paths) < 2:
         raise typer.BadParameter(f"give at least one {what} and OUT_DIR", param_hint="PATHS")
-    return paths[:-1], paths[-1]
+    out_dir = paths[-1]
+    if is_bag(out_dir) or out_dir.suffix.lower() in VIDEO_SUFFIXES:
+        raise OutputExistsError(
+            f"{out_dir} is a recording, not an output folder (give OUT_DIR last)"
+        )
+    return paths[:-1], out_dir
 
 
 def _report(report, as_json: bool) -> None:  # type: ignore[no-untyped-def]

@@ -454,6 +454,17 @@ def test_non_empty_out_dir_needs_force(tmp_path: Path) -> None:
     assert not (out / "keep.txt").exists() and (out / "dataset.json").is_file()
 
 
+def test_a_bag_as_out_dir_is_refused(tmp_path: Path) -> None:
+    """``import bag a.bag b.bag`` (OUT_DIR forgotten) must never empty b.bag, even with --force."""
+    a = write_bag(tmp_path / "a.bag", content(n=8), ros=1)
+    b = write_bag(tmp_path / "b", content(n=8), ros=2)
+    imap = str(write_map(tmp_path / "m.yaml"))
+    for out in (tmp_path / "a.bag", b):
+        line = _one_line_error(_import(str(a), str(out), "--map", imap, "--force"), str(out))
+        assert "is a recording, not an output folder" in line
+    assert (b / "metadata.yaml").is_file() and a.stat().st_size > 0
+
+
 @pytest.mark.parametrize(
     ("yaml_text", "key"),
     [

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import struct
 import zlib
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -197,7 +197,7 @@ class _Frames:
     frames: list[np.ndarray]
 
 
-def read_bag(path: Path, imap: ImportMap, *, progress: Callable[[int], None] | None = None):
+def read_bag(path: Path, imap: ImportMap) -> Recording:
     """Read one bag into a :class:`Recording` (frames decoded, registered, resized)."""
     import cv2
 
@@ -263,8 +263,6 @@ def read_bag(path: Path, imap: ImportMap, *, progress: Callable[[int], None] | N
                         rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
                     colour.t.append(stamp)
                     colour.frames.append(rgb)
-                    if progress is not None:
-                        progress(1)
                 elif role == "depth":
                     d = (
                         images.compressed_depth(msg)
@@ -306,7 +304,6 @@ def read_bag(path: Path, imap: ImportMap, *, progress: Callable[[int], None] | N
                     vel_c.append(vel_class(float(twist.linear.x), float(twist.angular.z), imap.vel))
             except ValueError as exc:
                 raise SourceError(path, str(exc), where) from None
-        start_ns = int(reader.start_time)
 
     for role, frames in (("colour", colour), ("depth", depth)):
         if not frames.t:
@@ -343,7 +340,6 @@ def read_bag(path: Path, imap: ImportMap, *, progress: Callable[[int], None] | N
             for role in ("colour", "depth", "camera_info", "joystick", "velocity")
             if getattr(topic, role)
         },
-        start_ns=start_ns,
     )
 
 

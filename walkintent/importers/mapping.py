@@ -284,6 +284,7 @@ def _camera(r: _Reader) -> CameraMap:
 
 def _joy(r: _Reader) -> JoyMap:
     buttons = r.section("buttons", set(CLASSES))
+    pressed = {name: buttons.integer(name) for name in CLASSES}
     return JoyMap(
         forward_axis=r.integer("forward_axis", 1),  # type: ignore[arg-type]
         turn_axis=r.integer("turn_axis", 0),  # type: ignore[arg-type]
@@ -292,11 +293,7 @@ def _joy(r: _Reader) -> JoyMap:
         walk_threshold=r.number("walk_threshold", 0.5, positive=True, maximum=1),  # type: ignore[arg-type]
         turn_threshold=r.number("turn_threshold", 0.5, positive=True, maximum=1),  # type: ignore[arg-type]
         dead_zone=r.number("dead_zone", 0.1, minimum=0, maximum=0.99),  # type: ignore[arg-type]
-        buttons={
-            name: buttons.integer(name)  # type: ignore[misc]
-            for name in CLASSES
-            if buttons.integer(name) is not None
-        },
+        buttons={name: index for name, index in pressed.items() if index is not None},
     )
 
 

@@ -70,4 +70,3 @@ class Recording:
     joy: Track | None
     vel: Track | None
     topics: dict[str, str] = field(default_factory=dict)  # role -> topic (or file) name
-    start_ns: int = 0  # the source's first time (trial cutting is relative to the first frame)

@@ -162,5 +162,4 @@ def read_video_source(source: Path, imap: ImportMap) -> Recording:
         joy=None,
         vel=None,
         topics={"depth": str(depth_path.name)},
-        start_ns=int(stamps[0]),
     )
