@@ -84,6 +84,7 @@ def test_wheel_holds_only_the_two_packages(wheel: zipfile.ZipFile) -> None:
 def test_wheel_ships_the_configs_and_py_typed(wheel: zipfile.ZipFile) -> None:
     names = set(wheel.namelist())
     assert "walkintent/py.typed" in names
+    assert "walkintent/study/paper_results.yaml" in names  # the paper's figures (study reports)
     configs = sorted(p.name for p in (ROOT / "walkintent" / "configs").glob("*.yaml"))
     assert {"base.yaml", "approach1.yaml", "approach2.yaml", "approach3.yaml"} <= set(configs)
     shipped = sorted(n.rsplit("/", 1)[1] for n in names if n.startswith("walkintent/configs/"))
