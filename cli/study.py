@@ -82,11 +82,14 @@ def study(
     ] = False,
     quiet: Quiet = False,
 ) -> None:
-    """Train the paper's grid (approaches 1-3 x DIF/ADD x crop), evaluate each run's focus,
-    simulate the best cell's test trials and write the paper's tables and report.md.
+    """Train the paper's grid (approaches 1-3 x DIF/ADD x crop), evaluate each run's focus on
+    validation and test, simulate the best cell's test trials and write the paper's tables,
+    trials A and B's delays and Grad-CAM sequences, the paper's published figures beside the
+    study's and report.md.
 
-    Rerunning skips finished cells and resumes interrupted ones. --beyond adds approach 4,
-    which never takes part in the selection or the paper's tables.
+    Rerunning skips finished cells and resumes interrupted ones; the tables and figures are
+    remade from the finished cells without training. --beyond adds approach 4, which never
+    takes part in the selection or the paper's tables.
     """
     from walkintent.experiment import default_preset
     from walkintent.study.grid import beyond_cells, select_cells, study_grid
