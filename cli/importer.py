@@ -74,7 +74,14 @@ def bag(
             "(with --print-topics: only bags)."
         ),
     ],
-    map_file: MapOption = None,
+    map_file: Annotated[
+        str,
+        typer.Option(
+            "--map",
+            help="Mapping YAML (docs/import.md): topics, labels, metadata; or a shipped map's "
+            "name: realsense_ros (the RealSense ROS wrapper's topics), realsense_sdk.",
+        ),
+    ] = "realsense_ros",
     print_topics: Annotated[
         bool,
         typer.Option(

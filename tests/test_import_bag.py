@@ -489,6 +489,26 @@ def test_map_reads_exponents_as_floats(tmp_path: Path) -> None:
     assert load_map(path).depth.scale_mm == pytest.approx(0.1)
 
 
+def test_default_map_is_the_realsense_ros_wrapper(tmp_path: Path) -> None:
+    """No --map: the shipped realsense_ros map (its topic names, metadata from the file name)."""
+    c = content(n=20)
+    bag = write_bag(tmp_path / "P05_left_tight_1.0_indoor.bag", c, ros=1)
+    out = tmp_path / "data"
+    result = _import(str(bag), str(out))
+    assert result.exit_code == 0, result.output
+    (trial,) = open_dataset(out).trials
+    meta = trial.meta
+    assert (meta.participant, meta.circuit.turn, meta.circuit.radius, meta.speed_mps) == (
+        5,
+        "left",
+        "tight",
+        1.0,
+    )
+    assert meta.light == "indoor" and meta.n_frames == 20
+    np.testing.assert_array_equal(trial.joy, c.joy)
+    np.testing.assert_array_equal(trial.vel, c.vel)
+
+
 def test_shipped_maps_load() -> None:
     assert {"realsense_ros", "realsense_sdk"} <= set(shipped_maps())
     ros = load_map("realsense_ros")

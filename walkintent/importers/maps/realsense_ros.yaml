@@ -13,7 +13,9 @@ depth:
   registration: aligned
 camera:
   fps: 30                # nominal rate (a multiple of 15); drops are found by stamp
-  size: [160, 160]       # resize (intrinsics scaled); remove to keep the camera's size
+  # size: [320, 240]     # resize (intrinsics scaled), keeping the camera's aspect ratio;
+                         # the networks see 224 px or less, and a 640x480 trial of 60 s
+                         # holds 2.8 GB of frames in memory while it is imported
 labels:
   joy:
     forward_axis: 1      # left stick up/down
