@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import struct
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,6 +46,8 @@ ROLE_TYPES: dict[str, tuple[str, ...]] = {
     "depth_units": FLOATS,
 }
 BAG_SUFFIXES = (".bag", ".db3", ".mcap")
+#: ``progress(frames read, frames in the source)``
+Progress = Callable[[int, int], None]
 
 
 @dataclass(frozen=True)
@@ -197,8 +199,11 @@ class _Frames:
     frames: list[np.ndarray]
 
 
-def read_bag(path: Path, imap: ImportMap) -> Recording:
-    """Read one bag into a :class:`Recording` (frames decoded, registered, resized)."""
+def read_bag(path: Path, imap: ImportMap, progress: Progress | None = None) -> Recording:
+    """Read one bag into a :class:`Recording` (frames decoded, registered, resized).
+
+    ``progress(done, total)`` is called after each colour frame (``total``: the topic's count).
+    """
     import cv2
 
     with open_bag(path) as reader:
@@ -211,6 +216,7 @@ def read_bag(path: Path, imap: ImportMap) -> Recording:
             if getattr(imap.topics, needed) is None:
                 raise SourceError(path, f"the map names no {needed} topic (topics.{needed})")
         conns = _connections(reader, path, imap, roles)
+        n_colour = int(reader.topics[imap.topics.colour].msgcount)
         topic = imap.topics
 
         # Small, early facts first: the lens and the depth units.
@@ -263,6 +269,8 @@ def read_bag(path: Path, imap: ImportMap) -> Recording:
                         rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
                     colour.t.append(stamp)
                     colour.frames.append(rgb)
+                    if progress is not None:
+                        progress(len(colour.t), n_colour)
                 elif role == "depth":
                     d = (
                         images.compressed_depth(msg)

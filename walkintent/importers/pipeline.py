@@ -44,7 +44,8 @@ from walkintent.importers.trials import (
     trial_specs,
 )
 
-Reader = Callable[[Path, ImportMap], Recording]
+#: ``reader(source, map, progress)`` with ``progress(frames read, frames in the source)``
+Reader = Callable[[Path, ImportMap, Callable[[int, int], None] | None], Recording]
 
 
 @dataclass
@@ -297,11 +298,17 @@ def import_sources(
         bar = Progress(transient=False)
         bar.start()
         task = bar.add_task("importing", total=len(specs))
+        frames_task = bar.add_task("frames", total=None)
     try:
         for source in dict.fromkeys(s.source for s in specs):
             if bar is not None:
                 bar.update(task, description=f"reading {source.name}")
-            rec = reader(source, imap)
+                bar.reset(frames_task, total=None, description=f"frames of {source.name}")
+
+                def on_frame(done: int, total: int) -> None:
+                    bar.update(frames_task, completed=done, total=total)  # type: ignore[union-attr]
+
+            rec = reader(source, imap, on_frame if bar is not None else None)
             fps = nominal_fps(rec.colour_t, imap.camera.fps)
             this_camera = _camera(rec, imap, fps)
             if camera is None:

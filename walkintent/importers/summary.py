@@ -32,40 +32,48 @@ def _counts(counts: dict[str, int]) -> str:
 
 
 def trials_table(report: ImportReport) -> Table:
-    """One row per imported trial: frames, drops, rate and the label counts.
+    """One row per imported trial: frames, rate, drops and the label counts.
 
-    The source column appears only when a source was cut into several trials (else the trial
-    is named after it); label counts read stop/walk/turn right/turn left.
+    Columns that would be empty for every trial are left out (the source, unless a bag was cut
+    into several trials; colour frames without depth; contacts), so the table fits 80 columns;
+    ``--json`` has every field.
     """
     table = Table(title=f"Imported trials — {report.out_dir} ({report.fps:g} fps nominal)")
-    sources = [t.source for t in report.trials]
-    cut = len(set(sources)) < len(sources)
+    rows = report.trials
+    sources = [t.source for t in rows]
+    optional = {
+        "source": len(set(sources)) < len(sources),
+        "unpaired": any(t.unmatched for t in rows),
+        "contacts": any(t.contacts is not None for t in rows),
+    }
     table.add_column("trial", no_wrap=True)
-    if cut:
+    if optional["source"]:
         table.add_column("source", no_wrap=True)
-    for name in ("frames", "s", "Hz", "drops", "unpaired"):
-        table.add_column(name, justify="right")
+    for name in ("frames", "Hz", "drops"):
+        table.add_column(name, justify="right", no_wrap=True, min_width=len(name))
+    if optional["unpaired"]:
+        table.add_column("unpaired", justify="right", no_wrap=True)
     table.add_column("JOY", no_wrap=True)
     table.add_column("VEL", no_wrap=True)
-    table.add_column("contacts", justify="right")
+    if optional["contacts"]:
+        table.add_column("contacts", justify="right")
     table.caption = (
-        "drops: frames missing in gaps > drop_factor periods; unpaired: colour frames without a "
-        f"depth frame; JOY/VEL: frames of {'/'.join(_SHORT[n] for n in CLASSES)}"
+        "drops: frames missing in gaps > drop_factor periods; JOY/VEL: frames of "
+        + "/".join(_SHORT[n] for n in CLASSES)
+        + ("; unpaired: colour frames without a depth frame" if optional["unpaired"] else "")
     )
-    for t in report.trials:
-        contacts = "" if t.contacts is None else str(t.contacts)
-        if t.contacts_outside:
-            contacts += f" (+{t.contacts_outside} outside)"
-        table.add_row(
-            t.trial_id,
-            *([t.source] if cut else []),
-            str(t.frames),
-            f"{t.duration_s:.1f}",
-            f"{t.rate_hz:.1f}",
-            str(t.dropped),
-            str(t.unmatched),
-            _counts(t.joy),
-            _counts(t.vel),
-            contacts,
-        )
+    for t in rows:
+        cells = [t.trial_id]
+        if optional["source"]:
+            cells.append(t.source)
+        cells += [str(t.frames), f"{t.rate_hz:.1f}", str(t.dropped)]
+        if optional["unpaired"]:
+            cells.append(str(t.unmatched))
+        cells += [_counts(t.joy), _counts(t.vel)]
+        if optional["contacts"]:
+            contacts = "" if t.contacts is None else str(t.contacts)
+            if t.contacts_outside:
+                contacts += f" (+{t.contacts_outside} outside)"
+            cells.append(contacts)
+        table.add_row(*cells)
     return table

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import io
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -125,11 +126,15 @@ def _times(path: Path, n: int) -> np.ndarray:
     return times
 
 
-def read_video_source(source: Path, imap: ImportMap) -> Recording:
+def read_video_source(
+    source: Path, imap: ImportMap, progress: Callable[[int, int], None] | None = None
+) -> Recording:
     """Read one RGB video and the files beside it into a :class:`Recording`."""
     if not source.is_file():
         raise SourceError(source, "does not exist")
     colour, video_fps = _frames(source, imap.camera.size, grey=False)
+    if progress is not None:
+        progress(len(colour), len(colour))
     height, width = colour[0].shape[:2]
     lens = None
     if imap.camera.intrinsics is not None:  # given at the video's own size
