@@ -320,3 +320,24 @@ def test_logged_at_best_takes_the_first_best_epoch(tmp_path: Path) -> None:
     assert logged_at_best(log, "val/loss", "val/loss", "min") == 0.2
     assert logged_at_best(tmp_path / "none.csv", "val/loss", "val/f1", "max") is None
     assert math.isclose(logged_at_best(log, "val/f1", "val/loss", "min") or 0.0, 0.7)
+
+
+def test_trial_figures_say_why_a_sequence_is_missing_instead_of_failing(tmp_path: Path) -> None:
+    import csv
+
+    from walkintent.study.figures import trial_figures
+
+    sim = tmp_path / "simulation"
+    sim.mkdir()
+    (sim / "summary.json").write_text("{}")
+    rows = [_row("P11_T03", 11, "left", 0.5, walk="1.0"), _row("P15_T01", 15, "right", 1.0)]
+    with (sim / "trials.csv").open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    best = _result(SELECTED)
+    assert trial_figures(tmp_path, None, sim, paper_trials()).chosen == []  # nothing selected
+    found = trial_figures(tmp_path, best, sim, paper_trials(), say=lambda line: None)
+    assert [c.trial_id for c in found.chosen] == ["P11_T03", "P15_T01"] and found.cams == {}
+    assert "decisions.csv has no decision of P11_T03" in found.notes[2]
+    assert not (tmp_path / "figures").exists()
