@@ -267,6 +267,11 @@ def read_bag(path: Path, imap: ImportMap, progress: Progress | None = None) -> R
                     )
                     if size is not None and rgb.shape[1::-1] != size:
                         rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+                    if colour.frames and rgb.shape != colour.frames[0].shape:
+                        raise ValueError(
+                            f"frame sizes change within the bag ({colour.frames[0].shape[1::-1]} "
+                            f"then {rgb.shape[1::-1]}): set camera.size to import it"
+                        )
                     colour.t.append(stamp)
                     colour.frames.append(rgb)
                     if progress is not None:
@@ -299,6 +304,11 @@ def read_bag(path: Path, imap: ImportMap, progress: Progress | None = None) -> R
                     target = size or (None if info is None else (info.width, info.height))
                     if target is not None and d.shape[::-1] != tuple(target):
                         d = cv2.resize(d, tuple(target), interpolation=cv2.INTER_NEAREST)
+                    if depth.frames and d.shape != depth.frames[0].shape:
+                        raise ValueError(
+                            f"frame sizes change within the bag ({depth.frames[0].shape[::-1]} "
+                            f"then {d.shape[::-1]}): set camera.size to import it"
+                        )
                     depth.t.append(stamp)
                     depth.frames.append(d)
                 elif role == "joystick":
