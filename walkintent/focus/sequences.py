@@ -112,13 +112,13 @@ def transition_spans(
 def trial_stream(
     run_dir: str | Path, trial_id: str, data_dir: str | Path | None = None
 ) -> TrialWindowDataset:
-    """The run's whole-trial window dataset of ``trial_id``, built as the simulation builds it
-    (:func:`walkintent.replay.run.trial_streams`: the run's export contract, its frame cache)."""
+    """The run's whole-trial window dataset of ``trial_id``, as the simulation builds it
+    (:func:`walkintent.replay.run.trial_stream`: the run's export contract, its frame cache)."""
     from walkintent.data.api import load_recordings
     from walkintent.data.cache import FrameCache
-    from walkintent.data.datasets import TrialWindowDataset
     from walkintent.online.decoder import StreamingDecoder
     from walkintent.online.rules import decision_rule
+    from walkintent.replay.run import trial_stream as replay_trial_stream
     from walkintent.run_folder import RunFolder
 
     run_dir = Path(run_dir)
@@ -129,12 +129,7 @@ def trial_stream(
     if trial is None:
         raise WalkIntentError(f"{recordings.root}: no trial {trial_id}")
     contract = StreamingDecoder.from_path(run_dir, decision_rule("none")).contract
-    cache = FrameCache(run.config()["data"]["cache_dir"])
-    roi = contract.crop_roi if contract.crop else None
-    return TrialWindowDataset(
-        trial, cache.trial_frames(trial), contract.input_form, contract.image_size, roi,
-        contract.window,
-    )  # fmt: skip
+    return replay_trial_stream(trial, contract, FrameCache(run.config()["data"]["cache_dir"]))
 
 
 def trial_cam_figure(

@@ -23,11 +23,11 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from walkintent.data.cache import FrameCache
 from walkintent.data.datasets import TrialWindowDataset
-from walkintent.data.format import Recordings
+from walkintent.data.format import Recordings, TrialRecording
 from walkintent.data.splits import PAPER_SPLIT, parse_ids
 from walkintent.errors import ConfigError, OutputExistsError
 from walkintent.online.decoder import StreamingDecoder, torch_threads
@@ -50,7 +50,17 @@ from walkintent.replay.report import (
 )
 from walkintent.replay.simulate import TrialResult, reapply_rule, simulate_trials
 
-__all__ = ["BY_RULE", "compare_rules", "run_simulation", "simulation_rule", "trial_streams"]
+if TYPE_CHECKING:
+    from walkintent.export import PreprocessingContract
+
+__all__ = [
+    "BY_RULE",
+    "compare_rules",
+    "run_simulation",
+    "simulation_rule",
+    "trial_stream",
+    "trial_streams",
+]
 
 Progress = Callable[[Sequence[Any]], Iterable[Any]]
 
@@ -87,13 +97,21 @@ def trial_streams(
 ) -> list[TrialWindowDataset]:
     """Every trial of ``participants`` as a whole-trial window dataset (frames from the cache,
     ground truth = JOY snapped to the foot contacts)."""
-    c = decoder.contract
-    roi = c.crop_roi if c.crop else None
     trials = recordings.trials_of(list(participants))
-    return [
-        TrialWindowDataset(t, cache.trial_frames(t), c.input_form, c.image_size, roi, c.window)
-        for t in trials
-    ]
+    return [trial_stream(t, decoder.contract, cache) for t in trials]
+
+
+def trial_stream(
+    trial: TrialRecording, contract: PreprocessingContract, cache: FrameCache
+) -> TrialWindowDataset:
+    """One trial as the simulation streams it: every window of its cached frames, with the
+    contract's input form, size, crop and window (ground truth = JOY snapped to the foot
+    contacts); the study's Grad-CAM sequences take their windows from here too."""
+    roi = contract.crop_roi if contract.crop else None
+    return TrialWindowDataset(
+        trial, cache.trial_frames(trial), contract.input_form, contract.image_size, roi,
+        contract.window,
+    )  # fmt: skip
 
 
 def _default_out(source: Path) -> Path:
