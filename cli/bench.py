@@ -58,7 +58,12 @@ def latency(
         str | None, typer.Option(help="Use a video file's frames (or a camera index) instead.")
     ] = None,
     threads: Annotated[
-        int | None, typer.Option(min=1, help="torch.set_num_threads (default: torch's).")
+        int | None,
+        typer.Option(
+            min=1,
+            help="Intra-op threads of every runtime: torch.set_num_threads, ONNX Runtime's "
+            "intra_op_num_threads, OpenVINO's INFERENCE_NUM_THREADS (default: torch's).",
+        ),
     ] = None,
     device: Annotated[str, typer.Option(help="Torch device: cpu, cuda.")] = "cpu",
     min_duration: Annotated[
@@ -72,15 +77,24 @@ def latency(
             "streamed step by step, in the same run."
         ),
     ] = None,
+    int8: Annotated[
+        bool,
+        typer.Option(
+            "--int8/--no-int8",
+            help="With --model: also quantise the ONNX export to int8 here and measure it.",
+        ),
+    ] = True,
     json_path: Annotated[
         Path | None, typer.Option("--json", help="Also write the results to this JSON file.")
     ] = None,
 ) -> None:
     """Per-decision latency (window + preprocessing + network + post-processing) per runtime.
 
-    Eager, TorchScript, torch.export and ONNX Runtime (when installed), side by side.
+    Eager, TorchScript, torch.export, ONNX Runtime (one row per execution provider, fp32 and
+    int8) and OpenVINO (when installed), side by side, each also timed on the network alone.
 
-    Beside them: the network's GFLOPs, this machine's matmul GFLOP/s and the implied floor.
+    Beside them: the network's GFLOPs, this machine's matmul GFLOP/s, the implied fp32 floor
+    and each median's ratio to it.
     """
     from walkintent.atomic import write_json
     from walkintent.bench import bench_latency
@@ -98,6 +112,7 @@ def latency(
         device=device,
         min_duration_s=min_duration,
         temporal=temporal,
+        int8=int8,
     )
     _print_report(report)
     if json_path is not None:
@@ -116,28 +131,41 @@ def _print_report(report: LatencyReport) -> None:
         f"torch {report.torch_version}, {report.threads} threads, device {report.device}, "
         f"load average {load}; {report.warmup} warm-up + {report.decisions} timed decisions"
     )
-    table = Table(title="latency per decision (window + preprocessing + network + post-processing)")
-    for name in ("runtime", "median ms", "p95 ms", "max ms", "decisions/s", "median / bound"):
+    table = Table(
+        title="latency per decision: whole (window + preprocessing + network + "
+        "post-processing) and network alone (net); / floor = median / fp32 compute floor"
+    )
+    columns = ("runtime", "median ms", "p95 ms", "p95/median", "max ms", "decisions/s",
+               "median / floor", "net median ms", "net p95 ms", "net / floor")  # fmt: skip
+    for name in columns:
         table.add_column(name, justify="left" if name == "runtime" else "right")
     bound = report.lower_bound_ms
+
+    def ratio(value: float) -> str:
+        return "n/a" if not bound else f"{value / bound:.2f}x"
+
     for row in report.rows:
-        ratio = "n/a" if not bound else f"{row.median_ms / bound:.1f}x"
         table.add_row(
             row.runtime,
             f"{row.median_ms:.2f}",
             f"{row.p95_ms:.2f}",
+            f"{row.p95_ms / row.median_ms:.2f}",
             f"{row.max_ms:.2f}",
             f"{row.decisions_per_s:.1f}",
-            ratio,
+            ratio(row.median_ms),
+            f"{row.network_median_ms:.2f}",
+            f"{row.network_p95_ms:.2f}",
+            ratio(row.network_median_ms),
         )
-    Console().print(table)
+    Console(width=160).print(table)
     gflops = "n/a (cannot be counted)" if report.gflops is None else f"{report.gflops:.3f}"
     floor = "n/a" if bound is None else f"{bound:.2f} ms"
     typer.echo(
-        f"GFLOPs per decision (conv/matmul, FlopCounterMode): {gflops}\n"
+        f"GFLOPs per decision (conv/matmul, FlopCounterMode, a multiply-add = 2): {gflops}\n"
         f"matmul float32 {report.matmul_size}x{report.matmul_size}, best of "
         f"{report.matmul_repeats}: {report.matmul_gflops_per_s:.1f} GFLOP/s\n"
-        f"lower bound of the network's time = GFLOPs / (GFLOP/s): {floor}"
+        f"fp32 compute floor = GFLOPs / (GFLOP/s): {floor}\n"
+        f"preprocessing alone (make_input of one window): {report.preprocess_median_ms:.2f} ms"
     )
     for note in report.notes:
         typer.echo(f"note: {note}")

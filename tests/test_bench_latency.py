@@ -17,6 +17,7 @@ from typer.testing import CliRunner
 from walkintent_cli.main import app
 
 from walkintent.bench import LatencyReport, bench_latency, count_gflops
+from walkintent.bench.runtimes import ort_providers
 from walkintent.errors import ConfigError
 from walkintent.export import export_model
 
@@ -24,7 +25,21 @@ runner = CliRunner()
 # A --model run exports ONNX and measures it in ONNX Runtime when the onnx extra is installed
 # (dev includes it, so CI measures it); without it the row is missing and a note says why.
 HAS_ONNX = all(importlib.util.find_spec(m) for m in ("onnx", "onnxscript", "onnxruntime"))
-MODEL_ROWS = ["eager", "torchscript", *(["onnxruntime"] if HAS_ONNX else [])]
+HAS_OPENVINO = importlib.util.find_spec("openvino") is not None
+
+
+def onnx_rows(int8: bool = False) -> list[str]:
+    """The rows one ONNX file gets: a row per local ONNX Runtime provider, then OpenVINO."""
+    base = "onnxruntime-int8" if int8 else "onnxruntime"
+    suffixes = [
+        "" if p == "CPUExecutionProvider" else f"[{p.removesuffix('ExecutionProvider').lower()}]"
+        for p in ort_providers()
+    ]
+    openvino = ["openvino-int8" if int8 else "openvino"] if HAS_OPENVINO else []
+    return [base + s for s in suffixes] + openvino
+
+
+MODEL_ROWS = ["eager", "torchscript", *(onnx_rows() + onnx_rows(int8=True) if HAS_ONNX else [])]
 
 
 def check_rows(report: LatencyReport, runtimes: list[str], decisions: int) -> None:
@@ -33,6 +48,8 @@ def check_rows(report: LatencyReport, runtimes: list[str], decisions: int) -> No
         assert row.decisions == decisions
         assert 0 < row.median_ms <= row.p95_ms <= row.max_ms
         assert row.decisions_per_s == pytest.approx(1000 / row.mean_ms)
+        assert 0 < row.network_median_ms <= row.network_p95_ms
+    assert report.preprocess_median_ms > 0
 
 
 @pytest.fixture(scope="module")
@@ -59,10 +76,12 @@ def test_onnx_runtime_is_measured_or_its_absence_noted(resnet18_report: LatencyR
         assert "onnxruntime" not in names
         assert any("onnxruntime not installed" in note for note in resnet18_report.notes)
     elif HAS_ONNX:
-        assert "onnxruntime" in names
-        assert any("own thread pool" in note for note in resnet18_report.notes)
+        assert "onnxruntime" in names and "onnxruntime-int8" in names
+        assert any("intra-op thread" in note for note in resnet18_report.notes)
+        assert any("int8 rows: random weights" in note for note in resnet18_report.notes)
         row = resnet18_report.rows[names.index("onnxruntime")]
         assert row.source == "in memory"  # exported here, checked against eager first
+        assert not any("Azure" in name for name in names)  # a remote provider is no runtime
     else:  # onnxruntime without onnx/onnxscript: nothing can be exported to run in it
         assert "onnxruntime" not in names
         assert any("onnxruntime not measured" in note for note in resnet18_report.notes)
@@ -102,12 +121,18 @@ def test_export_folder_with_onnx(tmp_path: Path) -> None:
     assert results["onnx"]["verified"] is True
 
     folder = bench_latency(tmp_path, decisions=3, warmup=1, threads=1)
-    check_rows(folder, ["torchscript", "onnxruntime"], 3)
+    check_rows(folder, ["torchscript", *onnx_rows()], 3)
     assert folder.rows[1].source == str(tmp_path / "model.onnx")
-    assert any("own thread pool" in note for note in folder.notes)
+    assert any("1 intra-op thread" in note for note in folder.notes)
 
-    single = bench_latency(tmp_path / "model.onnx", decisions=2, warmup=0)
-    check_rows(single, ["onnxruntime"], 2)
+    # an int8 file in the folder is measured on every runtime too
+    from walkintent.quantize import quantize_onnx
+
+    feeds = [{"input": torch.rand(2, 3, 16, 16).numpy()}]
+    quantize_onnx(tmp_path / "model.onnx", tmp_path / "model.int8.onnx", feeds)
+    single = bench_latency(tmp_path / "model.int8.onnx", decisions=2, warmup=0, threads=1)
+    check_rows(single, onnx_rows(int8=True), 2)
+    assert single.gflops is None and single.lower_bound_ms is None  # no network to count
 
 
 def test_frames_from_a_video(tmp_path: Path) -> None:
@@ -146,9 +171,24 @@ def test_cli_prints_the_table_and_writes_json(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     for text in ("eager", "torchscript", "median ms", "GFLOP/s", "threads", torch.__version__):
         assert text in result.stdout
+    for text in ("/ floor", "net median", "p95/median", "compute floor", "preprocessing alone"):
+        assert text in result.stdout
     saved = json.loads(out.read_text())
     assert [row["runtime"] for row in saved["rows"]] == MODEL_ROWS
     assert saved["decisions"] == 5
+    assert all(row["network_median_ms"] > 0 for row in saved["rows"])
+
+
+@pytest.mark.slow
+def test_cli_without_int8_and_with_threads(tmp_path: Path) -> None:
+    out = tmp_path / "latency.json"
+    args = ["bench", "latency", "--model", "resnet18", "--image-size", "32", "--no-int8"]
+    result = runner.invoke(app, [*args, "--decisions", "2", "--warmup", "0", "--threads", "1",
+                                 "--json", str(out)])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    saved = json.loads(out.read_text())
+    assert saved["threads"] == 1
+    assert [row["runtime"] for row in saved["rows"]] == MODEL_ROWS[: 2 + len(onnx_rows())]
 
 
 def test_cli_unknown_model_is_one_line() -> None:

@@ -422,3 +422,43 @@ def test_contract_method_may_return_none(monkeypatch: pytest.MonkeyPatch) -> Non
     contract, example = ExportCallback().resolve_contract(SimpleNamespace(), module)
     assert (contract.image_size, contract.window, contract.model) == (8, 4, "_TinyNet")
     assert example.shape == (2, 3, 8, 8)
+
+
+@requires_onnx
+@pytest.mark.parametrize("name", ["model.ts", "model.pt2", "model.onnx"])
+def test_the_contract_travels_inside_each_model_file(
+    exported: SimpleNamespace, tmp_path: Path, name: str
+) -> None:
+    """A model file copied alone into an empty folder (no contract.json) still says how to
+    prepare its input, and loads with it."""
+    alone = tmp_path / name
+    alone.write_bytes((exported.out / name).read_bytes())
+    assert sorted(p.name for p in tmp_path.iterdir()) == [name]
+    contract = read_contract(alone)
+    assert contract == PreprocessingContract.from_dict(CONTRACT)
+    assert contract.crop_roi == [8, 0, 16, 32] and contract.extra["site"] == "lab-2"
+    loaded = load_exported(alone)
+    assert loaded.contract == contract
+    assert (loaded(exported.x) - exported.logits).abs().max().item() <= 1e-4
+
+
+@requires_onnx
+def test_onnx_metadata_holds_the_contract_for_onnx_runtime_alone(
+    exported: SimpleNamespace,
+) -> None:
+    """What a walker with only onnxruntime reads: the model's custom metadata."""
+    from walkintent.export import ort_session
+
+    session = ort_session(exported.out / "model.onnx", threads=1)
+    meta = session.get_modelmeta().custom_metadata_map
+    assert json.loads(meta["walkintent.json"])["crop_roi"] == [8, 0, 16, 32]
+    options = session.get_session_options()
+    assert options.intra_op_num_threads == 1 and options.inter_op_num_threads == 1
+    default = ort_session(exported.out / "model.onnx").get_session_options()
+    assert default.intra_op_num_threads == torch.get_num_threads()  # --threads governs both
+
+
+def test_int8_is_not_an_export_model_format(tmp_path: Path) -> None:
+    net = nn.Sequential(nn.Conv2d(3, 4, 3), nn.Flatten())
+    with pytest.raises(ConfigError, match="calibration"):
+        export_model(net, torch.rand(2, 3, 8, 8), tmp_path, {"image_size": 8}, ("onnx-int8",))

@@ -9,8 +9,9 @@ One job: from a run's verified fp32 ``model.onnx`` to ``model.int8.onnx`` —
    training clips from the zero state;
 2. **quantisation**: ``quant_pre_process`` (shape inference and graph clean-up; skipped, with
    the reason recorded, when it fails), then ``quantize_static`` in the QDQ format with
-   per-channel int8 weights and int8 activations (MinMax calibration) — the form ONNX Runtime's
-   CPU kernels and OpenVINO both run as integer arithmetic;
+   per-channel int8 weights and uint8 activations (MinMax calibration) — the U8S8 form ONNX
+   Runtime's CPU kernels run as integer arithmetic and that OpenVINO's CPU plugin compiles (it
+   refuses int8 *activations* from ONNX QDQ: "No suitable implementations");
 3. **verification**: the fp32 and the int8 file classify the test split (windows; approach 4:
    test clips streamed step by step, each file carrying its own state), and the int8 file is
    kept only if neither accuracy nor the paper's F1 drops by more than ``tolerance_points``
@@ -237,7 +238,7 @@ def quantize_onnx(
     *,
     calibration_note: str = "",
 ) -> dict[str, Any]:
-    """Static QDQ quantisation of ``fp32`` into ``out`` (int8 weights per channel, int8
+    """Static QDQ quantisation of ``fp32`` into ``out`` (int8 weights per channel, uint8
     activations, MinMax over ``feeds``), the contract (plus ``quantization``) in its metadata.
 
     Returns how it was done (the ``quantization`` entry). Not verified: see :func:`export_int8`.
@@ -253,7 +254,7 @@ def quantize_onnx(
         "tool": "onnxruntime.quantization.quantize_static",
         "format": "QDQ",
         "weights": "int8, per channel",
-        "activations": "int8, per tensor",
+        "activations": "uint8, per tensor",
         "calibration": "MinMax",
         "calibration_windows": int(sum(next(iter(f.values())).shape[0] for f in feeds)),
         "from": fp32.name,
@@ -275,7 +276,7 @@ def quantize_onnx(
             _reader(feeds),
             quant_format=QuantFormat.QDQ,
             per_channel=True,
-            activation_type=QuantType.QInt8,
+            activation_type=QuantType.QUInt8,
             weight_type=QuantType.QInt8,
             calibrate_method=CalibrationMethod.MinMax,
         )

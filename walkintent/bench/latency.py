@@ -3,7 +3,11 @@
 Each runtime runs in its own :class:`~walkintent.online.StreamingDecoder`, so a latency is
 exactly what the walker pays per decision: window build + preprocessing + network +
 post-processing (``Decision.latency_ms``).  ``warmup`` decisions are made and dropped first
-(thread pools, allocator, TorchScript's profiling runs), then ``decisions`` are timed.
+(thread pools, allocator, TorchScript's profiling runs), then ``decisions`` are timed.  Then
+the **network alone** is timed on one prepared input ``[1, C, S, S]`` (``decisions`` calls after
+``warmup``), and the preprocessing alone (``make_input`` of one window) once for the report:
+whole − network − preprocessing is the window, the softmax and the decision rule.  Every
+runtime uses ``threads`` intra-op threads (torch, ONNX Runtime, OpenVINO).
 
 Frames are random ``uint8`` images (a pool of 16, cycled) or a video's frames down-sampled to
 the contract's rate; only their size matters to the cost.  ``decisions_per_s`` is
@@ -16,6 +20,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
@@ -32,7 +37,9 @@ from walkintent.bench.compute import (
     matmul_gflops_per_s,
 )
 from walkintent.bench.runtimes import Runtime, Runtimes, runtimes_for_model, runtimes_for_path
+from walkintent.data.inputs import make_input
 from walkintent.errors import ConfigError, WalkIntentError
+from walkintent.export import PreprocessingContract
 from walkintent.online import (
     PAPER_MIN_DURATION_S,
     StreamingDecoder,
@@ -41,7 +48,14 @@ from walkintent.online import (
     postprocessor_for,
 )
 
-__all__ = ["LatencyReport", "LatencyRow", "bench_latency", "measure_runtime"]
+__all__ = [
+    "LatencyReport",
+    "LatencyRow",
+    "bench_latency",
+    "measure_network",
+    "measure_runtime",
+    "prepared_input",
+]
 
 #: Frame size (width, height) of synthetic frames when neither the user nor the contract says.
 DEFAULT_FRAME_SIZE = (160, 160)
@@ -60,6 +74,9 @@ class LatencyRow:
     max_ms: float
     mean_ms: float
     decisions_per_s: float
+    #: The network alone on a prepared input (same number of timed calls).
+    network_median_ms: float
+    network_p95_ms: float
 
 
 @dataclass(frozen=True)
@@ -75,8 +92,11 @@ class LatencyReport:
     matmul_gflops_per_s: float
     matmul_size: int
     matmul_repeats: int
-    #: ``gflops / matmul_gflops_per_s`` in ms (``None`` without ``gflops``).
+    #: ``gflops / matmul_gflops_per_s`` in ms (``None`` without ``gflops``): the fp32
+    #: compute floor every row's median is divided by.
     lower_bound_ms: float | None
+    #: ``make_input`` of one window alone (crop, form, resize, pad), median ms.
+    preprocess_median_ms: float
     image_size: int
     input_form: str
     frames: str
@@ -126,6 +146,34 @@ def source_frames(source: Path | str, fps: float, limit: int) -> list[np.ndarray
     return frames
 
 
+def prepared_input(contract: Any, frames: Sequence[np.ndarray]) -> tuple[torch.Tensor, float]:
+    """The network input of the first window ``[1, C, S, S]`` and the median ms of building it
+    (``make_input`` over 20 runs)."""
+    roi = contract.crop_roi if contract.crop else None
+    window = np.stack([frames[i % len(frames)] for i in range(contract.window)])
+    times = []
+    for _ in range(20):
+        start = time.perf_counter()
+        image = make_input(window, contract.input_form, contract.image_size, roi)
+        times.append((time.perf_counter() - start) * 1e3)
+    batch = torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)))[None]
+    return batch, float(np.median(times))
+
+
+def measure_network(
+    model: Any, batch: torch.Tensor, calls: int, warmup: int
+) -> tuple[float, float]:
+    """Median and p95 ms of ``model(batch)`` alone (after ``warmup`` calls)."""
+    times = []
+    with torch.inference_mode():
+        for k in range(warmup + calls):
+            start = time.perf_counter()
+            model(batch)
+            if k >= warmup:
+                times.append((time.perf_counter() - start) * 1e3)
+    return float(np.median(times)), float(np.percentile(times, 95))
+
+
 def measure_runtime(
     runtime: Runtime,
     frames: Sequence[np.ndarray],
@@ -134,7 +182,8 @@ def measure_runtime(
     device: str = "cpu",
     min_duration_s: float = PAPER_MIN_DURATION_S,
 ) -> LatencyRow:
-    """Push frames (cycled) until ``warmup + decisions`` decisions; statistics of the last ones."""
+    """Push frames (cycled) until ``warmup + decisions`` decisions; statistics of the last ones.
+    Then the network alone, as many calls, on the first window's input."""
     contract = runtime.contract
     decoder = StreamingDecoder(runtime.model, contract, postprocessor_for(min_duration_s), device)
     latencies: list[float] = []
@@ -146,6 +195,10 @@ def measure_runtime(
         index += 1
     timed = np.asarray(latencies[warmup:])
     mean = float(timed.mean())
+    batch, _ = prepared_input(contract, frames)
+    batch = batch.to(decoder.device)
+    net_median, net_p95 = measure_network(decoder.model, batch, decisions, warmup)
+    decoder.reset()
     return LatencyRow(
         runtime=runtime.name,
         source=runtime.source,
@@ -155,6 +208,8 @@ def measure_runtime(
         max_ms=float(timed.max()),
         mean_ms=mean,
         decisions_per_s=1000.0 / mean,
+        network_median_ms=net_median,
+        network_p95_ms=net_p95,
     )
 
 
@@ -162,7 +217,7 @@ def _gflops(runtimes: Runtimes) -> float | None:
     """Count on the eager network when there is one, else on the first runtime that allows it."""
     candidates = sorted(runtimes.items, key=lambda r: r.name != "eager")
     for runtime in candidates:
-        if runtime.name == "onnxruntime":
+        if runtime.name.startswith(("onnxruntime", "openvino")):
             continue
         try:
             flops = count_gflops(runtime.model, runtime.contract.image_size)
@@ -181,12 +236,11 @@ def _device_name(device: str) -> str:
 
 
 def _frames(
-    runtimes: Runtimes,
+    contract: PreprocessingContract,
     source: Path | str | None,
     frame_size: tuple[int, int] | None,
     limit: int,
 ) -> tuple[list[np.ndarray], str]:
-    contract = runtimes.contract
     if source is not None:
         frames = source_frames(source, contract.fps, limit)
         if len(frames) < contract.window:
@@ -215,9 +269,11 @@ def bench_latency(
     device: str = "cpu",
     min_duration_s: float = PAPER_MIN_DURATION_S,
     temporal: str | None = None,
+    int8: bool = True,
 ) -> LatencyReport:
     """Measure every runtime of ``target`` (a file or folder) or of the registered ``model``
-    (with ``temporal``, approach 4 around the same backbone too: rows ``eager+tcn`` ...).
+    (with ``temporal``, approach 4 around the same backbone too: rows ``eager+tcn`` ...;
+    ``int8``: an int8 ONNX file quantised here too).
 
     ``frame_size`` is (width, height) of synthetic frames (default: the contract's
     ``frame_size``, else 160x160); ``source`` uses a video's frames instead.
@@ -233,21 +289,29 @@ def bench_latency(
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     with torch_threads(threads) as used, tempfile.TemporaryDirectory() as workdir:
         if model is not None:
-            runtimes = runtimes_for_model(model, image_size, input_form, Path(workdir), temporal)
+            # the int8 model made here is calibrated on windows of the benchmark's frames
+            spec = PreprocessingContract(input_form=input_form, image_size=image_size)
+            pool = _frames(spec, source, frame_size, 64)[0]
+            runtimes = runtimes_for_model(model, image_size, input_form, Path(workdir),
+                                          temporal, used, int8, pool)  # fmt: skip
         else:
-            runtimes = runtimes_for_path(Path(target), Path(workdir))
+            runtimes = runtimes_for_path(Path(target), Path(workdir), used)
         contract = runtimes.contract
         limit = warmup + decisions + contract.window - 1
-        frames, frames_text = _frames(runtimes, source, frame_size, limit)
+        frames, frames_text = _frames(contract, source, frame_size, limit)
         gflops = _gflops(runtimes)  # before the decoders move the networks to `device`
         rows = tuple(
             measure_runtime(r, frames, decisions, warmup, device, min_duration_s)
             for r in runtimes.items
         )
+        _, preprocess_ms = prepared_input(contract, frames)
         matmul = matmul_gflops_per_s(device=device)
     notes = list(runtimes.notes)
-    if any(r.runtime == "onnxruntime" for r in rows):
-        notes.append("onnxruntime runs on the CPU with its own thread pool (not --threads)")
+    if any(r.runtime.startswith(("onnxruntime", "openvino")) for r in rows):
+        notes.append(
+            f"ONNX Runtime and OpenVINO use {used} intra-op thread(s) too (ORT: inter-op 1, "
+            "sequential, no spinning; OpenVINO: 1 stream, latency hint)"
+        )
     return LatencyReport(
         model=runtimes.model_name,
         rows=rows,
@@ -257,6 +321,7 @@ def bench_latency(
         matmul_size=MATMUL_SIZE,
         matmul_repeats=MATMUL_REPEATS,
         lower_bound_ms=None if gflops is None else gflops / matmul * 1e3,
+        preprocess_median_ms=preprocess_ms,
         image_size=contract.image_size,
         input_form=contract.input_form,
         frames=frames_text,
