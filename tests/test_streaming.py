@@ -6,6 +6,7 @@ through :func:`make_inputs` and the network at once, as the offline evaluation d
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from pathlib import Path
 
@@ -360,3 +361,36 @@ def test_stream_command_bad_model_is_one_line(tmp_path: Path, ramp_video: Path) 
     assert result.exit_code == 2
     lines = result.output.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:") and "nope.ts" in lines[0]
+
+
+@pytest.mark.skipif(
+    not all(importlib.util.find_spec(m) for m in ("onnx", "onnxscript", "onnxruntime")),
+    reason="the onnx extra is not installed (pip install -e '.[onnx]')",
+)
+def test_stream_runs_an_onnx_and_an_int8_file_alone(tmp_path: Path, ramp_video: Path) -> None:
+    """`stream` on a lone ONNX file, fp32 (decodes as eager) and int8 (its contract inside)."""
+    from walkintent.quantize import quantize_onnx
+
+    export_model(TinyNet(), torch.rand(2, 3, SIZE, SIZE), tmp_path, CONTRACT, ("onnx",))
+    frames = random_frames(12, seed=1)
+    windows = np.stack([frames[i : i + 4] for i in range(8)])
+    images = make_inputs(windows, "dif", SIZE, CONTRACT.crop_roi)
+    feeds = [{"input": np.ascontiguousarray(images.transpose(0, 3, 1, 2))}]
+    alone = tmp_path / "walker"
+    alone.mkdir()
+    quantize_onnx(tmp_path / "model.onnx", alone / "model.int8.onnx", feeds)
+    (alone / "model.onnx").write_bytes((tmp_path / "model.onnx").read_bytes())
+
+    stream = list(zip(frames, times(12), strict=True))
+    eager = [d.raw_class for d in StreamingDecoder(TinyNet(), CONTRACT).decode(stream)]
+    fp32 = StreamingDecoder.from_exported(alone / "model.onnx")
+    assert fp32.contract == CONTRACT  # from the file's metadata: no contract.json here
+    assert [d.raw_class for d in fp32.decode(stream)] == eager
+    int8 = StreamingDecoder.from_exported(alone / "model.int8.onnx")
+    assert int8.contract.crop_roi == CONTRACT.crop_roi
+    assert len(list(int8.decode(stream))) == len(eager)
+
+    args = ["stream", str(alone / "model.int8.onnx"), "--source", str(ramp_video)]
+    result = runner.invoke(app, [*args, "--max-decisions", "3"])
+    assert result.exit_code == 0, result.output
+    assert len(result.stdout.strip().splitlines()) == 3
