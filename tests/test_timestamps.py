@@ -453,3 +453,34 @@ def test_the_documented_writer_example_runs(
     exec(compile("\n".join(blocks), "docs/data-format.md", "exec"), {})
     report = check_dataset(tmp_path / "my-walker-data")
     assert report.ok and report.timing[0].rgb_dropped == 15
+
+
+def test_the_tolerance_is_a_config_key_that_reaches_preparation_and_the_simulation(
+    dropped: tuple[Path, TrialData], tmp_path: Path
+) -> None:
+    """``data.timestamp_tolerance_s`` is validated with the config, the DataModules prepare
+    with it, and a run's simulation selects its frames with the tolerance it trained with."""
+    from walkintent.config import load_config, with_overrides
+    from walkintent.data.datamodule import WalkIntentDataModule
+    from walkintent.replay.run import _cache_options
+
+    with pytest.raises(ConfigError, match="data.timestamp_tolerance_s"):
+        with_overrides(load_config("approach2"), {"data.timestamp_tolerance_s": 0.05})
+    loose = 1 / 30 - 1e-3
+    config = with_overrides(load_config("approach2"), {"data.timestamp_tolerance_s": loose})
+    assert config["data"]["timestamp_tolerance_s"] == pytest.approx(loose)
+    root, _ = dropped
+    module = WalkIntentDataModule(root, cache_dir=tmp_path / "c", **{
+        k: v for k, v in config["data"].items() if k not in ("cache_dir", "data_dir")
+    })  # fmt: skip
+    assert module.params.tolerance_s == pytest.approx(loose)
+    cache_dir, params = _cache_options(config)
+    assert params.tolerance_s == pytest.approx(loose)
+    trial = open_dataset(root).trials[0]
+    assert trial.rgb_timestamps is not None
+    tight = FrameCache(tmp_path / "t").trial_frames(trial)
+    wide = FrameCache(tmp_path / "w", params).trial_frames(trial)
+    want, _, _, _ = _reference(trial.rgb_timestamps, trial.depth_timestamps, loose)
+    np.testing.assert_array_equal(wide.camera_frames, want)
+    assert len(wide.camera_frames) > len(tight.camera_frames)  # fewer ticks lost to the drops
+    assert _cache_options(None)[1].tolerance_s is None  # a model file: the default

@@ -60,9 +60,19 @@ class DataConfig:
     num_workers: int = 2
     augment: bool = True  # brightness/contrast, shift, zoom, Gaussian blur
     cache_dir: str | None = None  # prepared-frame cache; None = $WALKINTENT_HOME/prepared
+    # format-1.1 trials (per-frame timestamps): how far from a 1/15 s tick a frame may be and
+    # still be taken for it; None = half the camera's frame period (docs/data-format.md)
+    timestamp_tolerance_s: float | None = None
 
     def __post_init__(self) -> None:
         _choice("data.input_form", self.input_form, INPUT_FORMS)
+        if self.timestamp_tolerance_s is not None:
+            from walkintent.data.sequences import check_tolerance
+
+            try:
+                check_tolerance(self.timestamp_tolerance_s, 15.0)
+            except ConfigError as exc:
+                raise ConfigError(f"data.timestamp_tolerance_s: {exc}") from None
         _at_least("data.image_size", self.image_size, 16)
         _at_least("data.batch_size", self.batch_size, 1)
         _at_least("data.num_workers", self.num_workers, 0)

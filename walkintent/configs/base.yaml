@@ -14,6 +14,7 @@ data:
   num_workers: 2
   augment: true         # brightness/contrast, shift, zoom, Gaussian blur (no rotation or flip)
   cache_dir: null       # prepared-frame cache; null = $WALKINTENT_HOME/prepared
+  timestamp_tolerance_s: null  # format-1.1 trials: nearest frame to a 1/15 s tick within this; null = half a camera period
 optim:                  # SGD with Nesterov momentum; LR halves on a 4-epoch train-loss plateau
   lr: 1.0e-3
   momentum: 0.9

@@ -66,6 +66,7 @@ class ClipDataModule(WalkIntentDataModule):
         window: int = 4,
         max_snap_s: float = 0.5,
         masks: str | None = None,
+        timestamp_tolerance_s: float | None = None,
         clip_len: int = 24,
         clip_stride: int = 8,
         eval_clip_len: int = 96,
@@ -114,6 +115,7 @@ class ClipDataModule(WalkIntentDataModule):
             window=window,
             max_snap_s=max_snap_s,
             masks=masks,
+            timestamp_tolerance_s=timestamp_tolerance_s,
         )
         temporal = {
             "clip_len": int(clip_len),

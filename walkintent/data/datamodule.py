@@ -131,6 +131,7 @@ class WalkIntentDataModule(L.LightningDataModule):
         window: int = 4,
         max_snap_s: float = 0.5,
         masks: str | None = None,
+        timestamp_tolerance_s: float | None = None,
     ) -> None:
         super().__init__()
         check_form(input_form)
@@ -158,7 +159,9 @@ class WalkIntentDataModule(L.LightningDataModule):
         self.pin_memory = pin_memory
         self.max_snap_s = max_snap_s
         self.masks = masks
-        self.params = PrepParams(target_fps=target_fps, seq_len=seq_len, window=window)
+        self.params = PrepParams(
+            target_fps=target_fps, seq_len=seq_len, window=window, tolerance_s=timestamp_tolerance_s
+        )
         self.cache = FrameCache(cache_dir, self.params)
         self._recordings: Recordings | None = None
         self.datasets: dict[str, WindowDataset] = {}

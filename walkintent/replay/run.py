@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from walkintent.data.cache import FrameCache
+from walkintent.data.cache import FrameCache, PrepParams
 from walkintent.data.datasets import TrialWindowDataset
 from walkintent.data.format import Recordings, TrialRecording
 from walkintent.data.splits import PAPER_SPLIT, parse_ids
@@ -66,6 +66,12 @@ Progress = Callable[[Sequence[Any]], Iterable[Any]]
 
 #: The rules ``by_rule`` and ``rules.csv`` compare, in their order: raw, the paper's, the filter.
 BY_RULE: tuple[str, ...] = ("none", "paper", "filter")
+
+
+def _cache_options(run_config: dict[str, Any] | None) -> tuple[str | None, PrepParams]:
+    """The cache folder and the 15 Hz selection a run trained with (defaults for a model file)."""
+    data = (run_config or {}).get("data") or {}
+    return data.get("cache_dir"), PrepParams(tolerance_s=data.get("timestamp_tolerance_s"))
 
 
 def _participants(
@@ -220,8 +226,7 @@ def _run_simulation(
     decoder = StreamingDecoder.from_path(source, rule, device=device)
     recordings = load_recordings(data_dir, progress=progress is not None)
     participants = _participants(recordings, test, run_config)
-    cache_dir = run_config["data"]["cache_dir"] if run_config is not None else None
-    cache = FrameCache(cache_dir)
+    cache = FrameCache(*_cache_options(run_config))
     streams = trial_streams(recordings, participants, decoder, cache)
     results = simulate_trials(decoder, streams, progress)
     classes = decoder.classes
