@@ -484,3 +484,31 @@ def test_the_tolerance_is_a_config_key_that_reaches_preparation_and_the_simulati
     np.testing.assert_array_equal(wide.camera_frames, want)
     assert len(wide.camera_frames) > len(tight.camera_frames)  # fewer ticks lost to the drops
     assert _cache_options(None)[1].tolerance_s is None  # a model file: the default
+
+
+def test_approach4_clips_never_span_a_gap(dropped: tuple[Path, TrialData], tmp_path: Path) -> None:
+    """Approach 4's clips of a trial with drops: every window and every clip covers consecutive
+    ticks only, and evaluation clips still give every gap-free window its loss exactly once."""
+    from walkintent.data.clips import ClipDataset, plan_clips
+
+    root, _ = dropped
+    trial = open_dataset(root).trials[0]
+    entry = FrameCache(tmp_path / "cache").trial_frames(trial)
+    assert entry.ticks is not None
+    ticks = entry.ticks
+    n_windows = sum(ticks[e] - ticks[e - 3] == 3 for e in range(3, len(ticks)))
+    for cover in (False, True):
+        data = ClipDataset([trial], [entry], "dif", image_size=16, clip_len=12, stride=4,
+                           warmup=2, cover=cover)  # fmt: skip
+        assert len(data) > 0
+        for i in range(len(data)):
+            ends = data.window_ends(i)
+            length = int(data.clips[i, 2])
+            real = ticks[ends[:length]]
+            assert (np.diff(real) == 1).all(), f"clip {i} spans a gap: ticks {real}"
+            assert (ticks[ends] - ticks[ends - 3] == 3).all()  # each window gap-free
+        if cover:  # every gap-free window carries its loss exactly once
+            assert int(data.loss_mask.sum()) == n_windows
+        plan = plan_clips([trial], [entry.camera_frames], 4, 12, 4, 2, cover=cover)
+        assert len(plan.window_ends[0]) == len(ticks) - 3  # without ticks: windows across gaps
+    assert data.plan.window_ends[0].size == n_windows

@@ -161,8 +161,10 @@ class ClipDataModule(WalkIntentDataModule):
     def clip_plan(self, part: str) -> ClipPlan:
         """The clips of a split from the trials' labels alone (no frame decoded)."""
         trials = self._trials(part)
-        frames = [self.params.frames(t).rgb for t in trials]  # by timestamp when it has them
-        return plan_clips(trials, frames, **self._clip_args(part))
+        selections = [self.params.frames(t) for t in trials]  # by timestamp when it has them
+        frames = [s.rgb for s in selections]
+        ticks = [s.ticks if s.by_timestamp else None for s in selections]
+        return plan_clips(trials, frames, **self._clip_args(part), ticks=ticks)
 
     def summary(self) -> dict[str, Any]:
         """The parent's counts (the paper's balanced set) plus ``clips``: per split the number

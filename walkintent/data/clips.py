@@ -99,7 +99,8 @@ class ClipPlan:
 
     ``clips`` int32 ``[N, 3]`` (trial index, first window, real length); ``loss_mask`` bool
     ``[N, clip_len]`` (False on padding); per trial ``labels`` (int64), ``since_s`` (float32) and
-    ``camera_frames`` (camera-rate index of each window's last frame), one entry per window.
+    ``camera_frames`` (camera-rate index of each window's last frame) and ``window_ends``
+    (target-rate index of each window's last frame), one entry per window.
     """
 
     clips: np.ndarray
@@ -108,6 +109,7 @@ class ClipPlan:
     since_s: tuple[np.ndarray, ...]
     camera_frames: tuple[np.ndarray, ...]
     clip_len: int
+    window_ends: tuple[np.ndarray, ...] = ()
 
     def clip_indices(self, i: int) -> np.ndarray:
         """Window indices (into the trial's arrays) of clip ``i``'s ``clip_len`` positions, the
@@ -134,6 +136,24 @@ class ClipPlan:
         return {name: int(counts[i]) for i, name in enumerate(CLASSES)}
 
 
+def _gap_free_runs(ends: np.ndarray, ticks: np.ndarray | None) -> list[tuple[int, int]]:
+    """``(first window, number of windows)`` of each run of windows whose last frames are
+    consecutive ticks: a clip never spans a gap of a format-1.1 trial (one run without ticks)."""
+    if ticks is None or ends.size == 0:
+        return [(0, int(ends.size))] if ends.size else []
+    breaks = np.flatnonzero(np.diff(np.asarray(ticks, dtype=np.int64)[ends]) != 1) + 1
+    bounds = [0, *breaks.tolist(), int(ends.size)]
+    return [(a, b - a) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+
+
+def _window_times(trial: TrialRecording, cam: np.ndarray) -> np.ndarray:
+    """Seconds of each window's last frame: its timestamp (format 1.1) or ``frame / fps``."""
+    stamps = getattr(trial, "rgb_timestamps", None)
+    if stamps is None:
+        return cam / trial.fps
+    return np.asarray(stamps, dtype=np.float64)[cam] - float(stamps[0])
+
+
 def plan_clips(
     trials: Sequence[TrialRecording],
     target_frames: Sequence[np.ndarray],
@@ -145,25 +165,42 @@ def plan_clips(
     anticipation_s: float = 0.0,
     max_snap_s: float = 0.5,
     cover: bool = False,
+    ticks: Sequence[np.ndarray | None] | None = None,
 ) -> ClipPlan:
     """The clips of ``trials``; ``target_frames[k]``: the camera-rate index of each target-rate
     frame of trial ``k`` (``CachedTrialFrames.camera_frames``, or
-    :func:`~walkintent.data.sequences.downsample_indices` of its frame count)."""
+    :func:`~walkintent.data.sequences.downsample_indices` of its frame count).
+
+    ``ticks[k]``: the tick of each of those frames when trial ``k`` was selected by timestamp
+    (``CachedTrialFrames.ticks``, ``FrameSelection.ticks``). Windows across a gap are then left
+    out and clips are planned per gap-free run of windows, each run like a trial of its own.
+    """
     if len(target_frames) != len(trials):
         raise ValueError(f"{len(target_frames)} frame entries for {len(trials)} trials")
+    tick_list = list(ticks) if ticks is not None else [None] * len(trials)
+    if len(tick_list) != len(trials):
+        raise ValueError(f"{len(tick_list)} tick entries for {len(trials)} trials")
     rows: list[tuple[int, int, int]] = []
     masks: list[np.ndarray] = []
-    labels, since, cams = [], [], []
-    for k, (trial, frames) in enumerate(zip(trials, target_frames, strict=True)):
+    labels, since, cams, window_ends = [], [], [], []
+    for k, (trial, frames, trial_ticks) in enumerate(
+        zip(trials, target_frames, tick_list, strict=True)
+    ):
         frames = np.asarray(frames, dtype=np.int64)
-        cam = frames[trial_window_ends(len(frames), window)]
+        ends = trial_window_ends(len(frames), window, trial_ticks)
+        cam = frames[ends]
         lab = window_labels(
             trial_labels(trial, label_source, max_snap_s), cam, trial.fps, anticipation_s
         )
         labels.append(lab)
-        since.append(seconds_since_change(lab, cam / trial.fps))
+        since.append(seconds_since_change(lab, _window_times(trial, cam)))
         cams.append(cam)
-        spans = clip_spans(len(cam), clip_len, stride, warmup, cover)
+        window_ends.append(ends)
+        spans = [
+            (offset + first, length, mask)
+            for offset, n_windows in _gap_free_runs(ends, trial_ticks)
+            for first, length, mask in clip_spans(n_windows, clip_len, stride, warmup, cover)
+        ]
         if not spans:
             log.warning(
                 "trial %s: %d frames, fewer than one %d-frame window; left out of the clips",
@@ -183,6 +220,7 @@ def plan_clips(
         since_s=tuple(since),
         camera_frames=tuple(cams),
         clip_len=clip_len,
+        window_ends=tuple(window_ends),
     )
 
 
@@ -242,6 +280,7 @@ class ClipDataset(Dataset):
             anticipation_s,
             max_snap_s,
             cover,
+            [e.ticks for e in self.frames],
         )
         #: int32 ``[N, 3]``: trial index, first window, real length (< clip_len only if padded).
         self.clips = self.plan.clips
@@ -283,7 +322,7 @@ class ClipDataset(Dataset):
 
     def window_ends(self, i: int) -> np.ndarray:
         """Target-rate index of the last frame of each of item ``i``'s ``clip_len`` windows."""
-        return self.plan.clip_indices(i) + self.window - 1
+        return self.plan.window_ends[int(self.clips[i, 0])][self.plan.clip_indices(i)]
 
     def __getitem__(
         self, key: ItemKey
