@@ -163,7 +163,8 @@ def _print_report(report: LatencyReport) -> None:
     typer.echo(
         f"GFLOPs per decision (conv/matmul, FlopCounterMode, a multiply-add = 2): {gflops}\n"
         f"matmul float32 {report.matmul_size}x{report.matmul_size}, best of "
-        f"{report.matmul_repeats}: {report.matmul_gflops_per_s:.1f} GFLOP/s\n"
+        f"{report.matmul_repeats} before and after the rows: {report.matmul_gflops_per_s:.1f} "
+        "GFLOP/s\n"
         f"fp32 compute floor = GFLOPs / (GFLOP/s): {floor}\n"
         f"preprocessing alone (make_input of one window): {report.preprocess_median_ms:.2f} ms"
     )

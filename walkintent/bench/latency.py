@@ -88,7 +88,8 @@ class LatencyReport:
     notes: tuple[str, ...]
     #: GFLOPs of one decision's forward pass (``None``: could not be counted).
     gflops: float | None
-    #: Best of ``matmul_repeats`` float32 ``matmul_size``² matmuls.
+    #: Best of ``matmul_repeats`` float32 ``matmul_size``² matmuls, timed before and after
+    #: the rows (the better of the two).
     matmul_gflops_per_s: float
     matmul_size: int
     matmul_repeats: int
@@ -300,12 +301,15 @@ def bench_latency(
         limit = warmup + decisions + contract.window - 1
         frames, frames_text = _frames(contract, source, frame_size, limit)
         gflops = _gflops(runtimes)  # before the decoders move the networks to `device`
+        # the floor is timed before and after the rows, the best kept: on a machine whose
+        # load changes during the run, one timing alone would move every ratio
+        matmul_before = matmul_gflops_per_s(device=device)
         rows = tuple(
             measure_runtime(r, frames, decisions, warmup, device, min_duration_s)
             for r in runtimes.items
         )
         _, preprocess_ms = prepared_input(contract, frames)
-        matmul = matmul_gflops_per_s(device=device)
+        matmul = max(matmul_before, matmul_gflops_per_s(device=device))
     notes = list(runtimes.notes)
     if any(r.runtime.startswith(("onnxruntime", "openvino")) for r in rows):
         notes.append(
