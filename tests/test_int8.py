@@ -33,8 +33,8 @@ TINY = {
     "data.batch_size": 4,
     "data.num_workers": 0,
     "trainer.max_epochs": 1,
-    "trainer.limit_train_batches": 3,
-    "trainer.limit_val_batches": 2,
+    "trainer.limit_train_batches": 1,
+    "trainer.limit_val_batches": 1,
     "trainer.accelerator": "cpu",
     "trainer.devices": 1,
     "trainer.log_every_n_steps": 1,
@@ -97,6 +97,7 @@ def test_compare_decisions_against_sklearn() -> None:
         assert "points" in check.failure() and "agreement" in check.failure()
 
 
+@pytest.mark.slow  # the run2 fixture trains a tiny run (about 15 s on a quiet 2-core machine)
 def test_int8_export_writes_verifies_and_carries_the_contract(run2: Path, tmp_path: Path) -> None:
     results = export_run_formats(run2, ["onnx-int8"], calibration=24, tolerance_points=100.0)
     record = results["onnx-int8"]
@@ -158,6 +159,7 @@ def _constant(label: int) -> Any:
     return write
 
 
+@pytest.mark.slow
 def test_a_failed_check_keeps_fp32_and_says_by_how_much(
     run2: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -183,15 +185,32 @@ def test_a_failed_check_keeps_fp32_and_says_by_how_much(
     assert "refused" in saved and saved["passed"] is False and saved["delta_f1_points"] < 0
 
 
-def test_simulate_trials_runs_an_int8_file(run2: Path, tiny_synthetic: Path) -> None:
-    if not (run2 / INT8_FILE).is_file():
-        export_run_formats(run2, ["onnx-int8"], calibration=8, tolerance_points=100.0)
-    alone = run2 / "alone"
-    alone.mkdir(exist_ok=True)
-    shutil.copyfile(run2 / INT8_FILE, alone / INT8_FILE)
-    out = run2 / "sim-int8"
-    args = ["simulate-trials", str(alone / INT8_FILE), "--data", str(tiny_synthetic)]
-    result = runner.invoke(app, [*args, "--test", "3", "--out", str(out), "--no-plots"])
+class _Small(torch.nn.Module):
+    """A network small enough that a whole trial's replay costs little."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.conv = torch.nn.Conv2d(3, 8, 3, stride=2)
+        self.fc = torch.nn.Linear(8, 4)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.fc(torch.relu(self.conv(x)).mean(dim=(2, 3)))
+
+
+def test_simulate_trials_runs_an_int8_file(tiny_synthetic: Path, tmp_path: Path) -> None:
+    from walkintent.export import export_model
+    from walkintent.quantize import quantize_onnx
+
+    contract = {"input_form": "dif", "image_size": 16, "model": "small"}
+    export_model(_Small(), torch.rand(2, 3, 16, 16), tmp_path, contract, ("onnx",))
+    feeds = [{"input": torch.rand(4, 3, 16, 16).numpy()}]
+    quantize_onnx(tmp_path / "model.onnx", tmp_path / INT8_FILE, feeds)
+    alone = tmp_path / "alone" / INT8_FILE  # the file alone: its contract is inside
+    alone.parent.mkdir()
+    shutil.copyfile(tmp_path / INT8_FILE, alone)
+    out = tmp_path / "sim-int8"
+    args = ["simulate-trials", str(alone), "--data", str(tiny_synthetic), "--test", "3"]
+    result = runner.invoke(app, [*args, "--out", str(out), "--no-plots", "--threads", "1"])
     assert result.exit_code == 0, result.output
     summary = json.loads((out / "summary.json").read_text())
     assert summary["trials"] > 0

@@ -600,24 +600,26 @@ class ExportedModel:
 
 
 def ort_session(path: Path | str, provider: str = ORT_CPU, threads: int | None = None) -> Any:
-    """An ONNX Runtime session on one execution provider.
+    """An ONNX Runtime session on one execution provider, pinned as the walker should run it.
 
-    ``threads`` pins it as the walker should: ``intra_op_num_threads`` (the calling thread is
-    one of them), one inter-op thread, sequential execution, no spinning after a run (the
-    walker's other work gets the cores back). ``None`` keeps ONNX Runtime's defaults.
+    ``intra_op_num_threads = threads`` (the calling thread is one of them; ``None``: torch's
+    current thread count, so that ``--threads`` / ``torch.set_num_threads`` governs both
+    runtimes), one inter-op thread, sequential execution, and no spinning after a run: ONNX
+    Runtime's default spins its pool on every core, which steals the cores from the camera,
+    the preprocessing and the rest of the walker (and from other jobs on a shared machine).
     """
     if importlib.util.find_spec("onnxruntime") is None:
         raise WalkIntentError(f"{path}: running ONNX needs onnxruntime, which is not installed")
     import onnxruntime as ort
 
+    threads = torch.get_num_threads() if threads is None else int(threads)
+    if threads < 1:
+        raise ConfigError(f"threads must be >= 1, got {threads}")
     options = ort.SessionOptions()
-    if threads is not None:
-        if threads < 1:
-            raise ConfigError(f"threads must be >= 1, got {threads}")
-        options.intra_op_num_threads = int(threads)
-        options.inter_op_num_threads = 1
-        options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    options.intra_op_num_threads = threads
+    options.inter_op_num_threads = 1
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     providers = [provider] if provider == ORT_CPU else [provider, ORT_CPU]
     try:
         return ort.InferenceSession(str(path), sess_options=options, providers=providers)
