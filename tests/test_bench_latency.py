@@ -25,7 +25,8 @@ runner = CliRunner()
 # A --model run exports ONNX and measures it in ONNX Runtime when the onnx extra is installed
 # (dev includes it, so CI measures it); without it the row is missing and a note says why.
 HAS_ONNX = all(importlib.util.find_spec(m) for m in ("onnx", "onnxscript", "onnxruntime"))
-HAS_OPENVINO = importlib.util.find_spec("openvino") is not None
+#: CI installs the dev extra, which has OpenVINO: there its rows must be measured.
+HAS_OPENVINO = importlib.util.find_spec("openvino") is not None or bool(os.environ.get("CI"))
 
 
 def onnx_rows(int8: bool = False) -> list[str]:
