@@ -130,6 +130,18 @@ def test_int8_export_writes_verifies_and_carries_the_contract(run2: Path, tmp_pa
     meta = ort_session(path).get_modelmeta().custom_metadata_map
     assert json.loads(meta["walkintent.json"])["image_size"] == 32
 
+    # re-exporting another format keeps the verified int8 file's record; a record whose file
+    # is gone is dropped
+    from walkintent.training import export_run
+
+    export_run(run2, formats=["torchscript"])
+    exports = json.loads((run2 / "contract.json").read_text())["exports"]
+    assert exports["onnx-int8"] == saved["exports"]["onnx-int8"]
+    assert set(exports) >= {"torchscript", "onnx", "onnx-int8"}
+    (run2 / "model.pt2").unlink(missing_ok=True)
+    export_run(run2, formats=["torchscript"])
+    assert "export" not in json.loads((run2 / "contract.json").read_text())["exports"]
+
 
 def _constant(label: int) -> Any:
     """A broken "quantiser": the fp32 graph whose logits always choose ``label``."""

@@ -426,7 +426,7 @@ def export_model(
             "contract": spec.to_dict(),
             "input_shape": ["batch", *example.shape[1:]],
             "atol": atol,
-            "exports": export_record(results),
+            "exports": export_record(results, out),
         },
     )
     return results
@@ -456,12 +456,34 @@ def commit_staged(staged: Sequence[tuple[Path, Path]], out: Path) -> None:
         atomic.fsync_dir(out)
 
 
-def export_record(results: Mapping[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """``contract.json``'s ``exports``: each format's verification, its file by name only."""
-    return {
+def export_record(
+    results: Mapping[str, dict[str, Any]], out: Path | None = None
+) -> dict[str, dict[str, Any]]:
+    """``contract.json``'s ``exports``: each format's verification, its file by name only.
+
+    With ``out``, the records already in ``out``'s contract.json of the formats this export did
+    not make are kept while their file is still there (``export --formats torchscript`` must not
+    orphan a verified ``model.int8.onnx`` made from the same network).
+    """
+    record = {
         fmt: ({**r, "path": Path(r["path"]).name} if "path" in r else r)
         for fmt, r in results.items()
     }
+    if out is None:
+        return record
+    try:
+        previous = json.loads((out / CONTRACT_FILE).read_text(encoding="utf-8")).get("exports")
+    except (OSError, ValueError, AttributeError):
+        previous = None
+    kept = {
+        fmt: r
+        for fmt, r in (previous if isinstance(previous, dict) else {}).items()
+        if fmt not in record
+        and isinstance(r, dict)
+        and isinstance(r.get("path"), str)
+        and (out / r["path"]).is_file()
+    }
+    return {**kept, **record}
 
 
 Check = Callable[[str, Callable[[Tensor], Any], Sequence[Tensor]], float]

@@ -217,7 +217,7 @@ def export_step_model(
             "input_shape": [1, channels, size, size],
             "state_shape": spec.extra["state_shape"],
             "atol": atol,
-            "exports": export_record(results),
+            "exports": export_record(results, out),
         },
     )
     return results
