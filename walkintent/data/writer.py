@@ -44,7 +44,7 @@ from walkintent.data.schema import (
     DatasetInfo,
     TrialData,
 )
-from walkintent.errors import RecordingFormatError, WalkIntentError
+from walkintent.errors import OutputExistsError, RecordingFormatError, WalkIntentError
 
 RGB_FORMATS = ("mp4", "png")
 DEPTH_FORMATS = ("npz", "png")
@@ -111,6 +111,22 @@ def _camera_json(cam: CameraInfo, v1_1: bool) -> dict[str, object]:
     if cam.depth_to_colour is not None:
         camera["depth_to_colour"] = [[float(v) for v in row] for row in cam.depth_to_colour]
     return camera
+
+
+def prepare_output(out_dir: Path, force: bool) -> None:
+    """An empty ``out_dir`` for a new dataset (``synth``, ``import``); a non-empty one is refused
+    unless ``force`` (then emptied)."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise OutputExistsError(f"{out_dir} exists and is not a folder")
+    if out_dir.is_dir() and any(out_dir.iterdir()):
+        if not force:
+            raise OutputExistsError(f"{out_dir} is not empty (use --force to replace its contents)")
+        for child in out_dir.iterdir():
+            if child.is_dir() and not child.is_symlink():
+                shutil.rmtree(child)
+            else:
+                child.unlink()
+    out_dir.mkdir(parents=True, exist_ok=True)
 
 
 def write_dataset_info(root: Path, info: DatasetInfo) -> None:

@@ -10,7 +10,6 @@ written last, so an interrupted import never looks like a complete dataset (as `
 from __future__ import annotations
 
 import dataclasses
-import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,7 +28,6 @@ from walkintent.data.schema import (
     TrialData,
     TrialMeta,
 )
-from walkintent.errors import OutputExistsError
 from walkintent.importers import labels as label_rules
 from walkintent.importers.errors import SourceError
 from walkintent.importers.mapping import ImportMap
@@ -85,21 +83,6 @@ class ImportReport:
             "seconds": self.seconds,
             "trials": [dataclasses.asdict(t) for t in self.trials],
         }
-
-
-def prepare_output(out_dir: Path, force: bool) -> None:
-    """An empty ``out_dir``; a non-empty one is refused unless ``force`` (then emptied)."""
-    if out_dir.exists() and not out_dir.is_dir():
-        raise OutputExistsError(f"{out_dir} exists and is not a folder")
-    if out_dir.is_dir() and any(out_dir.iterdir()):
-        if not force:
-            raise OutputExistsError(f"{out_dir} is not empty (use --force to replace its contents)")
-        for child in out_dir.iterdir():
-            if child.is_dir() and not child.is_symlink():
-                shutil.rmtree(child)
-            else:
-                child.unlink()
-    out_dir.mkdir(parents=True, exist_ok=True)
 
 
 def _participants(imap: ImportMap, specs: list[TrialSpec]) -> tuple[Participant, ...]:
@@ -283,7 +266,7 @@ def import_sources(
     progress: bool = True,
 ) -> ImportReport:
     """Import every source into a new dataset at ``out_dir``; returns the per-trial report."""
-    from walkintent.data.writer import write_dataset_info, write_trial
+    from walkintent.data.writer import prepare_output, write_dataset_info, write_trial
 
     start = time.perf_counter()
     specs = trial_specs(sources, imap)

@@ -9,7 +9,6 @@ never looks like a complete dataset, and ``write_trial`` makes every trial folde
 from __future__ import annotations
 
 import multiprocessing
-import shutil
 import time
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -19,8 +18,7 @@ import cv2
 import numpy as np
 
 from walkintent.data.schema import CameraInfo, DatasetInfo, TrialData, TrialMeta
-from walkintent.data.writer import write_dataset_info, write_trial
-from walkintent.errors import OutputExistsError
+from walkintent.data.writer import prepare_output, write_dataset_info, write_trial
 from walkintent.synthetic import gait
 from walkintent.synthetic.camera import Geometry, crop_roi, make_camera
 from walkintent.synthetic.circuits import (
@@ -139,20 +137,6 @@ def _job(
     return trial.meta.n_frames, size
 
 
-def _prepare(out_dir: Path, force: bool) -> None:
-    if out_dir.exists() and not out_dir.is_dir():
-        raise OutputExistsError(f"{out_dir} exists and is not a folder")
-    if out_dir.is_dir() and any(out_dir.iterdir()):
-        if not force:
-            raise OutputExistsError(f"{out_dir} is not empty (use --force to replace its contents)")
-        for child in out_dir.iterdir():
-            if child.is_dir() and not child.is_symlink():
-                shutil.rmtree(child)
-            else:
-                child.unlink()
-    out_dir.mkdir(parents=True, exist_ok=True)
-
-
 def _single_threaded() -> None:
     """One OpenCV thread per worker process: the processes already fill the cores.
 
@@ -206,7 +190,7 @@ def generate_dataset(
 ) -> dict[str, object]:
     """Write a synthetic dataset into ``out_dir``; returns counts, seconds and bytes."""
     out_dir = Path(out_dir)
-    _prepare(out_dir, force)
+    prepare_output(out_dir, force)
     start = time.perf_counter()
     camera = make_camera(size)
     people = sample_participants(participants, seed)
