@@ -99,10 +99,12 @@ def test_wheel_metadata(wheel: zipfile.ZipFile) -> None:
     meta = Parser().parsestr(_dist_info(wheel, "METADATA"))
     requires = [r.replace(" ", "") for r in meta.get_all("Requires-Dist")]
     assert "omegaconf<2.5,>=2.3" in requires or "omegaconf>=2.3,<2.5" in requires
-    assert {"onnx", "dev"} <= set(meta.get_all("Provides-Extra"))
+    assert {"onnx", "openvino", "dev"} <= set(meta.get_all("Provides-Extra"))
     for package in ("onnx", "onnxscript", "onnxruntime"):
         assert any(r.startswith(package) and 'extra=="onnx"' in r for r in requires), package
-    assert any(r.startswith("walkintent[onnx]") and 'extra=="dev"' in r for r in requires)
+    assert any(r.startswith("openvino") and 'extra=="openvino"' in r for r in requires)
+    # the tests run with both extras: the ONNX export and the OpenVINO rows of bench latency
+    assert any(r.startswith("walkintent[onnx,openvino]") and 'extra=="dev"' in r for r in requires)
 
 
 # ---------------------------------------------------------------------------------------------
