@@ -516,3 +516,16 @@ def test_shipped_maps_load() -> None:
     assert ros.depth.scale_mm == 1.0
     sdk = load_map("realsense_sdk")
     assert sdk.depth.scale_mm is None and sdk.topics.depth_units is not None
+
+
+def test_a_topic_whose_frame_size_changes_is_refused() -> None:
+    """Colour and depth frames of one topic share one size: the first frame's."""
+    from walkintent.importers.bags import _Frames
+
+    frames = _Frames([], [])
+    frames.append(np.zeros((4, 6), np.uint16), 1)
+    frames.append(np.zeros((4, 6), np.uint16), 2)
+    changed = r"frame sizes change within the bag \(\(6, 4\) then \(8, 4\)\)"
+    with pytest.raises(ValueError, match=changed):
+        frames.append(np.zeros((4, 8), np.uint16), 3)
+    assert frames.t == [1, 2] and len(frames.frames) == 2

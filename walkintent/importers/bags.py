@@ -198,6 +198,16 @@ class _Frames:
     t: list[int]
     frames: list[np.ndarray]
 
+    def append(self, frame: np.ndarray, stamp: int) -> None:
+        """Add one decoded frame; every frame of a topic must have the first one's size."""
+        if self.frames and frame.shape != self.frames[0].shape:
+            raise ValueError(
+                f"frame sizes change within the bag ({self.frames[0].shape[1::-1]} "
+                f"then {frame.shape[1::-1]}): set camera.size to import it"
+            )
+        self.t.append(stamp)
+        self.frames.append(frame)
+
 
 def read_bag(path: Path, imap: ImportMap, progress: Progress | None = None) -> Recording:
     """Read one bag into a :class:`Recording` (frames decoded, registered, resized).
@@ -267,13 +277,7 @@ def read_bag(path: Path, imap: ImportMap, progress: Progress | None = None) -> R
                     )
                     if size is not None and rgb.shape[1::-1] != size:
                         rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
-                    if colour.frames and rgb.shape != colour.frames[0].shape:
-                        raise ValueError(
-                            f"frame sizes change within the bag ({colour.frames[0].shape[1::-1]} "
-                            f"then {rgb.shape[1::-1]}): set camera.size to import it"
-                        )
-                    colour.t.append(stamp)
-                    colour.frames.append(rgb)
+                    colour.append(rgb, stamp)
                     if progress is not None:
                         progress(len(colour.t), n_colour)
                 elif role == "depth":
@@ -304,13 +308,7 @@ def read_bag(path: Path, imap: ImportMap, progress: Progress | None = None) -> R
                     target = size or (None if info is None else (info.width, info.height))
                     if target is not None and d.shape[::-1] != tuple(target):
                         d = cv2.resize(d, tuple(target), interpolation=cv2.INTER_NEAREST)
-                    if depth.frames and d.shape != depth.frames[0].shape:
-                        raise ValueError(
-                            f"frame sizes change within the bag ({depth.frames[0].shape[::-1]} "
-                            f"then {d.shape[::-1]}): set camera.size to import it"
-                        )
-                    depth.t.append(stamp)
-                    depth.frames.append(d)
+                    depth.append(d, stamp)
                 elif role == "joystick":
                     joy_t.append(stamp)
                     joy_c.append(joy_class(msg.axes, msg.buttons, imap.joy))
