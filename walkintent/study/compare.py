@@ -134,6 +134,16 @@ def _focus(name: str, key: str) -> Getter:
     return get
 
 
+def _focus_measures(split: str) -> tuple[_Measure, ...]:
+    """Dice and IoU (mean and std) of one split's focus: ``<key>_mean`` / ``<key>_std``."""
+    return tuple(
+        _Measure(label, key, _focus(split, key if key.endswith("_std") else f"{key}_mean"),
+                 why=THRESHOLD)
+        for label, key in (("Dice", "dice"), ("Dice std", "dice_std"), ("IoU", "iou"),
+                           ("IoU std", "iou_std"))
+    )  # fmt: skip
+
+
 def _seg(part: str, key: str, scale: float = 100.0) -> Getter:
     return _get("segmentation", part, key, scale=scale)
 
@@ -156,28 +166,8 @@ MEASURES: dict[str, tuple[_Measure, ...]] = {
         _Measure("Recall (macro)", "recall", _get("val", "recall"), comparable=False, why=MACRO),
         _Measure("Training time", "train_time_h", _hours("train_time_s"), "h", False, TIME),
     ),
-    "focus_val": tuple(
-        _Measure(
-            label, key, _focus("val", f"{key}_mean" if "std" not in key else key), why=THRESHOLD
-        )
-        for label, key in (
-            ("Dice", "dice"),
-            ("Dice std", "dice_std"),
-            ("IoU", "iou"),
-            ("IoU std", "iou_std"),
-        )
-    ),  # fmt: skip
-    "focus_test": tuple(
-        _Measure(
-            label, key, _focus("test", f"{key}_mean" if "std" not in key else key), why=THRESHOLD
-        )
-        for label, key in (
-            ("Dice", "dice"),
-            ("Dice std", "dice_std"),
-            ("IoU", "iou"),
-            ("IoU std", "iou_std"),
-        )
-    ),  # fmt: skip
+    "focus_val": _focus_measures("val"),
+    "focus_test": _focus_measures("test"),
     "segmentation_val": (
         _Measure("Pixel accuracy", "accuracy", _seg("val", "accuracy")),
         _Measure("Loss", "loss", _seg("val", "loss", scale=1.0), unit=""),
