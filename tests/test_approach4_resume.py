@@ -10,17 +10,14 @@ the very clips that the uninterrupted run drew.
 from __future__ import annotations
 
 import json
-import os
 import signal
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 import torch
+from test_resume_faults import run_child
 
-TESTS = Path(__file__).resolve().parent
 OVERRIDES = {"trainer.max_epochs": 2, "export.formats": ["torchscript"]}
 
 CHILD = r"""
@@ -56,16 +53,7 @@ def _fit(
         "resume": resume,
         "kill_after_epoch": kill_after_epoch,
     }
-    done = subprocess.run(
-        [sys.executable, "-c", CHILD, str(TESTS), json.dumps(args)],
-        capture_output=True,
-        text=True,
-        timeout=900,
-        env={**os.environ, "PYTHONWARNINGS": "ignore"},
-    )
-    if kill_after_epoch is None:
-        assert done.returncode == 0, done.stderr[-4000:]
-    return done.returncode
+    return run_child(CHILD, args, may_die=kill_after_epoch is not None)
 
 
 def _last(run: Path) -> dict[str, Any]:

@@ -80,21 +80,27 @@ fit(tiny_config(**args["overrides"]), data_dir=args["data"], out=args["out"],
 """
 
 
-def _fit_in_child(
-    data: Path, out: Path, *, resume: bool = False, kill: dict[str, Any] | None = None
-) -> int:
-    args = {"overrides": OVERRIDES, "data": str(data), "out": str(out), "resume": resume}
-    args["kill"] = kill
+def run_child(child: str, args: dict[str, Any], *, may_die: bool) -> int:
+    """Run ``child`` (Python source) in a fresh interpreter with the tests folder and ``args``
+    (JSON) as its arguments; its exit code, which must be 0 unless it ``may_die`` (a kill)."""
     done = subprocess.run(
-        [sys.executable, "-c", CHILD, str(TESTS), json.dumps(args)],
+        [sys.executable, "-c", child, str(TESTS), json.dumps(args)],
         capture_output=True,
         text=True,
         timeout=900,
         env={**os.environ, "PYTHONWARNINGS": "ignore"},
     )
-    if kill is None:
+    if not may_die:
         assert done.returncode == 0, done.stderr[-4000:]
     return done.returncode
+
+
+def _fit_in_child(
+    data: Path, out: Path, *, resume: bool = False, kill: dict[str, Any] | None = None
+) -> int:
+    args = {"overrides": OVERRIDES, "data": str(data), "out": str(out), "resume": resume}
+    args["kill"] = kill
+    return run_child(CHILD, args, may_die=kill is not None)
 
 
 def _checkpoint(path: Path) -> dict[str, Any]:
