@@ -93,6 +93,32 @@ def check(
         raise typer.Exit(code=1)
 
 
+@app.command("truth")
+@user_errors
+def truth(
+    data_dir: Annotated[Path, typer.Argument(help="A synthetic dataset folder.")],
+    seed: Annotated[int, typer.Option(help="The seed the dataset was generated with.")] = 0,
+    quiet: Quiet = False,
+) -> None:
+    """Add the generator's ground truth (truth/kinematics.npz) to a synthetic dataset made
+    before it existed, replayed from its seed without rendering; only adds files."""
+    from rich.progress import track
+
+    from walkintent.kinematics.truth import backfill_truth
+
+    bar = None
+    if not quiet:
+
+        def bar(items):  # type: ignore[no-untyped-def]
+            return track(items, description="replaying trials", transient=True)
+
+    report = backfill_truth(data_dir, seed, progress=bar)
+    typer.echo(
+        f"{data_dir}: truth written for {report.written} trial(s), "
+        f"{report.kept} already had it (equal to the replay)"
+    )
+
+
 def _print_table(root: Path, result: dict) -> None:
     from rich.console import Console
     from rich.table import Table

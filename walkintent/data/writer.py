@@ -29,6 +29,7 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -286,6 +287,7 @@ def write_trial(
     fps: float = 30.0,
     overwrite: bool = False,
     compresslevel: int = 1,
+    extra_files: Mapping[str, bytes] | None = None,
 ) -> Path:
     """Write one trial to ``root/trials/<trial_id>`` atomically; return the final folder.
 
@@ -295,6 +297,9 @@ def write_trial(
     and raises ``root/dataset.json`` to "1.1" if it is already there.  Raises WalkIntentError
     naming the trial when an array has the wrong type, shape or count, or a timestamp array is
     not finite and strictly increasing.
+
+    ``extra_files`` maps paths relative to the trial folder (``truth/kinematics.npz``) to their
+    bytes, written inside the same atomic step (the generator's ground truth).
     """
     if rgb_format not in RGB_FORMATS or depth_format not in DEPTH_FORMATS:
         raise WalkIntentError(
@@ -333,6 +338,11 @@ def write_trial(
             times = getattr(trial, key)
             if times is not None:
                 (partial / file).write_text(timestamps_csv(times), encoding="utf-8")
+        for relative, data in (extra_files or {}).items():
+            target = partial / relative
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.chmod(target.parent, 0o755)
+            target.write_bytes(data)
         atomic.write_json(partial / "trial.json", _trial_json(trial, rgb_name, depth_name))
         os.chmod(partial, 0o755)
         if final.exists():

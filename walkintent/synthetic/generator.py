@@ -12,6 +12,7 @@ import multiprocessing
 import time
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -19,12 +20,14 @@ import numpy as np
 
 from walkintent.data.schema import CameraInfo, DatasetInfo, TrialData, TrialMeta
 from walkintent.data.writer import prepare_output, write_dataset_info, write_trial
+from walkintent.kinematics.truth import TRUTH_FILE, TrialTruth, truth_bytes, truth_from_simulation
 from walkintent.synthetic import gait
 from walkintent.synthetic.camera import Geometry, crop_roi, make_camera
 from walkintent.synthetic.circuits import (
     FPS,
     STAND_S,
     SUNLIGHT,
+    LabelDelays,
     TrialSpec,
     label_timeline,
     plan_timeline,
@@ -33,7 +36,8 @@ from walkintent.synthetic.circuits import (
 )
 from walkintent.synthetic.depth import DepthSensor
 from walkintent.synthetic.lighting import Glare, make_light
-from walkintent.synthetic.motion import commanded_speed, follow, pelvis_path
+from walkintent.synthetic.motion import Path as PelvisPath
+from walkintent.synthetic.motion import WalkerPose, commanded_speed, follow, pelvis_path
 from walkintent.synthetic.participants import SimParticipant, sample_participants
 from walkintent.synthetic.render import LegRenderer, render_frames
 from walkintent.synthetic.scene import Background
@@ -41,18 +45,29 @@ from walkintent.synthetic.scene import Background
 DATASET_NAME = "walkintent-synthetic"
 
 
-def synthesize_trial(
-    participant: SimParticipant,
-    spec: TrialSpec,
-    camera: CameraInfo,
-    rng_seed: int | Sequence[int],
-) -> TrialData:
-    """Simulate and render one trial (pure: no I/O).
+@dataclass(frozen=True)
+class Simulation:
+    """Everything of a trial that is simulated before rendering: motion, labels, sync.
 
-    ``extra`` holds the simulation's ground truth for tests and debugging: ``onsets_s``,
-    ``delays``, ``legs`` (world-frame poses), ``walker`` and ``steps``.
+    It consumes the trial's generator in the same order :func:`synthesize_trial` always has, so
+    :func:`simulate` alone replays a trial's motion exactly (the truth backfill) without
+    rendering a frame; ``rng`` is left where the rendering starts.
     """
-    rng = np.random.default_rng(rng_seed)
+
+    n_frames: int
+    path: PelvisPath
+    steps: list[gait.Step]
+    legs: gait.LegPoses
+    walker: WalkerPose
+    onsets_s: dict[str, float]
+    delays: LabelDelays
+    joy: np.ndarray
+    vel: np.ndarray
+    sync_frame: int
+
+
+def simulate(participant: SimParticipant, spec: TrialSpec, rng: np.random.Generator) -> Simulation:
+    """The trial's motion, true onsets, label delays and sync frame (no rendering)."""
     body, style, circuit, speed = participant.body, participant.gait, spec.circuit, spec.speed_mps
     tl = plan_timeline(circuit, speed, rng)
 
@@ -79,39 +94,63 @@ def synthesize_trial(
     joy = label_timeline(onsets_s, delays.joy_s, circuit, n_frames)
     vel = label_timeline(onsets_s, delays.vel_s, circuit, n_frames)
     sync_frame = int(rng.integers(5, 21))
+    return Simulation(n_frames, path, steps, legs, walker, onsets_s, delays, joy, vel, sync_frame)
+
+
+def simulated_meta(spec: TrialSpec, sim: Simulation) -> TrialMeta:
+    """The trial.json facts of a simulated trial."""
+    return TrialMeta(
+        trial_id=spec.trial_id,
+        participant=spec.participant,
+        circuit=spec.circuit,
+        speed_mps=spec.speed_mps,
+        light=spec.light,
+        n_frames=sim.n_frames,
+        sync_frame=sim.sync_frame,
+        true_onsets={k: int(round(v * FPS)) for k, v in sim.onsets_s.items()},
+    )
+
+
+def synthesize_trial(
+    participant: SimParticipant,
+    spec: TrialSpec,
+    camera: CameraInfo,
+    rng_seed: int | Sequence[int],
+) -> TrialData:
+    """Simulate and render one trial (pure: no I/O).
+
+    ``extra`` holds the simulation's ground truth for tests and debugging: ``onsets_s``,
+    ``delays``, ``legs`` (world-frame poses), ``walker``, ``steps``, ``path`` (the pelvis) and
+    ``truth`` (the :class:`~walkintent.kinematics.truth.TrialTruth` written beside the frames).
+    """
+    rng = np.random.default_rng(rng_seed)
+    sim = simulate(participant, spec, rng)
+    n_frames, walker, legs = sim.n_frames, sim.walker, sim.legs
 
     geometry = Geometry(camera)
     light = make_light(spec.light, camera, rng)
     background = Background(geometry, walker, rng, wall_m=float(rng.uniform(2.5, 3.5)))
     sensor = DepthSensor(camera, background.depth_mm, rng)
-    renderer = LegRenderer(geometry, walker, legs, body, participant.appearance, light)
+    renderer = LegRenderer(geometry, walker, legs, participant.body, participant.appearance, light)
     glare = Glare(camera, n_frames, rng) if spec.light == SUNLIGHT else None
     frames = render_frames(background, renderer, light, sensor, n_frames, rng, glare)
 
-    meta = TrialMeta(
-        trial_id=spec.trial_id,
-        participant=spec.participant,
-        circuit=circuit,
-        speed_mps=speed,
-        light=spec.light,
-        n_frames=n_frames,
-        sync_frame=sync_frame,
-        true_onsets={k: int(round(v * FPS)) for k, v in onsets_s.items()},
-    )
     return TrialData(
-        meta=meta,
+        meta=simulated_meta(spec, sim),
         rgb=frames.rgb,
         depth=frames.depth,
-        joy=joy,
-        vel=vel,
-        contacts=gait.contacts(steps, sync_frame / FPS),
+        joy=sim.joy,
+        vel=sim.vel,
+        contacts=gait.contacts(sim.steps, sim.sync_frame / FPS),
         silhouette=frames.silhouette,
         extra={
-            "onsets_s": onsets_s,
-            "delays": delays,
+            "onsets_s": sim.onsets_s,
+            "delays": sim.delays,
             "legs": legs,
             "walker": walker,
-            "steps": steps,
+            "steps": sim.steps,
+            "path": sim.path,
+            "truth": truth_from_simulation(sim, camera),
         },
     )
 
@@ -132,7 +171,15 @@ def _job(
     trial = synthesize_trial(
         participant, spec, camera, trial_seed(seed, spec.participant, spec.index)
     )
-    folder = write_trial(root, trial, rgb_format=rgb_format, fps=camera.fps)
+    truth = trial.extra["truth"]
+    assert isinstance(truth, TrialTruth)
+    folder = write_trial(
+        root,
+        trial,
+        rgb_format=rgb_format,
+        fps=camera.fps,
+        extra_files={TRUTH_FILE: truth_bytes(truth)},
+    )
     size = sum(f.stat().st_size for f in folder.rglob("*") if f.is_file())
     return trial.meta.n_frames, size
 
