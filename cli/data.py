@@ -144,13 +144,35 @@ def _print_table(root: Path, result: dict) -> None:
             names = (*CLASSES, "total", "rejected_windows")
             seg.add_row(part, *(str(counts[name]) for name in names))
         console.print(seg)
-    skipped = result.get("skipped_sequences", 0)
-    if skipped:
-        console.print(f"[yellow]{skipped} action sequence(s) too short for 40 frames were skipped")
+    causes = result.get("skipped_by_cause", {})
+    if causes.get("short"):
+        console.print(
+            f"[yellow]{causes['short']} action sequence(s) skipped: segment too short for 40 frames"
+        )
+    if causes.get("missing"):
+        console.print(f"[yellow]{causes['missing']} selected phase(s) missing from their trial")
+    if causes.get("gaps"):
+        console.print(
+            f"[yellow]{causes['gaps']} candidate sequence(s) lost to gaps: {_lost(result)}"
+        )
     timed = result.get("timestamps")
     if timed and timed["gaps"]:
         console.print(
             f"[yellow]{timed['trials']} trial(s) with timestamps: {timed['gaps']} gap(s), "
-            f"{timed['missing_ticks']} missing 15 Hz tick(s); no window spans a gap "
-            "(walkintent data check lists them)"
+            f"{timed['missing_ticks']} missing 15 Hz tick(s); {timed['bridged_gaps']} gap(s) of "
+            f"at most {timed['bridge_ticks']} tick(s) bridged ({timed['filled_ticks']} tick(s) "
+            f"filled with the nearest frame), {timed['splitting_gaps']} longer one(s) split the "
+            "sequences and windows (walkintent data check lists them)"
         )
+    for message in result.get("missing_classes", {}).values():
+        console.print(f"[red]{message}", soft_wrap=True)
+
+
+def _lost(result: dict) -> str:
+    """``train: walk 3, stop 1; test: walk 2`` from the summary's ``lost_to_gaps``."""
+    parts = []
+    for part, counts in result["lost_to_gaps"].items():
+        named = ", ".join(f"{name} {n}" for name, n in counts.items() if n)
+        if named:
+            parts.append(f"{part}: {named}")
+    return "; ".join(parts)

@@ -34,7 +34,9 @@ from walkintent.data.writer import write_dataset_info, write_trial
 from walkintent.errors import ConfigError, RecordingFormatError, WalkIntentError
 
 FPS = 30.0
-TOL = 0.5 / FPS  # the default tolerance
+TOL = 1.0 / FPS  # the default tolerance: one camera period
+BRIDGE = 2  # the default bridge: gaps of up to 2 ticks are filled
+OLD_TOL = 0.5 / FPS  # the rule before the bridge: half a period, nothing bridged
 
 
 def _camera(**extra: object) -> CameraInfo:
@@ -82,21 +84,57 @@ def dropped(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, TrialData]:
     return _write(tmp_path_factory.mktemp("ts") / "data", trial), trial
 
 
-def _reference(times: np.ndarray, other: np.ndarray | None, tol: float) -> tuple:
-    """An independent NumPy computation: every tick against every frame."""
+def _one_stream(stamps: np.ndarray, ticks: np.ndarray, tol: float) -> tuple:
+    """Every tick against every frame; a frame two ticks want goes to the nearer tick (the
+    earlier on a tie), the other one takes the nearest frame on its far side if it is free
+    and within the tolerance."""
+    dist = np.abs(stamps[:, None] - ticks[None, :])
+    nearest = dist.argmin(axis=0)
+    ok = dist.min(axis=0) <= tol + 1e-9
+    for k in range(len(ticks) - 1):
+        if not (ok[k] and ok[k + 1] and nearest[k] == nearest[k + 1]):
+            continue
+        f = nearest[k]
+        loser = k if dist[f, k] > dist[f, k + 1] else k + 1
+        side = np.arange(f) if loser == k else np.arange(f + 1, len(stamps))
+        other = loser - 1 if loser == k else loser + 1
+        if side.size:
+            alt = side[dist[side, loser].argmin()]
+            taken = 0 <= other < len(ticks) and ok[other] and nearest[other] == alt
+            if dist[alt, loser] <= tol + 1e-9 and not taken:
+                nearest[loser] = alt
+                continue
+        ok[loser] = False
+    return nearest, ok, dist
+
+
+def _reference(times: np.ndarray, other: np.ndarray | None, tol: float, bridge: int = 0) -> tuple:
+    """An independent NumPy computation of the selection: (rgb, depth, ticks, n_ticks)."""
     n_ticks = 0
-    while times[0] + n_ticks / 15.0 <= times[-1] + tol:
+    while times[0] + n_ticks / 15.0 <= times[-1] + min(tol, 1 / 60) + 1e-9:
         n_ticks += 1
     ticks = times[0] + np.arange(n_ticks) / 15.0
-    dist = np.abs(times[:, None] - ticks[None, :])
-    nearest = dist.argmin(axis=0)
-    ok = dist.min(axis=0) <= tol
-    depth = nearest
+    nearest, ok, dist = _one_stream(times, ticks, tol)
+    depth, d_dist = nearest, dist
     if other is not None:
-        d_dist = np.abs(other[:, None] - ticks[None, :])
-        depth = d_dist.argmin(axis=0)
-        ok &= d_dist.min(axis=0) <= tol
-    return nearest[ok], depth[ok], np.flatnonzero(ok), n_ticks
+        depth, d_ok, d_dist = _one_stream(other, ticks, tol)
+        ok = ok & d_ok
+    filled = np.zeros(n_ticks, dtype=bool)
+    k = 0
+    while k < n_ticks:  # runs of missing ticks between two kept ones, at most ``bridge`` long
+        if ok[k]:
+            k += 1
+            continue
+        end = k
+        while end < n_ticks and not ok[end]:
+            end += 1
+        if k > 0 and end < n_ticks and end - k <= bridge:
+            filled[k:end] = True
+        k = end
+    nearest = np.where(filled, dist.argmin(axis=0), nearest)
+    depth = np.where(filled, d_dist.argmin(axis=0), depth)
+    keep = ok | filled
+    return nearest[keep], depth[keep], np.flatnonzero(keep), n_ticks
 
 
 # --------------------------------------------------------------------------- the selection
@@ -107,18 +145,43 @@ def test_selection_picks_the_nearest_frames_within_the_tolerance() -> None:
     t, d = trial.rgb_timestamps, trial.depth_timestamps
     assert t is not None and d is not None
     for depth in (None, d):
-        sel = timestamp_selection(t, depth, 15.0, TOL)
-        rgb, dep, ticks, n_ticks = _reference(t, depth, TOL)
-        np.testing.assert_array_equal(sel.rgb, rgb)
-        np.testing.assert_array_equal(sel.depth, rgb if depth is None else dep)
-        np.testing.assert_array_equal(sel.ticks, ticks)
-        missing = np.setdiff1d(np.arange(n_ticks), ticks)
-        assert sel.missing_ticks == len(missing) > 0
-        assert [g.first_tick for g in sel.gaps] == [
-            int(m) for i, m in enumerate(missing) if i == 0 or missing[i - 1] != m - 1
-        ]
-    # the burst (frames 300..305 gone) is one gap of at least two ticks
+        for tol in (OLD_TOL, TOL, 0.05):
+            sel = timestamp_selection(t, depth, 15.0, tol)
+            rgb, dep, ticks, n_ticks = _reference(t, depth, tol)
+            np.testing.assert_array_equal(sel.rgb, rgb)
+            np.testing.assert_array_equal(sel.depth, rgb if depth is None else dep)
+            np.testing.assert_array_equal(sel.ticks, ticks)
+            missing = np.setdiff1d(np.arange(n_ticks), ticks)
+            assert sel.missing_ticks == len(missing) > 0
+            assert [g.first_tick for g in sel.gaps] == [
+                int(m) for i, m in enumerate(missing) if i == 0 or missing[i - 1] != m - 1
+            ]
+            assert len(set(sel.rgb.tolist())) == len(sel.rgb)  # one tick per frame
+    # the burst (frames 360..365 gone) is one gap of at least two ticks
     assert max(g.missing for g in sel.gaps) >= 2
+
+
+def test_one_camera_period_survives_single_drops_and_bridging_fills_short_gaps() -> None:
+    """With the default tolerance a dropped tick frame is replaced by its neighbour (no gap);
+    a gap of at most ``bridge`` ticks is filled with the nearest frames, flagged, and splits
+    nothing; a longer one still splits."""
+    n = 300
+    times = np.arange(n) / FPS
+    single = np.delete(times, [40])  # tick 20's own frame
+    assert [g.missing for g in timestamp_selection(single, None, 15.0, OLD_TOL).gaps] == [1]
+    assert not timestamp_selection(single, None, 15.0, TOL).gaps
+    short = np.delete(times, range(100, 105))  # ticks 50..52's frames: tick 51 has none near
+    sel = timestamp_selection(short, None, 15.0, TOL, bridge_ticks=BRIDGE)
+    assert [(g.first_tick, g.missing, g.bridged) for g in sel.gaps] == [(51, 1, True)]
+    assert sel.filled is not None and sel.ticks[sel.filled].tolist() == [51]
+    assert (np.diff(sel.ticks) == 1).all() and sel.stretches() == [(0, len(sel.ticks))]
+    assert sel.filled_ticks == 1 and not sel.splitting_gaps
+    unbridged = timestamp_selection(short, None, 15.0, TOL, bridge_ticks=0)
+    assert unbridged.filled is None and len(unbridged.stretches()) == 2
+    long = np.delete(times, range(100, 110))  # ticks 51..54 missing: longer than the bridge
+    sel = timestamp_selection(long, None, 15.0, TOL, bridge_ticks=BRIDGE)
+    assert [(g.missing, g.bridged) for g in sel.gaps] == [(4, False)]
+    assert len(sel.stretches()) == 2 and sel.filled is None
 
 
 def test_selection_of_exact_timestamps_is_every_second_frame() -> None:
@@ -128,11 +191,14 @@ def test_selection_of_exact_timestamps_is_every_second_frame() -> None:
         assert not sel.gaps
 
 
-def test_tolerance_must_be_below_half_a_tick() -> None:
-    with pytest.raises(ConfigError, match="half a tick"):
-        PrepParams(tolerance_s=1 / 30)
-    with pytest.raises(ConfigError, match="half a tick"):
+def test_tolerance_must_be_below_one_tick() -> None:
+    with pytest.raises(ConfigError, match="one tick"):
+        PrepParams(tolerance_s=1 / 15)
+    with pytest.raises(ConfigError, match="one tick"):
         timestamp_selection(np.arange(3) / FPS, None, 15.0, 0.0)
+    with pytest.raises(ConfigError, match="whole number"):
+        PrepParams(bridge_ticks=-1)
+    assert PrepParams(tolerance_s=0.05).tolerance_for(FPS) == 0.05
 
 
 def test_window_ends_skip_gaps() -> None:
@@ -166,7 +232,7 @@ def test_preparation_follows_the_selection_and_no_window_crosses_a_gap(
     root, written = dropped
     trial = open_dataset(root).trials[0]
     assert trial.rgb_timestamps is not None
-    rgb, _, ticks, _ = _reference(trial.rgb_timestamps, trial.depth_timestamps, TOL)
+    rgb, _, ticks, _ = _reference(trial.rgb_timestamps, trial.depth_timestamps, TOL, BRIDGE)
     cache = FrameCache(tmp_path / "cache")
     entry = cache.trial_frames(trial)
     np.testing.assert_array_equal(entry.camera_frames, rgb)
@@ -203,8 +269,11 @@ def test_data_check_reports_drops_and_gaps(dropped: tuple[Path, TrialData]) -> N
     assert report.frames["depth"] == 750
     (timing,) = report.timing
     assert timing.rgb_dropped == 750 - len(written.rgb) and timing.depth_dropped == 0
-    sel = timestamp_selection(written.rgb_timestamps, written.depth_timestamps, 15.0, TOL)  # type: ignore[arg-type]
+    sel = timestamp_selection(written.rgb_timestamps, written.depth_timestamps, 15.0, TOL, BRIDGE)  # type: ignore[arg-type]
     assert timing.gaps == tuple((g.time_s, g.missing) for g in sel.gaps)
+    assert timing.splitting == tuple((g.time_s, g.missing) for g in sel.splitting_gaps)
+    assert timing.splitting  # the burst
+    assert any(line.startswith("candidate sequences lost to gaps:") for line in report.notes())
     assert any("dropped" in line and "gaps at" in line for line in report.notes())
     assert report.to_dict()["timestamps"][0]["missing_ticks"] == sel.missing_ticks
 
@@ -255,7 +324,31 @@ def test_a_v10_dataset_is_written_and_prepared_as_before(tmp_path: Path) -> None
     text = json.dumps(facts, sort_keys=True, separators=(",", ":"))
     assert dataset_digest(rec.info) == hashlib.sha256(text.encode()).hexdigest()[:32]
     entry = FrameCache(tmp_path / "cache").trial_frames(loaded)
-    assert entry.ticks is None
+    assert entry.ticks is None and entry.filled is None
+    # the cache keys are the formula of the releases before the timing rule (no bridge, no
+    # rule version), so every prepared version-1.0 entry is reused as it is
+    cache = FrameCache(tmp_path / "cache")
+
+    def digest(data: dict) -> str:
+        text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    old_params = {"target_fps": 15.0, "seq_len": 40, "window": 4, "selection": "paper-alternation"}
+    fingerprint = loaded.fingerprint()
+    assert cache.sequences_key(loaded, 1) == digest({
+        "kind": "sequences", "version": 1, "fingerprint": fingerprint, "params": old_params,
+        "phases": ["turn", "walk_before"],
+    })  # fmt: skip
+    assert cache.trial_key(loaded) == digest(
+        {"kind": "trial", "version": 1, "fingerprint": fingerprint, "target_fps": 15.0}
+    )
+    stored = json.loads(next((tmp_path / "cache").glob("trial-*.json")).read_text())
+    assert "filled" not in stored and "ticks" not in stored
+    seq = cache.sequences(loaded, 1)
+    meta = json.loads(
+        (tmp_path / "cache" / f"seq-{cache.sequences_key(loaded, 1)}.json").read_text()
+    )
+    assert meta["params"] == old_params and "filled" not in meta and seq.filled == ((), ())
 
 
 def test_exact_timestamps_prepare_like_version_10(tmp_path: Path) -> None:
@@ -405,7 +498,14 @@ def test_online_downsample_by_time_is_the_same_selection() -> None:
     times = np.asarray(trial.rgb_timestamps)
     stream = [(np.array([i]), float(t)) for i, t in enumerate(times)]
     picked = [int(f[0][0]) for f in downsample(stream, FPS, by_time=True)]
-    np.testing.assert_array_equal(picked, timestamp_selection(times, None, 15.0, TOL).rgb)
+    np.testing.assert_array_equal(picked, timestamp_selection(times, None, 15.0, TOL, BRIDGE).rgb)
+    for tol, bridge in ((OLD_TOL, 0), (0.05, 1)):
+        picked = [
+            int(f[0][0])
+            for f in downsample(stream, FPS, by_time=True, tolerance_s=tol, bridge_ticks=bridge)
+        ]
+        want = timestamp_selection(times, None, 15.0, tol, bridge).rgb
+        np.testing.assert_array_equal(picked, want)
     plain = [int(f[0][0]) for f in downsample(stream, FPS)]
     np.testing.assert_array_equal(plain, np.arange(0, len(times), 2))
 
@@ -420,11 +520,16 @@ def test_data_summary_counts_the_gaps(tmp_path: Path) -> None:
     for p in (1, 2, 3):
         trial = make_trial(f"P0{p}_T01", p, "right", tag=p)
         times = np.arange(trial.meta.n_frames) / FPS
-        if p == 2:  # one gap: frame 100 (a tick's frame) missing
-            times[100:] += 1 / FPS
+        if p == 2:  # frames 100..104 missing: tick 51 has no frame within a period (bridged)
+            times[100:] += 5 / FPS
+        if p == 3:  # frames 100..109 missing: ticks 51..54 (a gap longer than the bridge)
+            times[100:] += 10 / FPS
         write_trial(root, replace(trial, rgb_timestamps=times), rgb_format="png")
     result = summarize(open_dataset(root), Split((1,), (2,), (3,)))
-    assert result["timestamps"] == {"trials": 3, "gaps": 1, "missing_ticks": 1}
+    assert result["timestamps"] == {
+        "trials": 3, "gaps": 2, "missing_ticks": 5, "bridged_gaps": 1, "filled_ticks": 1,
+        "splitting_gaps": 1, "bridge_ticks": BRIDGE,
+    }  # fmt: skip
 
 
 def test_dataset_version_in_either_writing_order_and_fingerprint(tmp_path: Path) -> None:
@@ -465,25 +570,31 @@ def test_the_tolerance_is_a_config_key_that_reaches_preparation_and_the_simulati
     from walkintent.replay.run import _cache_options
 
     with pytest.raises(ConfigError, match="data.timestamp_tolerance_s"):
-        with_overrides(load_config("approach2"), {"data.timestamp_tolerance_s": 0.05})
-    loose = 1 / 30 - 1e-3
-    config = with_overrides(load_config("approach2"), {"data.timestamp_tolerance_s": loose})
+        with_overrides(load_config("approach2"), {"data.timestamp_tolerance_s": 0.07})
+    with pytest.raises(ConfigError, match="data.bridge_ticks"):
+        with_overrides(load_config("approach2"), {"data.bridge_ticks": -1})
+    loose = 0.05
+    config = with_overrides(
+        load_config("approach2"), {"data.timestamp_tolerance_s": loose, "data.bridge_ticks": 0}
+    )
     assert config["data"]["timestamp_tolerance_s"] == pytest.approx(loose)
     root, _ = dropped
     module = WalkIntentDataModule(root, cache_dir=tmp_path / "c", **{
         k: v for k, v in config["data"].items() if k not in ("cache_dir", "data_dir")
     })  # fmt: skip
     assert module.params.tolerance_s == pytest.approx(loose)
+    assert module.params.bridge_ticks == 0
     cache_dir, params = _cache_options(config)
-    assert params.tolerance_s == pytest.approx(loose)
+    assert params.tolerance_s == pytest.approx(loose) and params.bridge_ticks == 0
     trial = open_dataset(root).trials[0]
     assert trial.rgb_timestamps is not None
-    tight = FrameCache(tmp_path / "t").trial_frames(trial)
+    tight = FrameCache(tmp_path / "t", PrepParams(bridge_ticks=0)).trial_frames(trial)
     wide = FrameCache(tmp_path / "w", params).trial_frames(trial)
     want, _, _, _ = _reference(trial.rgb_timestamps, trial.depth_timestamps, loose)
     np.testing.assert_array_equal(wide.camera_frames, want)
     assert len(wide.camera_frames) > len(tight.camera_frames)  # fewer ticks lost to the drops
-    assert _cache_options(None)[1].tolerance_s is None  # a model file: the default
+    default = _cache_options(None)[1]  # a model file: the defaults
+    assert default.tolerance_s is None and default.bridge_ticks == BRIDGE
 
 
 def test_approach4_clips_never_span_a_gap(dropped: tuple[Path, TrialData], tmp_path: Path) -> None:

@@ -36,7 +36,6 @@ MASK_SOURCES = ("depth", "silhouette")
 EXPORT_FORMATS = ("torchscript", "export", "onnx", "onnx-int8")  # onnx-int8: walkintent.quantize
 
 
-
 # --------------------------------------------------------------------------- the schema
 
 
@@ -61,8 +60,13 @@ class DataConfig:
     augment: bool = True  # brightness/contrast, shift, zoom, Gaussian blur
     cache_dir: str | None = None  # prepared-frame cache; None = $WALKINTENT_HOME/prepared
     # format-1.1 trials (per-frame timestamps): how far from a 1/15 s tick a frame may be and
-    # still be taken for it; None = half the camera's frame period (docs/data-format.md)
+    # still be taken for it; None = one camera frame period (docs/data-format.md)
     timestamp_tolerance_s: float | None = None
+    # format-1.1 trials: gaps of at most this many 15 Hz ticks are bridged (filled with the
+    # nearest frames) by sequences and windows; longer ones split them
+    bridge_ticks: int = 2
+    # a split in which a class has no sequence is an error unless this is true
+    allow_missing_classes: bool = False
 
     def __post_init__(self) -> None:
         _choice("data.input_form", self.input_form, INPUT_FORMS)
@@ -73,6 +77,7 @@ class DataConfig:
                 check_tolerance(self.timestamp_tolerance_s, 15.0)
             except ConfigError as exc:
                 raise ConfigError(f"data.timestamp_tolerance_s: {exc}") from None
+        _at_least("data.bridge_ticks", self.bridge_ticks, 0)
         _at_least("data.image_size", self.image_size, 16)
         _at_least("data.batch_size", self.batch_size, 1)
         _at_least("data.num_workers", self.num_workers, 0)
@@ -219,8 +224,10 @@ class FilterConfig:
         _between("online.filter.switch_threshold", self.switch_threshold, 0.0, 1.0)
         if self.class_prior is not None:
             if len(self.class_prior) != 4 or not all(p > 0 for p in self.class_prior):
-                raise ConfigError("online.filter.class_prior must be 4 positive numbers, got "
-                                  f"{self.class_prior!r}")
+                raise ConfigError(
+                    "online.filter.class_prior must be 4 positive numbers, got "
+                    f"{self.class_prior!r}"
+                )
 
 
 @dataclass
@@ -281,8 +288,10 @@ class TemporalConfig:
             _at_least("temporal.warmup", self.warmup, 0)
             for key in ("clip_len", "eval_clip_len"):
                 if self.warmup >= getattr(self, key):
-                    raise ConfigError(f"temporal.warmup ({self.warmup}) must be below "
-                                      f"temporal.{key} ({getattr(self, key)})")
+                    raise ConfigError(
+                        f"temporal.warmup ({self.warmup}) must be below "
+                        f"temporal.{key} ({getattr(self, key)})"
+                    )
 
 
 @dataclass
@@ -312,8 +321,9 @@ class ExperimentConfig:
         if self.approach == 3 and self.segmentation is None:
             self.segmentation = SegmentationConfig()
         if self.approach != 3 and self.segmentation is not None:
-            raise ConfigError("segmentation.* is approach 3's first stage; this is approach "
-                              f"{self.approach}")
+            raise ConfigError(
+                f"segmentation.* is approach 3's first stage; this is approach {self.approach}"
+            )
         if self.approach == 4 and self.temporal is None:
             self.temporal = TemporalConfig()
         if self.approach != 4 and self.temporal is not None:
@@ -627,4 +637,3 @@ __all__ = [
     "validate",
     "with_overrides",
 ]
-

@@ -14,7 +14,9 @@ data:
   num_workers: 2
   augment: true         # brightness/contrast, shift, zoom, Gaussian blur (no rotation or flip)
   cache_dir: null       # prepared-frame cache; null = $WALKINTENT_HOME/prepared
-  timestamp_tolerance_s: null  # format-1.1 trials: nearest frame to a 1/15 s tick within this; null = half a camera period
+  timestamp_tolerance_s: null  # format-1.1 trials: nearest frame to a 1/15 s tick within this; null = one camera period
+  bridge_ticks: 2              # format-1.1 trials: gaps of up to 2 ticks are filled with the nearest frames; longer ones split
+  allow_missing_classes: false # true: train even when a split has no sequence of a class (else an error)
 optim:                  # SGD with Nesterov momentum; LR halves on a 4-epoch train-loss plateau
   lr: 1.0e-3
   momentum: 0.9

@@ -54,9 +54,12 @@ import numpy as np
 from walkintent import atomic
 from walkintent.data.format import TrialRecording
 from walkintent.data.sequences import (
+    DEFAULT_BRIDGE_TICKS,
+    TIMING_RULE_VERSION,
     FrameSelection,
     SkippedSequence,
     TrialPlan,
+    check_bridge_ticks,
     check_tolerance,
     default_tolerance,
     plan_trial,
@@ -82,8 +85,10 @@ class PrepParams:
     """The preparation parameters the cached frames depend on.
 
     ``tolerance_s``: how far from a 1/15 s tick a frame may be and still be taken for it, for
-    trials with timestamps (format 1.1); None = half a camera frame period
-    (:func:`~walkintent.data.sequences.default_tolerance`).  Trials without timestamps ignore it.
+    trials with timestamps (format 1.1); None = one camera frame period
+    (:func:`~walkintent.data.sequences.default_tolerance`).  ``bridge_ticks``: the longest gap
+    (in ticks) that sequences and windows run across, its ticks filled with the nearest frames.
+    Trials without timestamps ignore both.
     """
 
     target_fps: float = 15.0
@@ -91,18 +96,34 @@ class PrepParams:
     window: int = 4
     selection: str = "paper-alternation"
     tolerance_s: float | None = None
+    bridge_ticks: int = DEFAULT_BRIDGE_TICKS
 
     def __post_init__(self) -> None:
         if self.tolerance_s is not None:
             check_tolerance(self.tolerance_s, self.target_fps)
+        check_bridge_ticks(self.bridge_ticks)
 
-    def key(self) -> dict[str, Any]:
-        """The parameters as a cache key's part: ``tolerance_s`` only when set, so that every
-        entry made before it existed keeps its key."""
+    def key(self, timed: bool = False) -> dict[str, Any]:
+        """The parameters as a cache key's part.
+
+        Version 1.0 (``timed`` False): exactly the key of the releases before the timing rule
+        existed (``tolerance_s`` only when set, no bridge), so every such entry keeps its key.
+        A trial with timestamps (``timed``) adds the timing rule's version and the bridge, so
+        an entry selected under an older rule is never served.
+        """
         data = asdict(self)
+        del data["bridge_ticks"]
         if data["tolerance_s"] is None:
             del data["tolerance_s"]
+        if timed:
+            data["timing"] = {"rule": TIMING_RULE_VERSION, "bridge_ticks": self.bridge_ticks}
         return data
+
+    def tolerance_for(self, fps: float) -> float:
+        """The selection tolerance a trial of camera rate ``fps`` is prepared with."""
+        if self.tolerance_s is not None:
+            return self.tolerance_s
+        return default_tolerance(fps, self.target_fps)
 
     def frames(self, trial: TrialRecording) -> FrameSelection:
         """The trial's target-rate frames: by timestamp when it has timestamps, else every
@@ -111,11 +132,12 @@ class PrepParams:
             return uniform_selection(
                 trial.meta.n_frames, trial.fps, self.target_fps, where=trial.dataset_file
             )
-        tolerance = (
-            self.tolerance_s if self.tolerance_s is not None else default_tolerance(trial.fps)
-        )
         return timestamp_selection(
-            trial.rgb_timestamps, trial.depth_timestamps, self.target_fps, tolerance
+            trial.rgb_timestamps,
+            trial.depth_timestamps,
+            self.target_fps,
+            self.tolerance_for(trial.fps),
+            self.bridge_ticks,
         )
 
     def plan(self, trial: TrialRecording, position: int) -> TrialPlan:
@@ -185,6 +207,8 @@ class CachedSequences(_MappedEntry):
     phases: tuple[str, ...]
     camera_frames: np.ndarray  # int64 [n_seq, seq_len]
     skipped: tuple[SkippedSequence, ...] = field(default=())
+    #: per sequence, the positions of the frames that fill a bridged gap (format 1.1)
+    filled: tuple[tuple[int, ...], ...] = field(default=())
 
 
 @dataclass(eq=False)
@@ -198,6 +222,8 @@ class CachedTrialFrames(_MappedEntry):
     #: int64 [T15]: the tick of each frame when selected by timestamp (a jump = a gap: no
     #: window spans it); None for version-1.0 trials (every tick kept).
     ticks: np.ndarray | None = None
+    #: bool [T15]: frames that fill a bridged gap (the nearest frame stands in), or None
+    filled: np.ndarray | None = None
 
 
 @dataclass(eq=False)
@@ -265,6 +291,28 @@ def _source_masks(
     return masks, rejected
 
 
+def _timed(trial: TrialRecording) -> bool:
+    """Whether the trial is selected by timestamp (format 1.1), so its keys carry the rule."""
+    return trial.rgb_timestamps is not None
+
+
+def _skipped_row(skipped: SkippedSequence) -> list[Any]:
+    """A skipped phase in an entry's JSON: ``[phase, length]`` as before the causes existed,
+    ``[phase, length, cause, segment]`` where the cause is not the one the length implies (lost
+    to gaps: format 1.1 only)."""
+    legacy = SkippedSequence(skipped.phase, skipped.length)
+    if skipped.cause != legacy.cause:
+        return [skipped.phase, skipped.length, skipped.cause, skipped.segment]
+    return [skipped.phase, skipped.length]
+
+
+def _skipped(row: list[Any]) -> SkippedSequence:
+    if len(row) == 4:
+        return SkippedSequence(str(row[0]), int(row[1]), str(row[2]), int(row[3]))
+    phase, length = row
+    return SkippedSequence(str(phase), int(length))
+
+
 def _digest(data: dict[str, Any]) -> str:
     text = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
@@ -306,7 +354,7 @@ class FrameCache:
                 "kind": "sequences",
                 "version": CACHE_VERSION,
                 "fingerprint": trial.fingerprint(),
-                "params": self.params.key(),
+                "params": self.params.key(_timed(trial)),
                 "phases": list(selected_phases(position)),
             }
         )
@@ -318,13 +366,17 @@ class FrameCache:
                 "version": CACHE_VERSION,
                 "fingerprint": trial.fingerprint(),
                 "target_fps": self.params.target_fps,
-                **self._tolerance_key(),
+                **self._tolerance_key(trial),
             }
         )
 
-    def _tolerance_key(self) -> dict[str, float]:
+    def _tolerance_key(self, trial: TrialRecording) -> dict[str, Any]:
+        """A whole-trial key's timing part: as before the timing rule for version 1.0."""
         tolerance = self.params.tolerance_s
-        return {} if tolerance is None else {"tolerance_s": tolerance}
+        key: dict[str, Any] = {} if tolerance is None else {"tolerance_s": tolerance}
+        if _timed(trial):
+            key["timing"] = {"rule": TIMING_RULE_VERSION, "bridge_ticks": self.params.bridge_ticks}
+        return key
 
     def masks_key(self, trial: TrialRecording, position: int, source: MaskSource) -> str:
         return _digest(
@@ -333,7 +385,7 @@ class FrameCache:
                 "version": MASK_CACHE_VERSION,
                 "source": source.key(),
                 "fingerprint": trial.fingerprint(),
-                "params": self.params.key(),
+                "params": self.params.key(_timed(trial)),
                 "phases": list(selected_phases(position)),
             }
         )
@@ -346,7 +398,7 @@ class FrameCache:
                 "source": source.key(),
                 "fingerprint": trial.fingerprint(),
                 "target_fps": self.params.target_fps,
-                **self._tolerance_key(),
+                **self._tolerance_key(trial),
             }
         )
 
@@ -370,7 +422,8 @@ class FrameCache:
             shape = tuple(int(v) for v in data["shape"])
             labels = np.asarray(data["labels"], dtype=np.int64).reshape(shape[0])
             frames = np.asarray(data["camera_frames"], dtype=np.int64).reshape(shape[:2])
-            skipped = tuple(SkippedSequence(str(p), int(n)) for p, n in data["skipped"])
+            skipped = tuple(_skipped(item) for item in data["skipped"])
+            filled = tuple(tuple(int(i) for i in f) for f in data.get("filled", ()))
             entry = CachedSequences(
                 trial_id=str(data["trial_id"]),
                 participant=int(data["participant"]),
@@ -380,6 +433,7 @@ class FrameCache:
                 phases=tuple(str(p) for p in data["phases"]),
                 camera_frames=frames,
                 skipped=skipped,
+                filled=filled or ((),) * shape[0],
             )
         except (KeyError, TypeError, ValueError, IndexError):
             return None
@@ -406,13 +460,15 @@ class FrameCache:
             "trial_id": trial.meta.trial_id,
             "participant": trial.meta.participant,
             "fingerprint": trial.fingerprint(),
-            "params": p.key(),
+            "params": p.key(_timed(trial)),
             "shape": list(shape),
             "labels": [s.label for s in plan.sequences],
             "phases": [s.phase for s in plan.sequences],
             "camera_frames": frames_idx.tolist(),
-            "skipped": [[s.phase, s.length] for s in plan.skipped],
+            "skipped": [_skipped_row(s) for s in plan.skipped],
         }
+        if any(s.filled for s in plan.sequences):  # format 1.1 only: version 1.0 as before
+            data["filled"] = [list(s.filled) for s in plan.sequences]
         self.root.mkdir(parents=True, exist_ok=True)
         atomic.write_json(meta, data)
         entry = self._read_sequences(npy, meta)
@@ -442,6 +498,8 @@ class FrameCache:
             }
             if selection.by_timestamp:
                 data["ticks"] = selection.ticks.tolist()
+            if selection.filled is not None:
+                data["filled"] = np.flatnonzero(selection.filled).tolist()
             atomic.write_json(meta, data)
             entry = self._read_trial(npy, meta)
             if entry is None:  # pragma: no cover
@@ -455,12 +513,17 @@ class FrameCache:
         try:
             shape = tuple(int(v) for v in data["shape"])
             ticks = data.get("ticks")
+            filled = None
+            if data.get("filled") is not None:
+                filled = np.zeros(shape[0], dtype=bool)
+                filled[np.asarray(data["filled"], dtype=np.int64)] = True
             entry = CachedTrialFrames(
                 trial_id=str(data["trial_id"]),
                 frames_path=npy,
                 shape=shape,
                 camera_frames=np.asarray(data["camera_frames"], dtype=np.int64).reshape(shape[0]),
                 ticks=None if ticks is None else np.asarray(ticks, np.int64).reshape(shape[0]),
+                filled=filled,
             )
         except (KeyError, TypeError, ValueError, IndexError):
             return None

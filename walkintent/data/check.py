@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 
 from walkintent.data import frames as frame_io
+from walkintent.data.cache import PrepParams
+from walkintent.data.coverage import TrialSequences, lost_to_gaps
 from walkintent.data.format import (
     contacts_path,
     frame_source,
@@ -42,8 +44,10 @@ from walkintent.data.format import (
 from walkintent.data.schema import FORMAT_VERSION_1_1, CameraInfo, DatasetInfo, TrialMeta
 from walkintent.data.sequences import (
     BASE_TARGET_FPS,
-    default_tolerance,
+    FrameSelection,
     dropped_frames,
+    participant_positions,
+    plan_trial,
     timestamp_selection,
 )
 from walkintent.errors import RecordingFormatError
@@ -82,18 +86,26 @@ class TrialTiming:
     missing_ticks: int
     gaps: tuple[tuple[float, int], ...]  # (time_s of the first missing tick, ticks missing)
     tolerance_s: float
+    bridge_ticks: int = 0
+    filled_ticks: int = 0  # ticks of bridged gaps (filled with the nearest frame)
+    #: the gaps longer than ``bridge_ticks`` (they split sequences and windows)
+    splitting: tuple[tuple[float, int], ...] = ()
 
     def __str__(self) -> str:
         depth = ""
         if self.depth_frames is not None:
             depth = f", depth {self.depth_frames} frames ({self.depth_dropped} dropped)"
-        where = ", ".join(f"{t:.3f} s ({n} tick{'s' if n > 1 else ''})" for t, n in self.gaps[:5])
-        more = f" and {len(self.gaps) - 5} more" if len(self.gaps) > 5 else ""
-        gaps = f"; gaps at {where}{more}" if self.gaps else "; no gap"
+        where = ", ".join(
+            f"{t:.3f} s ({n} tick{'s' if n > 1 else ''})" for t, n in self.splitting[:5]
+        )
+        more = f" and {len(self.splitting) - 5} more" if len(self.splitting) > 5 else ""
+        bridged = len(self.gaps) - len(self.splitting)
+        gaps = f"; {bridged} gap(s) bridged ({self.filled_ticks} tick(s) filled)" if bridged else ""
+        gaps += f"; gaps at {where}{more}" if self.splitting else "; no gap splits"
         return (
             f"{self.path}: colour {self.rgb_frames} frames ({self.rgb_dropped} dropped){depth}; "
             f"{self.missing_ticks} of {self.ticks} ticks at {BASE_TARGET_FPS:g} Hz missing "
-            f"(tolerance {self.tolerance_s * 1e3:.1f} ms){gaps}"
+            f"(tolerance {self.tolerance_s * 1e3:.1f} ms, bridge {self.bridge_ticks} ticks){gaps}"
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -107,6 +119,9 @@ class TrialTiming:
             "missing_ticks": self.missing_ticks,
             "gaps": [{"time_s": t, "missing_ticks": n} for t, n in self.gaps],
             "tolerance_s": self.tolerance_s,
+            "bridge_ticks": self.bridge_ticks,
+            "filled_ticks": self.filled_ticks,
+            "splitting_gaps": [{"time_s": t, "missing_ticks": n} for t, n in self.splitting],
         }
 
 
@@ -121,15 +136,31 @@ class CheckReport:
     problems: list[Problem] = field(default_factory=list)
     warnings: list[Problem] = field(default_factory=list)
     timing: list[TrialTiming] = field(default_factory=list)
+    #: per class, the candidate sequences (the preparation's, default split-free plan) that
+    #: gaps too long to bridge took away; and which trial lost which phase
+    lost_to_gaps: dict[str, int] = field(default_factory=dict)
+    lost_phases: list[tuple[str, str]] = field(default_factory=list)
+    _timed: list[tuple[TrialMeta, np.ndarray, np.ndarray, FrameSelection]] = field(
+        default_factory=list, repr=False
+    )
+    _order: list[tuple[str, int]] = field(default_factory=list, repr=False)
 
     @property
     def ok(self) -> bool:
         return not self.problems
 
     def notes(self) -> list[str]:
-        """Human lines for the warnings and the trials whose timestamps show drops or gaps."""
+        """Human lines for the warnings, the trials whose timestamps show drops or gaps, and
+        the candidate sequences lost to gaps."""
         lines = [f"warning: {w}" for w in self.warnings]
         lines += [str(t) for t in self.timing if t.rgb_dropped or t.depth_dropped or t.gaps]
+        if self.timing:
+            lost = ", ".join(f"{name} {n}" for name, n in self.lost_to_gaps.items())
+            where = ", ".join(f"{t} ({p})" for t, p in self.lost_phases[:8])
+            more = f" and {len(self.lost_phases) - 8} more" if len(self.lost_phases) > 8 else ""
+            lines.append(
+                f"candidate sequences lost to gaps: {lost}" + (f": {where}{more}" if where else "")
+            )
         return lines
 
     def to_dict(self) -> dict[str, Any]:
@@ -141,7 +172,28 @@ class CheckReport:
             "problems": [p.to_dict() for p in self.problems],
             "warnings": [w.to_dict() for w in self.warnings],
             "timestamps": [t.to_dict() for t in self.timing],
+            "lost_to_gaps": dict(self.lost_to_gaps),
+            "lost_phases": [{"trial": t, "phase": p} for t, p in self.lost_phases],
         }
+
+    def count_lost(self, params: PrepParams) -> None:
+        """Plan the trials with timestamps as the preparation does (their position among their
+        participant's trials picks the phases) and count what gaps took away."""
+        positions = participant_positions(self._order)
+        given = []
+        for meta, joy, vel, selection in self._timed:
+            plan = plan_trial(
+                joy, vel, 0.0, positions[meta.trial_id], target_fps=params.target_fps,
+                seq_len=params.seq_len, selection=selection,
+            )  # fmt: skip
+            given.append(TrialSequences(
+                meta.trial_id, meta.circuit.turn_class, tuple(q.label for q in plan.sequences),
+                plan.skipped,
+            ))  # fmt: skip
+            self.lost_phases += [
+                (meta.trial_id, s.phase) for s in plan.skipped if s.cause == "gaps"
+            ]
+        self.lost_to_gaps = lost_to_gaps(given)
 
 
 def check_dataset(
@@ -185,6 +237,7 @@ def check_dataset(
                 Problem(folder / "trial.json", f"trial_id {trial_id!r} repeats {seen[trial_id]}")
             )
         seen.setdefault(trial_id, folder)
+    report.count_lost(PrepParams())
     return report
 
 
@@ -212,7 +265,8 @@ def check_trial(folder: Path, info: DatasetInfo, report: CheckReport) -> str | N
                 f'{info.format_version!r} (set it to "1.1")',
             )
         )
-    attempt(lambda: read_labels(folder / "labels.csv", meta.n_frames))
+    labels = attempt(lambda: read_labels(folder / "labels.csv", meta.n_frames))
+    report._order.append((meta.trial_id, meta.participant))
     rgb_file = timestamps_path(folder, data, "rgb_timestamps")
     depth_file = timestamps_path(folder, data, "depth_timestamps")
     rgb_times = (
@@ -220,7 +274,10 @@ def check_trial(folder: Path, info: DatasetInfo, report: CheckReport) -> str | N
     )
     depth_times = None if depth_file is None else attempt(lambda: read_timestamps(depth_file))
     if rgb_times is not None:
-        report.timing.append(_timing(folder, rgb_times, depth_times, camera.fps))
+        timing, selection = _timing(folder, rgb_times, depth_times, camera.fps)
+        report.timing.append(timing)
+        if labels is not None:
+            report._timed.append((meta, labels[0], labels[1], selection))
 
     def contacts() -> None:
         path = contacts_path(folder, data)
@@ -253,10 +310,14 @@ def check_trial(folder: Path, info: DatasetInfo, report: CheckReport) -> str | N
 
 def _timing(
     folder: Path, rgb_times: np.ndarray, depth_times: np.ndarray | None, fps: float
-) -> TrialTiming:
-    tolerance = default_tolerance(fps)
-    selection = timestamp_selection(rgb_times, depth_times, BASE_TARGET_FPS, tolerance)
-    return TrialTiming(
+) -> tuple[TrialTiming, FrameSelection]:
+    """The trial's timing line and its 15 Hz selection under the default preparation."""
+    params = PrepParams()
+    tolerance = params.tolerance_for(fps)
+    selection = timestamp_selection(
+        rgb_times, depth_times, BASE_TARGET_FPS, tolerance, params.bridge_ticks
+    )
+    timing = TrialTiming(
         path=folder,
         rgb_frames=len(rgb_times),
         rgb_dropped=dropped_frames(rgb_times, fps),
@@ -266,7 +327,11 @@ def _timing(
         missing_ticks=selection.missing_ticks,
         gaps=tuple((g.time_s, g.missing) for g in selection.gaps),
         tolerance_s=tolerance,
+        bridge_ticks=params.bridge_ticks,
+        filled_ticks=selection.filled_ticks,
+        splitting=tuple((g.time_s, g.missing) for g in selection.splitting_gaps),
     )
+    return timing, selection
 
 
 def _check_stream(

@@ -32,6 +32,7 @@ from walkintent.data.datamodule import WalkIntentDataModule, worker_init
 from walkintent.data.format import TrialRecording
 from walkintent.data.labels import LABEL_SOURCES
 from walkintent.data.schema import CLASSES
+from walkintent.data.sequences import DEFAULT_BRIDGE_TICKS
 from walkintent.data.splits import SPLIT_NAMES, Split
 from walkintent.data.summary import split_trials
 from walkintent.errors import ConfigError
@@ -67,6 +68,8 @@ class ClipDataModule(WalkIntentDataModule):
         max_snap_s: float = 0.5,
         masks: str | None = None,
         timestamp_tolerance_s: float | None = None,
+        bridge_ticks: int = DEFAULT_BRIDGE_TICKS,
+        allow_missing_classes: bool = False,
         clip_len: int = 24,
         clip_stride: int = 8,
         eval_clip_len: int = 96,
@@ -116,6 +119,8 @@ class ClipDataModule(WalkIntentDataModule):
             max_snap_s=max_snap_s,
             masks=masks,
             timestamp_tolerance_s=timestamp_tolerance_s,
+            bridge_ticks=bridge_ticks,
+            allow_missing_classes=allow_missing_classes,
         )
         temporal = {
             "clip_len": int(clip_len),
@@ -214,6 +219,28 @@ class ClipDataModule(WalkIntentDataModule):
                 augmenter=augmenter,
                 **self._clip_args(part),
             )
+            self._check_clip_classes(part, trials, self.datasets[part].class_counts())
+
+    def _check_clip_classes(
+        self, part: str, trials: list[TrialRecording], counts: dict[str, int]
+    ) -> None:
+        """A split whose clips have no loss window of a class is a ConfigError (as the
+        classification sequences), unless ``allow_missing_classes``."""
+        missing = [name for name in CLASSES if counts.get(name, 0) == 0]
+        if not missing:
+            return
+        ids = ", ".join(map(str, self.split.ids(part)))
+        names = ", ".join(t.meta.trial_id for t in trials[:4])
+        more = f" and {len(trials) - 4} more" if len(trials) > 4 else ""
+        message = (
+            f"the {part} split (participants {ids}) has no {' / '.join(missing)} loss window in "
+            f"its clips (trials {names}{more}; label source {self.label_source}: the labels "
+            "never hold that class in a gap-free run of windows); allow it with --set "
+            "data.allow_missing_classes=true"
+        )
+        if not self.allow_missing_classes:
+            raise ConfigError(message)
+        log.warning("%s (allowed by data.allow_missing_classes)", message)
 
     def _dataset(self, part: str) -> ClipDataset:  # type: ignore[override]
         if part not in self.datasets:

@@ -36,9 +36,11 @@ from walkintent.data.cache import (
     PrepParams,
     get_mask_source,
 )
+from walkintent.data.coverage import TrialSequences, check_classes
 from walkintent.data.datasets import TrialWindowDataset, WindowDataset
 from walkintent.data.format import Recordings
 from walkintent.data.inputs import check_form
+from walkintent.data.sequences import DEFAULT_BRIDGE_TICKS
 from walkintent.data.splits import PAPER_SPLIT, SPLIT_NAMES, Split
 from walkintent.data.summary import split_trials, summarize, trial_positions
 from walkintent.errors import ConfigError
@@ -132,6 +134,8 @@ class WalkIntentDataModule(L.LightningDataModule):
         max_snap_s: float = 0.5,
         masks: str | None = None,
         timestamp_tolerance_s: float | None = None,
+        bridge_ticks: int = DEFAULT_BRIDGE_TICKS,
+        allow_missing_classes: bool = False,
     ) -> None:
         super().__init__()
         check_form(input_form)
@@ -159,12 +163,18 @@ class WalkIntentDataModule(L.LightningDataModule):
         self.pin_memory = pin_memory
         self.max_snap_s = max_snap_s
         self.masks = masks
+        self.allow_missing_classes = bool(allow_missing_classes)
         self.params = PrepParams(
-            target_fps=target_fps, seq_len=seq_len, window=window, tolerance_s=timestamp_tolerance_s
+            target_fps=target_fps,
+            seq_len=seq_len,
+            window=window,
+            tolerance_s=timestamp_tolerance_s,
+            bridge_ticks=bridge_ticks,
         )
         self.cache = FrameCache(cache_dir, self.params)
         self._recordings: Recordings | None = None
         self.datasets: dict[str, WindowDataset] = {}
+        self._warned: set[str] = set()
 
     # -- recordings -----------------------------------------------------------------------------
 
@@ -185,13 +195,26 @@ class WalkIntentDataModule(L.LightningDataModule):
         return summarize(self.recordings, self.split, self.params, self.masks, self.cache)
 
     def _entries(self, part: str) -> list[CachedSequences]:
+        """The split's cached sequences; a split in which a class has no sequence is a
+        ConfigError naming the class, the trials and the cause (unless
+        ``allow_missing_classes``: then a warning)."""
         recordings = self.recordings
         positions = trial_positions(recordings)
         trials = split_trials(recordings, self.split)[part]
         if not trials:
             ids = ", ".join(map(str, self.split.ids(part)))
             raise ConfigError(f"the {part} split has no trials (participants {ids})")
-        return [self.cache.sequences(t, positions[t.meta.trial_id]) for t in trials]
+        entries = [self.cache.sequences(t, positions[t.meta.trial_id]) for t in trials]
+        given = [
+            TrialSequences.of(t, e.labels.tolist(), e.skipped)
+            for t, e in zip(trials, entries, strict=True)
+        ]
+        ids = self.split.ids(part)
+        message = check_classes(part, ids, given, self.params.seq_len, self.allow_missing_classes)
+        if message is not None and part not in self._warned:
+            self._warned.add(part)
+            log.warning("%s (allowed by data.allow_missing_classes)", message)
+        return entries
 
     def _mask_entries(self, part: str) -> list[CachedMasks] | None:
         """The masks of :meth:`_entries`' trials (same order), or None without ``masks``."""
@@ -210,7 +233,10 @@ class WalkIntentDataModule(L.LightningDataModule):
         for part in SPLIT_NAMES:
             self._mask_entries(part)
         if skipped:
-            log.warning("%d selected sequences skipped (segment missing or too short)", skipped)
+            log.warning(
+                "%d selected sequences skipped (segment missing, too short or lost to gaps)",
+                skipped,
+            )
 
     def setup(self, stage: str | None = None) -> None:
         parts = {
@@ -237,7 +263,11 @@ class WalkIntentDataModule(L.LightningDataModule):
             )
             skipped = sum(len(e.skipped) for e in entries)
             if skipped:
-                log.warning("%s split: %d selected sequences skipped (too short)", part, skipped)
+                log.warning(
+                    "%s split: %d selected sequences skipped (missing, too short or lost to gaps)",
+                    part,
+                    skipped,
+                )
 
     def rejected_windows(self) -> dict[str, int]:
         """Per split, the windows left out because the mask source rejected one of their

@@ -75,14 +75,44 @@ class SequencePlan:
     label: int  # class index
     start: int  # first frame, in target-rate (15 Hz) frame indices
     camera_frames: tuple[int, ...]  # the seq_len camera-rate frame indices to read
+    #: positions (0 … seq_len − 1) of the frames that fill a bridged gap (the nearest frame
+    #: stands in for a tick without one within the tolerance); () for most sequences
+    filled: tuple[int, ...] = ()
+
+
+#: Why a selected phase gave no sequence (:attr:`SkippedSequence.cause`).
+SKIP_CAUSES = ("missing", "short", "gaps")
 
 
 @dataclass(frozen=True)
 class SkippedSequence:
-    """A selected phase that gave no sequence (missing, or segment shorter than seq_len)."""
+    """A selected phase that gave no sequence.
+
+    ``cause``: ``missing`` (the trial has no such phase), ``short`` (its action segment is
+    shorter than seq_len) or ``gaps`` (the segment is long enough, but gaps of the 15 Hz
+    selection that are too long to bridge leave no gap-free stretch of seq_len frames:
+    ``length`` is then the longest stretch, ``segment`` the whole segment).
+    """
 
     phase: str
     length: int  # segment length at the target rate (0 when the phase is missing)
+    cause: str = ""
+    segment: int = 0  # the whole segment's length (cause ``gaps``)
+
+    def __post_init__(self) -> None:
+        if not self.cause:  # entries written before the cause existed
+            object.__setattr__(self, "cause", "missing" if self.length == 0 else "short")
+
+    def label(self, turn_class: int) -> int:
+        """The class this phase would have given (``turn_class``: the trial's turn)."""
+        return phase_label(self.phase, turn_class)
+
+
+def phase_label(phase: str, turn_class: int) -> int:
+    """The class of a circuit phase (the turn's class is the trial's: right or left)."""
+    if phase == "turn":
+        return turn_class
+    return STOP if phase.startswith("stop") else WALK
 
 
 @dataclass(frozen=True)
@@ -118,11 +148,17 @@ def downsample_indices(
 
 @dataclass(frozen=True)
 class Gap:
-    """A run of ``missing`` consecutive target-rate ticks with no frame within the tolerance."""
+    """A run of ``missing`` consecutive target-rate ticks with no frame within the tolerance.
+
+    ``bridged``: the gap is at most the selection's bridge length and lies between two kept
+    ticks, so its ticks were filled with the nearest frames (:attr:`FrameSelection.filled`) and
+    windows and sequences run across it; an unbridged gap splits the stream.
+    """
 
     first_tick: int  # tick number of the first missing tick (tick 0 = the first colour frame)
     missing: int  # how many ticks in a row
     time_s: float  # the first missing tick's time, on the timestamps' clock (s since sync)
+    bridged: bool = False
 
 
 @dataclass(frozen=True)
@@ -131,15 +167,19 @@ class FrameSelection:
     tick uses, and the tick it belongs to.
 
     Without timestamps every tick is kept and ``rgb`` is camera frames 0, step, 2·step …;
-    ``ticks[i + 1] - ticks[i] > 1`` marks a gap between kept frames ``i`` and ``i + 1``.
+    ``ticks[i + 1] - ticks[i] > 1`` marks a gap between kept frames ``i`` and ``i + 1`` (an
+    unbridged one: the ticks of a bridged gap are kept, with ``filled`` set).
     """
 
     rgb: np.ndarray  # int64 [K] colour (camera) frame of each kept tick
     depth: np.ndarray  # int64 [K] depth-stream frame of each kept tick
     ticks: np.ndarray  # int64 [K] tick number of each kept frame, increasing
-    gaps: tuple[Gap, ...] = ()
+    gaps: tuple[Gap, ...] = ()  # every run of missing ticks, bridged or not, in order
     target_fps: float = 15.0
     by_timestamp: bool = False
+    #: bool [K]: the tick had no frame within the tolerance and lies in a bridged gap, so it
+    #: holds the nearest frame instead (None: no tick filled)
+    filled: np.ndarray | None = None
 
     @property
     def n_ticks(self) -> int:
@@ -148,7 +188,18 @@ class FrameSelection:
 
     @property
     def missing_ticks(self) -> int:
+        """Ticks without a frame within the tolerance (filled ones included)."""
         return sum(g.missing for g in self.gaps)
+
+    @property
+    def filled_ticks(self) -> int:
+        """Ticks of bridged gaps, which hold the nearest frame."""
+        return sum(g.missing for g in self.gaps if g.bridged)
+
+    @property
+    def splitting_gaps(self) -> tuple[Gap, ...]:
+        """The gaps too long to bridge: no window or sequence spans them."""
+        return tuple(g for g in self.gaps if not g.bridged)
 
     def gap_seconds(self, gap: Gap) -> float:
         """How long a gap lasts: its missing ticks × the tick period."""
@@ -172,20 +223,39 @@ def uniform_selection(
     return FrameSelection(idx, idx, np.arange(len(idx), dtype=np.int64), (), target_fps)
 
 
-def default_tolerance(fps: float) -> float:
-    """Half a camera frame period (1/60 s at 30 fps): a tick takes only its own frame."""
-    return 0.5 / fps
+#: Version of the timing rule (tolerance default, one frame per tick, bridging): part of the
+#: cache key of every trial with timestamps, so entries of an older rule are rebuilt.
+TIMING_RULE_VERSION = 2
+#: Ticks of a gap that sequences and windows may bridge by default (``data.bridge_ticks``):
+#: two missing 1/15 s ticks (133 ms) are filled with the nearest frames, a longer gap splits.
+DEFAULT_BRIDGE_TICKS = 2
+
+
+def default_tolerance(fps: float, target_fps: float = BASE_TARGET_FPS) -> float:
+    """One camera period (1/30 s at 30 fps), so that the neighbour of a dropped tick frame
+    stands in for it; half a period when the camera runs at the target rate (15 fps: the
+    neighbour is the next tick's own frame, and a stand-in would be a duplicate)."""
+    return 1.0 / fps if fps >= 2 * target_fps - 1e-6 else 0.5 / fps
 
 
 def check_tolerance(tolerance_s: float, target_fps: float) -> float:
-    """``tolerance_s``, refused unless ``0 < tolerance_s < half a tick`` (so no frame can be
-    the nearest of two ticks)."""
-    if not (0 < tolerance_s < 0.5 / target_fps):
+    """``tolerance_s``, refused unless ``0 < tolerance_s < one tick`` (a frame is then within
+    the tolerance of two ticks at most, and :func:`timestamp_selection` gives it to one)."""
+    if not (0 < tolerance_s < 1.0 / target_fps):
         raise ConfigError(
-            f"the 15 Hz selection tolerance must be positive and less than half a tick "
-            f"({0.5 / target_fps:g} s at {target_fps:g} Hz), got {tolerance_s!r}"
+            f"the 15 Hz selection tolerance must be positive and less than one tick "
+            f"({1.0 / target_fps:g} s at {target_fps:g} Hz), got {tolerance_s!r}"
         )
     return float(tolerance_s)
+
+
+def check_bridge_ticks(bridge_ticks: int) -> int:
+    """``bridge_ticks``, refused unless a whole number >= 0."""
+    if isinstance(bridge_ticks, bool) or not isinstance(bridge_ticks, int) or bridge_ticks < 0:
+        raise ConfigError(
+            f"the gaps bridged must be a whole number of ticks >= 0, got {bridge_ticks!r}"
+        )
+    return bridge_ticks
 
 
 def nearest_frames(timestamps: np.ndarray, times: np.ndarray) -> np.ndarray:
@@ -201,43 +271,107 @@ def nearest_frames(timestamps: np.ndarray, times: np.ndarray) -> np.ndarray:
 
 
 #: Slack on the tolerance for float rounding of ``t0 + k / target_fps``.
-_EPS = 1e-9
+TIME_EPS = _EPS = 1e-9
+
+
+def assign_frames(
+    stamps: np.ndarray, ticks_t: np.ndarray, tolerance_s: float
+) -> tuple[np.ndarray, ...]:
+    """Each tick's nearest frame of one stream and whether it is within the tolerance, each
+    frame serving one tick at most.
+
+    Returns ``(frame, ok)``.  With a tolerance of half a tick or more, one frame can be the
+    nearest of two neighbouring ticks (both of their own frames dropped): the nearer tick keeps
+    it (the earlier on a tie) and the other takes its frame on the far side when that is within
+    the tolerance and free, else it is missing.
+    """
+    frame = nearest_frames(stamps, ticks_t)
+    dist = np.abs(stamps[frame] - ticks_t)
+    ok = dist <= tolerance_s + _EPS
+    shared = np.flatnonzero(ok[1:] & ok[:-1] & (frame[1:] == frame[:-1]))
+    for k in shared.tolist():  # ticks k and k + 1 want the same frame (rare)
+        if not (ok[k] and ok[k + 1] and frame[k] == frame[k + 1]):
+            continue  # already resolved by the previous pair
+        loser, step = (k, -1) if dist[k] > dist[k + 1] else (k + 1, 1)
+        alt = int(frame[loser]) + step
+        neighbour = loser + step  # the tick on the far side, which may hold ``alt``
+        free = not (0 <= neighbour < len(frame) and ok[neighbour] and frame[neighbour] == alt)
+        if (
+            0 <= alt < len(stamps)
+            and free
+            and abs(stamps[alt] - ticks_t[loser]) <= tolerance_s + _EPS
+        ):
+            frame[loser] = alt
+        else:
+            ok[loser] = False
+    return frame, ok
+
+
+def last_tick_slack(tolerance_s: float, target_fps: float) -> float:
+    """How far past the last colour frame a tick may lie: the tolerance, but at most a quarter
+    tick (half a camera period at 30 fps), so a trial never gains a tick after its end that
+    only a stand-in could fill."""
+    return min(tolerance_s, 0.25 / target_fps)
+
+
+def tick_times(rgb_t: np.ndarray, target_fps: float, tolerance_s: float) -> np.ndarray:
+    """The ticks ``t0 + k / target_fps`` from the first colour frame to the last (+ slack)."""
+    t0 = float(rgb_t[0])
+    end = float(rgb_t[-1]) + last_tick_slack(tolerance_s, target_fps)
+    n_ticks = int(np.floor((end - t0) * target_fps + _EPS)) + 1
+    return t0 + np.arange(n_ticks, dtype=np.float64) / target_fps
 
 
 def timestamp_selection(
     rgb_timestamps: np.ndarray,
     depth_timestamps: np.ndarray | None = None,
     target_fps: float = 15.0,
-    tolerance_s: float = 1.0 / 60.0,
+    tolerance_s: float = 1.0 / 30.0,
+    bridge_ticks: int = 0,
 ) -> FrameSelection:
     """Down-sample by timestamp: ticks ``t0 + k / target_fps`` from the first colour frame's
-    time ``t0`` up to the last colour frame (+ tolerance); each tick takes the colour frame
-    nearest it, and the depth frame nearest the same tick, when both lie within
-    ``tolerance_s``; a tick without them is missing, and runs of missing ticks are the
-    selection's gaps."""
+    time ``t0`` up to the last colour frame (+ :func:`last_tick_slack`); each tick takes the
+    colour frame nearest it, and the depth frame nearest the same tick, when both lie within
+    ``tolerance_s`` (each frame serving one tick at most); a tick without them is missing, and
+    runs of missing ticks are the selection's gaps.
+
+    ``bridge_ticks``: a gap of at most this many ticks between two kept ticks is bridged: its
+    ticks take the nearest colour (and depth) frame whatever the distance, are kept with
+    :attr:`FrameSelection.filled` set, and no window or sequence is split there.
+    """
     check_tolerance(tolerance_s, target_fps)
+    check_bridge_ticks(bridge_ticks)
     rgb_t = np.asarray(rgb_timestamps, dtype=np.float64)
     if rgb_t.ndim != 1 or rgb_t.size == 0:
         raise ValueError("rgb_timestamps must be a non-empty 1-D array")
-    t0 = float(rgb_t[0])
-    n_ticks = int(np.floor((float(rgb_t[-1]) + tolerance_s - t0) * target_fps + _EPS)) + 1
-    ticks_t = t0 + np.arange(n_ticks, dtype=np.float64) / target_fps
-    rgb = nearest_frames(rgb_t, ticks_t)
-    ok = np.abs(rgb_t[rgb] - ticks_t) <= tolerance_s + _EPS
+    ticks_t = tick_times(rgb_t, target_fps, tolerance_s)
+    n_ticks = len(ticks_t)
+    rgb, ok = assign_frames(rgb_t, ticks_t, tolerance_s)
     if depth_timestamps is None:
         depth = rgb
     else:
         depth_t = np.asarray(depth_timestamps, dtype=np.float64)
-        depth = nearest_frames(depth_t, ticks_t)
-        ok &= np.abs(depth_t[depth] - ticks_t) <= tolerance_s + _EPS
-    kept = np.flatnonzero(ok).astype(np.int64)
+        depth, depth_ok = assign_frames(depth_t, ticks_t, tolerance_s)
+        ok &= depth_ok
+    filled = np.zeros(n_ticks, dtype=bool)
     gaps = []
     missing = np.flatnonzero(~ok)
     if missing.size:
         cuts = np.flatnonzero(np.diff(missing) > 1) + 1
         for run in np.split(missing, cuts):
-            first = int(run[0])
-            gaps.append(Gap(first, len(run), float(ticks_t[first])))
+            first, last = int(run[0]), int(run[-1])
+            inside = first > 0 and last < n_ticks - 1  # kept ticks on both sides
+            bridged = inside and len(run) <= bridge_ticks
+            if bridged:
+                filled[run] = True
+            gaps.append(Gap(first, len(run), float(ticks_t[first]), bridged))
+    if filled.any():  # the nearest frames, whatever the tolerance (ticks of bridged gaps)
+        rgb = np.where(filled, nearest_frames(rgb_t, ticks_t), rgb)
+        if depth_timestamps is not None:
+            depth = np.where(filled, nearest_frames(depth_t, ticks_t), depth)
+        else:
+            depth = rgb
+    kept = np.flatnonzero(ok | filled).astype(np.int64)
     return FrameSelection(
         rgb=rgb[kept],
         depth=depth[kept],
@@ -245,6 +379,7 @@ def timestamp_selection(
         gaps=tuple(gaps),
         target_fps=target_fps,
         by_timestamp=True,
+        filled=filled[kept] if filled.any() else None,
     )
 
 
@@ -366,12 +501,14 @@ def plan_trial(
     sequence is centred in the longest gap-free stretch of its segment.  None: every
     ``fps / target_fps``-th frame (version 1.0).
     """
+    filled = None
     if selection is None:
         idx = downsample_indices(len(joy), fps, target_fps, where=where)
         stretches = None
     else:
         idx = selection.rgb
-        stretches = selection.stretches() if selection.gaps else None
+        stretches = selection.stretches() if selection.splitting_gaps else None
+        filled = selection.filled
     joy_t, vel_t = np.asarray(joy)[idx], np.asarray(vel)[idx]
     phases = circuit_phases(action_segments(joy_t, vel_t))
     wanted = set(selected_phases(position))
@@ -380,14 +517,22 @@ def plan_trial(
         if phase not in wanted:
             continue
         seg = phases.get(phase)
-        if seg is not None and stretches is not None:
+        if seg is None:
+            skipped.append(SkippedSequence(phase, 0, "missing"))
+            continue
+        whole = seg
+        if stretches is not None:
             seg = _longest_gap_free(seg, stretches)
-        start = None if seg is None else centred_start(seg, seq_len)
-        if seg is None or start is None:
-            skipped.append(SkippedSequence(phase, 0 if seg is None else seg.length))
+        start = centred_start(seg, seq_len)
+        if start is None:
+            cause = "short" if whole.length < seq_len else "gaps"
+            skipped.append(SkippedSequence(phase, seg.length, cause, whole.length))
             continue
         cam = tuple(int(i) for i in idx[start : start + seq_len])
-        sequences.append(SequencePlan(phase, seg.label, start, cam))
+        stand_ins = ()
+        if filled is not None:
+            stand_ins = tuple(int(i) for i in np.flatnonzero(filled[start : start + seq_len]))
+        sequences.append(SequencePlan(phase, seg.label, start, cam, stand_ins))
     return TrialPlan(tuple(sequences), tuple(skipped))
 
 

@@ -14,9 +14,11 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from walkintent.data.cache import FrameCache, PrepParams, get_mask_source
+from walkintent.data.coverage import TrialSequences, lost_to_gaps, missing_class_message
 from walkintent.data.format import Recordings, TrialRecording
 from walkintent.data.schema import CLASSES
 from walkintent.data.sequences import (
+    SKIP_CAUSES,
     TrialPlan,
     kept_window_starts,
     participant_positions,
@@ -88,7 +90,10 @@ def summarize(
     progress: Any = None,
 ) -> dict[str, Any]:
     """Windows per class and split, trials per split and the number of skipped sequences
-    (and ``timestamps``: the gaps of the trials selected by timestamp, format 1.1);
+    (``skipped_by_cause``: phase missing, segment too short, lost to gaps; ``lost_to_gaps``:
+    per split and class; ``missing_classes``: per split lacking a class, the error a fit
+    would give), and ``timestamps``: the gaps of the trials selected by timestamp (format
+    1.1), bridged or splitting;
     with ``masks`` (a mask source name) also ``segmentation`` (:func:`segmentation_counts`)
     and ``mask_source``."""
     split = split or PAPER_SPLIT
@@ -96,26 +101,44 @@ def summarize(
     per_seq = windows_per_sequence(params.seq_len, params.window)
     parts = split_trials(recordings, split)
     classification: dict[str, dict[str, int]] = {}
-    skipped = 0
+    lost: dict[str, dict[str, int]] = {}
+    causes = dict.fromkeys(SKIP_CAUSES, 0)
+    missing: dict[str, str] = {}
     for part in SPLIT_NAMES:
         counts = dict.fromkeys(CLASSES, 0)
-        for plan in plan_recordings(recordings, parts[part], params):
-            skipped += len(plan.skipped)
+        given = []
+        for trial, plan in zip(
+            parts[part], plan_recordings(recordings, parts[part], params), strict=True
+        ):
+            for skip in plan.skipped:
+                causes[skip.cause] += 1
             for seq in plan.sequences:
                 counts[CLASSES[seq.label]] += per_seq
+            given.append(TrialSequences.of(trial, [q.label for q in plan.sequences], plan.skipped))
         counts["total"] = sum(counts.values())
         classification[part] = counts
+        lost[part] = lost_to_gaps(given)
+        message = missing_class_message(part, split.ids(part), given, params.seq_len)
+        if message is not None and parts[part]:
+            missing[part] = message
     result: dict[str, Any] = {
         "classification": classification,
         "trials": {part: len(parts[part]) for part in SPLIT_NAMES},
-        "skipped_sequences": skipped,
+        "skipped_sequences": sum(causes.values()),
+        "skipped_by_cause": causes,
+        "lost_to_gaps": lost,
+        "missing_classes": missing,
     }
     timed = [params.frames(t) for t in recordings.trials if t.rgb_timestamps is not None]
-    if timed:  # format 1.1: the 15 Hz selection's gaps, where no window is made
+    if timed:  # format 1.1: the 15 Hz selection's gaps; only the unbridged ones split
         result["timestamps"] = {
             "trials": len(timed),
             "gaps": sum(len(s.gaps) for s in timed),
             "missing_ticks": sum(s.missing_ticks for s in timed),
+            "bridged_gaps": sum(len(s.gaps) - len(s.splitting_gaps) for s in timed),
+            "filled_ticks": sum(s.filled_ticks for s in timed),
+            "splitting_gaps": sum(len(s.splitting_gaps) for s in timed),
+            "bridge_ticks": params.bridge_ticks,
         }
     if masks is not None:
         result["mask_source"] = get_mask_source(masks).name

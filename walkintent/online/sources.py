@@ -21,7 +21,17 @@ from types import TracebackType
 import cv2
 import numpy as np
 
-from walkintent.data.sequences import check_tolerance, default_tolerance, downsample_step
+from walkintent.data.sequences import (
+    DEFAULT_BRIDGE_TICKS,
+    TIME_EPS,
+    assign_frames,
+    check_bridge_ticks,
+    check_tolerance,
+    default_tolerance,
+    downsample_step,
+    nearest_frames,
+    tick_times,
+)
 from walkintent.errors import WalkIntentError
 
 __all__ = ["FrameSource", "camera_frames", "downsample", "open_source", "video_frames"]
@@ -123,14 +133,17 @@ def downsample(
     *,
     by_time: bool = False,
     tolerance_s: float | None = None,
+    bridge_ticks: int = DEFAULT_BRIDGE_TICKS,
 ) -> Iterator[Frame]:
     """Keep every ``step``-th frame (0, step, 2·step, ...), the training rule.
 
     ``by_time``: pick by the frames' ``time_s`` instead, as preparation does for recordings
-    with timestamps (format 1.1, :func:`~walkintent.data.sequences.timestamp_selection`): the
-    frame nearest each ``1 / target_fps`` tick from the first frame, within ``tolerance_s``
-    (default half a source frame period); a tick without one is skipped.  Causal: a frame is
-    yielded once the next frame shows that no nearer one can come.
+    with timestamps (format 1.1, :func:`~walkintent.data.sequences.timestamp_selection`, the
+    same frames): the frame nearest each ``1 / target_fps`` tick from the first frame, within
+    ``tolerance_s`` (default one source frame period), one tick per frame; a gap of at most
+    ``bridge_ticks`` ticks is filled with the nearest frames, a longer one is skipped.  Causal
+    with a look-ahead: a tick is yielded once a frame later than the next tick's tolerance has
+    arrived (about 1.5 ticks at 30 fps), later after a gap that may be bridged.
     """
     if not by_time:
         step = downsample_step(source_fps, target_fps)
@@ -139,19 +152,71 @@ def downsample(
                 yield frame
         return
     tolerance = check_tolerance(
-        tolerance_s if tolerance_s is not None else default_tolerance(source_fps), target_fps
+        tolerance_s if tolerance_s is not None else default_tolerance(source_fps, target_fps),
+        target_fps,
     )
+    yield from _by_time(iter(frames), target_fps, tolerance, check_bridge_ticks(bridge_ticks))
+
+
+#: Ticks before the one being decided that its assignment looks at (conflicts chain back).
+_LOOK_BACK = 3
+
+
+def _by_time(
+    frames: Iterator[Frame], target_fps: float, tolerance: float, bridge_ticks: int
+) -> Iterator[Frame]:
+    buffer: list[Frame] = []
+    times: list[float] = []
     start: float | None = None
-    held: tuple[int, float, Frame] | None = None  # (tick, distance, frame) of the best so far
+    tick = 0  # the next tick to decide
+    missing: list[int] = []  # ticks missing since the last kept one
+    kept_any = False
+
+    def tick_time(k: int) -> float:
+        assert start is not None
+        return start + k / target_fps
+
+    def decide(k: int, end: int | None) -> tuple[int, bool]:
+        lo = max(0, k - _LOOK_BACK)
+        hi = k + 2 if end is None else min(k + 2, end)
+        ticks_t = start + np.arange(lo, hi, dtype=np.float64) / target_fps
+        chosen, ok = assign_frames(np.asarray(times), ticks_t, tolerance)
+        return int(chosen[k - lo]), bool(ok[k - lo])
+
+    def settle(k: int, end: int | None = None) -> Iterator[Frame]:
+        nonlocal kept_any, missing
+        chosen, ok = decide(k, end)
+        if not ok:
+            missing.append(k)
+            return
+        if kept_any and 0 < len(missing) <= bridge_ticks:  # a bridged gap: nearest frames
+            stamps = np.asarray(times)
+            for m in missing:
+                yield buffer[int(nearest_frames(stamps, np.array([tick_time(m)]))[0])]
+        missing = []
+        kept_any = True
+        yield buffer[chosen]
+
+    def trim() -> None:
+        keep_from = tick_time(min([tick - _LOOK_BACK, *missing]) - 1) - tolerance
+        drop = 0
+        while drop < len(times) - 2 and times[drop + 1] < keep_from:
+            drop += 1
+        if drop:
+            del buffer[:drop], times[:drop]
+
     for frame in frames:
         time_s = float(frame[1])
         start = time_s if start is None else start
-        tick = round((time_s - start) * target_fps)
-        distance = abs(time_s - (start + tick / target_fps))
-        if held is not None and held[0] != tick:
-            yield held[2]
-            held = None
-        if distance <= tolerance + 1e-9 and (held is None or distance < held[1]):
-            held = (tick, distance, frame)
-    if held is not None:
-        yield held[2]
+        buffer.append(frame)
+        times.append(time_s)
+        while time_s > tick_time(tick + 1) + tolerance + TIME_EPS:
+            yield from settle(tick)
+            tick += 1
+        trim()
+    if start is None:
+        return
+    last = len(tick_times(np.asarray([start, times[-1]]), target_fps, tolerance))
+    while tick < last:
+        yield from settle(tick, last)
+        tick += 1

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 from walkintent.data.cache import FrameCache, PrepParams
 from walkintent.data.datasets import TrialWindowDataset
 from walkintent.data.format import Recordings, TrialRecording
+from walkintent.data.sequences import DEFAULT_BRIDGE_TICKS
 from walkintent.data.splits import PAPER_SPLIT, parse_ids
 from walkintent.errors import ConfigError, OutputExistsError
 from walkintent.online.decoder import StreamingDecoder, torch_threads
@@ -71,7 +72,11 @@ BY_RULE: tuple[str, ...] = ("none", "paper", "filter")
 def _cache_options(run_config: dict[str, Any] | None) -> tuple[str | None, PrepParams]:
     """The cache folder and the 15 Hz selection a run trained with (defaults for a model file)."""
     data = (run_config or {}).get("data") or {}
-    return data.get("cache_dir"), PrepParams(tolerance_s=data.get("timestamp_tolerance_s"))
+    params = PrepParams(
+        tolerance_s=data.get("timestamp_tolerance_s"),
+        bridge_ticks=int(data.get("bridge_ticks", DEFAULT_BRIDGE_TICKS)),
+    )
+    return data.get("cache_dir"), params
 
 
 def _participants(
