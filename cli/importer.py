@@ -26,6 +26,15 @@ MapOption = Annotated[
 Force = Annotated[
     bool, typer.Option("--force", help="Replace the contents of a non-empty OUT_DIR.")
 ]
+Resume = Annotated[
+    bool,
+    typer.Option(
+        "--resume",
+        help="Continue an earlier import into OUT_DIR: keep its trials that are complete and "
+        "match their source and this map, import the rest (the default when OUT_DIR holds an "
+        "import of the same sources and map).",
+    ),
+]
 RgbFormat = Annotated[
     str, typer.Option(help="How RGB frames are stored: 'mp4' or 'png' (lossless, larger).")
 ]
@@ -57,8 +66,9 @@ def _report(report, as_json: bool) -> None:  # type: ignore[no-untyped-def]
     from walkintent.importers.summary import trials_table
 
     Console().print(trials_table(report))
+    kept = f" ({report.kept} kept from an earlier import)" if report.kept else ""
     typer.echo(
-        f"wrote {report.out_dir}: {len(report.trials)} trials, {report.frames} frames, "
+        f"wrote {report.out_dir}: {len(report.trials)} trials{kept}, {report.frames} frames, "
         f"{report.seconds:.1f} s ({report.frames / max(report.seconds, 1e-9):.0f} frames/s)"
     )
 
@@ -90,6 +100,7 @@ def bag(
     ] = False,
     rgb_format: RgbFormat = "mp4",
     force: Force = False,
+    resume: Resume = False,
     as_json: AsJson = False,
     quiet: Quiet = False,
 ) -> None:
@@ -98,18 +109,16 @@ def bag(
     from walkintent.importers.bags import read_bag, topic_rows
 
     if print_topics:
-        from rich.console import Console
-
-        from walkintent.importers.summary import topics_table
+        from walkintent.importers.summary import print_uncut, topics_table
 
         for path in paths:
             rows = topic_rows(path)
             if as_json:
                 typer.echo(json.dumps([row.__dict__ for row in rows], indent=2))
             else:
-                Console().print(topics_table(path, rows))
+                print_uncut(topics_table(path, rows))
         return
-    _import(paths, map_file, read_bag, "bag", rgb_format, force, as_json, quiet)
+    _import(paths, map_file, read_bag, "bag", rgb_format, force, resume, as_json, quiet)
 
 
 @app.command("video")
@@ -125,21 +134,24 @@ def video(
     map_file: MapOption = None,
     rgb_format: RgbFormat = "mp4",
     force: Force = False,
+    resume: Resume = False,
     as_json: AsJson = False,
     quiet: Quiet = False,
 ) -> None:
     """Import RGB videos with a depth array (or video) and a labels CSV per trial."""
     from walkintent.importers.video import read_video_source
 
-    _import(paths, map_file, read_video_source, "video", rgb_format, force, as_json, quiet)
+    _import(paths, map_file, read_video_source, "video", rgb_format, force, resume, as_json, quiet)
 
 
-def _import(paths, map_file, reader, what, rgb_format, force, as_json, quiet) -> None:  # type: ignore[no-untyped-def]
+def _import(paths, map_file, reader, what, rgb_format, force, resume, as_json, quiet) -> None:  # type: ignore[no-untyped-def]
     from walkintent.importers.mapping import load_map
     from walkintent.importers.pipeline import import_sources
 
     if map_file is None:
         raise typer.BadParameter("a mapping file is needed (docs/import.md)", param_hint="--map")
+    if force and resume:
+        raise typer.BadParameter("--force replaces OUT_DIR, --resume keeps it: give one")
     if rgb_format not in ("mp4", "png"):
         raise typer.BadParameter("must be 'mp4' or 'png'", param_hint="--rgb-format")
     sources, out_dir = _split(paths, what)
@@ -150,6 +162,7 @@ def _import(paths, map_file, reader, what, rgb_format, force, as_json, quiet) ->
         imap,
         reader,
         force=force,
+        resume=True if resume else None,
         rgb_format=rgb_format,
         progress=not quiet and not as_json,
     )

@@ -13,6 +13,7 @@ from conftest import make_dataset
 from walkintent.data.datamodule import EpochShuffleSampler, WalkIntentDataModule
 from walkintent.data.format import open_dataset
 from walkintent.data.schema import CLASSES
+from walkintent.errors import ConfigError
 from walkintent.data.splits import Split
 from walkintent.data.summary import summarize
 from walkintent.errors import ConfigError
@@ -91,11 +92,17 @@ def test_summary_matches_datasets_and_splits_are_disjoint(
 def test_skipped_sequences_are_reported(tmp_path: Path) -> None:
     root = make_dataset(tmp_path / "d", (1, 2, 3), 2, short=("P01_T01",))
     split = Split((1,), (2,), (3,))
-    dm = _dm(root, tmp_path / "cache", split=split)
+    # the short trial was train's only right turn: a class missing from a split is an error
+    # naming the class, the trial and the cause, unless allowed
+    with pytest.raises(ConfigError, match=r"train split.*no turn_right sequence.*P01_T01 turn "
+                       r"segment too short.*allow_missing_classes"):  # fmt: skip
+        _dm(root, tmp_path / "cache", split=split).setup("fit")
+    dm = _dm(root, tmp_path / "cache", split=split, allow_missing_classes=True)
     dm.setup("fit")
     summary = summarize(open_dataset(root), split)
-    assert summary["skipped_sequences"] == 1
+    assert summary["skipped_sequences"] == 1 == summary["skipped_by_cause"]["short"]
     assert summary["classification"]["train"]["total"] == len(dm.datasets["train"]) == 3 * 37
+    assert "no turn_right sequence" in summary["missing_classes"]["train"]
 
 
 def _first_batches(data: Path, cache: Path, workers: int, seed: int = 0, epochs: int = 1):

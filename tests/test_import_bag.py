@@ -180,14 +180,20 @@ def test_dropped_frames_keep_their_timestamps_and_are_reported(tmp_path: Path) -
     np.testing.assert_array_equal(trial.read_rgb(), c.rgb)
     # depth kept only where colour is: each written depth frame is its colour frame's
     np.testing.assert_array_equal(trial.read_depth_stream(), c.depth[keep])
-    # 15 Hz by timestamp picks, for each tick, the nearest frame that is there
+    # 15 Hz by timestamp: every tick keeps a frame (a dropped tick frame's neighbour, 1/30 s
+    # away, stands in), each frame serves one tick, and each is the nearest one within a period
     from walkintent.data.cache import PrepParams
 
-    chosen = PrepParams().frames(trial).rgb
-    ticks = np.arange(0, keep[-1] / 30.0 + 1e-9, 1 / 15)
-    nearest = np.abs(trial.rgb_timestamps[None, :] - ticks[:, None]).argmin(axis=1)
-    close = np.abs(trial.rgb_timestamps[nearest] - ticks) <= 0.5 / 30 + 1e-9
-    np.testing.assert_array_equal(np.asarray(chosen), nearest[close])
+    selection = PrepParams().frames(trial)
+    ticks = np.arange(0, keep[-1] / 30.0 + 1 / 60, 1 / 15)
+    assert not selection.splitting_gaps and len(selection.ticks) == len(ticks)
+    chosen = np.asarray(selection.rgb)
+    assert len(set(chosen.tolist())) == len(chosen)
+    far = np.abs(trial.rgb_timestamps[chosen] - ticks[selection.ticks])
+    filled = np.zeros(len(chosen), bool) if selection.filled is None else selection.filled
+    assert (far[~filled] <= 1 / 30 + 1e-6).all()
+    own = np.isin(np.arange(0, keep[-1] + 1, 2), keep)  # ticks whose own frame was recorded
+    np.testing.assert_array_equal(far[own] <= 1e-6, True)
 
 
 def test_round_trip_of_a_synthetic_trial_prepares_the_same_windows(tmp_path: Path) -> None:

@@ -292,7 +292,7 @@ def read_bag(path: Path, imap: ImportMap, progress: Progress | None = None) -> R
                     elif scale_mm is None:
                         raise SourceError(
                             path,
-                            f"16-bit depth without a scale: set depth.scale_mm in {imap.path} "
+                            f"16-bit depth without a scale: set depth.scale_mm in {imap} "
                             "(millimetres per unit; ROS bags do not store it)",
                             where,
                         )

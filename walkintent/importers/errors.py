@@ -11,7 +11,8 @@ class MapError(ConfigError):
     """A mapping file is not valid: ``MAP.yaml: key: problem``."""
 
     def __init__(self, path: str | Path, key: str, problem: str) -> None:
-        self.path, self.key, self.problem = Path(path), key, problem
+        # ``path`` may be a label ("the shipped map realsense_ros"), named as it is
+        self.path, self.key, self.problem = path, key, problem
         where = f"{self.path}: {key}" if key else str(self.path)
         super().__init__(f"{where}: {problem}")
 

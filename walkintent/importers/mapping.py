@@ -121,6 +121,12 @@ class ImportMap:
     video: VideoMap = VideoMap()
     labels_file: str | None = None  # time_s, joy, vel per source; instead of the topics
     name: str = "imported"
+    #: the map as the user named it, for errors: the path as given on the command line, or
+    #: "the shipped map realsense_ros" (whose ``path`` is only the base of relative paths)
+    label: str = ""
+
+    def __str__(self) -> str:
+        return self.label or str(self.path)
 
     def resolve(self, relative: str) -> Path:
         """A path written in the map, relative to the map file's folder."""
@@ -148,7 +154,7 @@ SECTIONS = {
 class _Reader:
     """Typed access to one section, every error naming ``section.key``."""
 
-    def __init__(self, path: Path, data: Any, prefix: str, allowed: set[str]) -> None:
+    def __init__(self, path: str | Path, data: Any, prefix: str, allowed: set[str]) -> None:
         self.path, self.prefix = path, prefix
         if data is None:
             data = {}
@@ -336,9 +342,11 @@ def _trials(r: _Reader, imap_path: Path) -> TrialsMap:
     )
 
 
-def parse_map(data: Any, path: Path) -> ImportMap:
-    """Check a map's parsed YAML and build the typed :class:`ImportMap`."""
-    top = _Reader(path, data, "", SECTIONS)
+def parse_map(data: Any, path: Path, label: str | None = None) -> ImportMap:
+    """Check a map's parsed YAML and build the typed :class:`ImportMap` (``label``: how errors
+    name the map; default its path)."""
+    label = str(path) if label is None else label
+    top = _Reader(label, data, "", SECTIONS)
     labels = top.section("labels", {"joy", "vel", "file"})
     contacts = None
     if top.data.get("contacts") is not None:
@@ -352,6 +360,7 @@ def parse_map(data: Any, path: Path) -> ImportMap:
     participants = top.text("participants")
     imap = ImportMap(
         path=path,
+        label=label,
         name=top.text("name", "imported") or "imported",
         labels_file=labels.text("file"),
         topics=_topics(top.section("topics", _fields(Topics))),
@@ -395,25 +404,27 @@ def load_map(name: str | Path) -> ImportMap:
     from yaml import YAMLError
 
     path = Path(name)
+    label = str(name)  # errors name the map as the user gave it
     if path.suffix in (".yaml", ".yml"):
         if not path.is_file():
-            raise MapError(path, "", "map file does not exist")
+            raise MapError(label, "", "map file does not exist")
         try:
             text = path.read_text(encoding="utf-8-sig")
         except (OSError, UnicodeDecodeError) as exc:
-            raise MapError(path, "", f"cannot be read ({exc})") from None
+            raise MapError(label, "", f"cannot be read ({exc})") from None
     else:
         if str(name) not in shipped_maps():
             raise MapError(
-                path, "", f"no such map file or shipped map (shipped: {', '.join(shipped_maps())})"
+                label, "", f"no such map file or shipped map (shipped: {', '.join(shipped_maps())})"
             )
         resource = files("walkintent.importers") / "maps" / f"{name}.yaml"
         text = resource.read_text(encoding="utf-8")
         path = Path.cwd() / f"{name}.yaml"  # relative paths of a shipped map: the working dir
+        label = f"the shipped map {name}"
     try:
         node = OmegaConf.create(text) if text.strip() else OmegaConf.create({})
     except (YAMLError, OmegaConfBaseException) as exc:
-        raise MapError(path, "", f"not valid YAML ({str(exc).splitlines()[0]})") from None
+        raise MapError(label, "", f"not valid YAML ({str(exc).splitlines()[0]})") from None
     if not isinstance(node, DictConfig):
-        raise MapError(path, "", "must hold a mapping at the top level")
-    return parse_map(OmegaConf.to_container(node), path)
+        raise MapError(label, "", "must hold a mapping at the top level")
+    return parse_map(OmegaConf.to_container(node), path, label)

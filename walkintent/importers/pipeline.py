@@ -32,6 +32,13 @@ from walkintent.importers import labels as label_rules
 from walkintent.importers.errors import SourceError
 from walkintent.importers.mapping import ImportMap
 from walkintent.importers.recording import Intrinsics, Recording, Track
+from walkintent.importers.resume import (
+    ImportRecords,
+    TrialRecord,
+    clean_partials,
+    map_digest,
+)
+from walkintent.importers.resume import trial_folders as resume_trials
 from walkintent.importers.sync import dropped_frames, match_depth, nominal_fps
 from walkintent.importers.trials import (
     TrialSpec,
@@ -55,13 +62,15 @@ class TrialReport:
     frames: int
     duration_s: float
     rate_hz: float
-    gaps: int  # gaps longer than drop_factor nominal periods
-    dropped: int  # frames missing in those gaps
-    unmatched: int  # colour frames left out for want of a depth frame
+    gaps: int  # gaps in the colour stream longer than drop_factor nominal periods
+    dropped: int  # frames the camera never delivered (missing in those gaps)
+    unmatched: int  # colour frames delivered but left out for want of a depth frame
     joy: dict[str, int]
     vel: dict[str, int]
     contacts: int | None = None
     contacts_outside: int = 0
+    #: the trial was complete and matched its source and map: kept from an earlier import
+    kept: bool = False
 
 
 @dataclass
@@ -70,6 +79,11 @@ class ImportReport:
     fps: float
     trials: list[TrialReport] = field(default_factory=list)
     seconds: float = 0.0
+
+    @property
+    def kept(self) -> int:
+        """Trials kept from an earlier import (``--resume``)."""
+        return sum(t.kept for t in self.trials)
 
     @property
     def frames(self) -> int:
@@ -81,6 +95,7 @@ class ImportReport:
             "fps": self.fps,
             "frames": self.frames,
             "seconds": self.seconds,
+            "kept": self.kept,
             "trials": [dataclasses.asdict(t) for t in self.trials],
         }
 
@@ -196,10 +211,12 @@ def build_trial(
             raise SourceError(
                 rec.source,
                 f"trial {spec.trial_id}: {name} labels never change (all "
-                f"{CLASSES[int(values[0])]}): check labels.{name.lower()} in {imap.path}",
+                f"{CLASSES[int(values[0])]}): check labels.{name.lower()} in {imap}",
                 rec.topics.get(role, imap.labels_file),
             )
-    gaps, dropped = dropped_frames(stamps, fps, imap.sync.drop_factor)
+    # drops are the camera's (gaps in the colour stream over the trial's span), apart from the
+    # colour frames delivered without depth (``unmatched``), so the two columns add up
+    gaps, dropped = dropped_frames(rec.colour_t[span], fps, imap.sync.drop_factor)
     meta = TrialMeta(
         trial_id=spec.trial_id,
         participant=spec.participant,
@@ -249,10 +266,56 @@ def _roi(imap: ImportMap, camera: CameraInfo, source: Path) -> tuple[int, int, i
     if x + w > camera.width or y + h > camera.height:
         raise SourceError(
             source,
-            f"camera.crop_roi {list(roi)} of {imap.path} does not fit the "
+            f"camera.crop_roi {list(roi)} of {imap} does not fit the "
             f"{camera.width}x{camera.height} frames",
         )
     return roi
+
+
+def _prepare(
+    out_dir: Path,
+    records: ImportRecords,
+    specs: list[TrialSpec],
+    sources: list[Path],
+    digest: str,
+    rgb_format: str,
+    force: bool,
+    resume: bool | None,
+) -> dict[str, TrialRecord]:
+    """Make ``out_dir`` ready and return the complete, matching trials to keep (by id)."""
+    from walkintent.data.writer import prepare_output
+    from walkintent.errors import OutputExistsError
+
+    non_empty = out_dir.is_dir() and any(out_dir.iterdir())
+    if force or not non_empty or resume is False:
+        prepare_output(out_dir, force)  # refuses a non-empty folder without force
+        return {}
+    if not records.exists():
+        raise OutputExistsError(
+            f"{out_dir} is not empty and holds no earlier import (use --force to replace its "
+            "contents)"
+        )
+    if resume is None and not records.same_import(digest, sources):
+        raise OutputExistsError(
+            f"{out_dir} holds an import of other sources or another map (use --resume to keep "
+            "its trials that still match their source and map, or --force to replace it)"
+        )
+    wanted = {s.trial_id for s in specs}
+    strangers = [t for t in resume_trials(out_dir) if t not in wanted]
+    if strangers:
+        more = f" and {len(strangers) - 3} more" if len(strangers) > 3 else ""
+        raise OutputExistsError(
+            f"{out_dir} holds trials that none of the sources gives ({', '.join(strangers[:3])}"
+            f"{more}): give their sources too, or use --force to replace the folder"
+        )
+    (out_dir / "dataset.json").unlink(missing_ok=True)  # written last again
+    clean_partials(out_dir)
+    kept = {}
+    for spec in specs:
+        record = records.complete(spec, digest, rgb_format)
+        if record is not None:
+            kept[spec.trial_id] = record
+    return kept
 
 
 def import_sources(
@@ -262,18 +325,31 @@ def import_sources(
     reader: Reader,
     *,
     force: bool = False,
+    resume: bool | None = None,
     rgb_format: str = "mp4",
     progress: bool = True,
 ) -> ImportReport:
-    """Import every source into a new dataset at ``out_dir``; returns the per-trial report."""
-    from walkintent.data.writer import prepare_output, write_dataset_info, write_trial
+    """Import every source into a new dataset at ``out_dir``; returns the per-trial report.
+
+    ``resume``: keep the trials of an earlier import into ``out_dir`` that are complete and
+    match their source and this map, and import the rest (:mod:`walkintent.importers.resume`);
+    None (the default) resumes when ``out_dir`` holds an earlier import of the same sources and
+    map, and refuses any other non-empty ``out_dir``; False always refuses one.  ``force``
+    empties ``out_dir`` first.
+    """
+    from walkintent.data.writer import write_dataset_info, write_trial
 
     start = time.perf_counter()
     specs = trial_specs(sources, imap)
     people = _participants(imap, specs)
-    prepare_output(out_dir, force)
+    digest = map_digest(imap)
+    records = ImportRecords(out_dir)
+    kept = _prepare(out_dir, records, specs, sources, digest, rgb_format, force, resume)
+    records.start(digest, sources)
     camera: CameraInfo | None = None
     report = ImportReport(out_dir=out_dir, fps=0.0)
+    for record in kept.values():  # the kept trials' camera: one dataset has one camera
+        camera = camera or record.camera_info()
     bar = None
     if progress:
         from rich.progress import Progress
@@ -284,6 +360,13 @@ def import_sources(
         frames_task = bar.add_task("frames", total=None)
     try:
         for source in dict.fromkeys(s.source for s in specs):
+            todo = [s for s in specs if s.source == source and s.trial_id not in kept]
+            for spec in (s for s in specs if s.source == source and s.trial_id in kept):
+                report.trials.append(TrialReport(**{**kept[spec.trial_id].row, "kept": True}))
+                if bar is not None:
+                    bar.advance(task)
+            if not todo:  # every trial of this source is complete: the source is not read
+                continue
             if bar is not None:
                 bar.update(task, description=f"reading {source.name}")
                 bar.reset(frames_task, total=None, description=f"frames of {source.name}")
@@ -303,11 +386,13 @@ def import_sources(
                     f"fx {this_camera.fx:.2f}, depth scale {this_camera.depth_scale_mm:g} mm) "
                     "differs from the first source's: one dataset has one camera",
                 )
-            for spec in (s for s in specs if s.source == source):
+            for spec in todo:
                 if bar is not None:
                     bar.update(task, description=f"writing {spec.trial_id}")
                 trial, row = build_trial(rec, spec, imap, fps)
-                write_trial(out_dir, trial, rgb_format=rgb_format, fps=fps)
+                records.forget(spec.trial_id)  # a trial being rewritten has no valid record
+                write_trial(out_dir, trial, rgb_format=rgb_format, fps=fps, overwrite=True)
+                records.write(spec, digest, rgb_format, this_camera, row)
                 report.trials.append(row)
                 if bar is not None:
                     bar.advance(task)

@@ -16,15 +16,30 @@ _SHORT = {"stop": "S", "walk": "W", "turn_right": "TR", "turn_left": "TL"}
 
 def topics_table(path: Path, rows: Sequence[TopicRow]) -> Table:
     """Topic, message type, count and rate of each topic of a bag."""
-    table = Table(title=f"Topics — {path}")
-    table.add_column("topic")
-    table.add_column("type")
-    table.add_column("messages", justify="right")
-    table.add_column("rate (Hz)", justify="right")
+    table = Table(title=f"Topics — {path}", caption="--json prints the same rows as JSON")
+    # topic names are copied from here into the map: never cut and never wrapped (print the
+    # table with :func:`print_uncut`, which widens the console when a name needs it)
+    for name, key in (("topic", "topic"), ("type", "msgtype")):
+        longest = max((len(getattr(row, key)) for row in rows), default=len(name))
+        table.add_column(name, no_wrap=True, min_width=longest, overflow="ignore")
+    table.add_column("messages", justify="right", no_wrap=True)
+    table.add_column("rate (Hz)", justify="right", no_wrap=True)
     for row in rows:
         rate = "" if row.rate_hz is None else f"{row.rate_hz:.2f}"
         table.add_row(row.topic, row.msgtype, str(row.count), rate)
     return table
+
+
+def print_uncut(table: Table) -> None:
+    """Print ``table`` whole: on a console as wide as the table needs when the terminal is
+    narrower (its lines then run past the edge instead of being cut or folded)."""
+    from rich.console import Console
+
+    console = Console()
+    needed = Console(width=10_000).measure(table).maximum
+    if needed > console.width:
+        console = Console(width=needed)
+    console.print(table, crop=False)
 
 
 def _counts(counts: dict[str, int]) -> str:
@@ -58,12 +73,18 @@ def trials_table(report: ImportReport) -> Table:
     if optional["contacts"]:
         table.add_column("contacts", justify="right")
     table.caption = (
-        "drops: frames missing in gaps > drop_factor periods; JOY/VEL: frames of "
+        "drops: frames the camera never delivered (gaps > drop_factor periods in the colour "
+        "stamps); frames + unpaired + drops = the frames the trial's span should have; "
+        "JOY/VEL: frames of "
         + "/".join(_SHORT[n] for n in CLASSES)
-        + ("; unpaired: colour frames without a depth frame" if optional["unpaired"] else "")
+        + (
+            "; unpaired: colour frames delivered without a depth frame (left out)"
+            if optional["unpaired"]
+            else ""
+        )
     )
     for t in rows:
-        cells = [t.trial_id]
+        cells = [f"{t.trial_id} (kept)" if t.kept else t.trial_id]
         if optional["source"]:
             cells.append(t.source)
         cells += [str(t.frames), f"{t.rate_hz:.1f}", str(t.dropped)]

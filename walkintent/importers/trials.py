@@ -87,13 +87,20 @@ def _csv_rows(path: Path) -> list[tuple[int, dict[str, str]]]:
     return [(reader.line_num, row) for row in reader]
 
 
+#: How an error points a user to the trials CSV (docs/import.md, "Trials and their metadata").
+CSV_HINT = (
+    "map key trials.csv: a CSV with columns source,participant,turn,radius,speed_mps, one row "
+    "per bag; see docs/import.md"
+)
+
+
 def trial_specs(sources: list[Path], imap: ImportMap) -> list[TrialSpec]:
     """Every trial of the given sources, in source order, metadata complete and checked."""
     rows: dict[str, list[tuple[int, dict[str, str]]]] = {}
     table = imap.trials.csv
     if table is not None:
         if not table.is_file():
-            raise MapError(imap.path, "trials.csv", f"{table} does not exist")
+            raise MapError(str(imap), "trials.csv", f"{table} does not exist")
         for line, row in _csv_rows(table):
             rows.setdefault(row["source"].strip(), []).append((line, row))
     pattern = None if imap.trials.pattern is None else re.compile(imap.trials.pattern)
@@ -111,7 +118,10 @@ def trial_specs(sources: list[Path], imap: ImportMap) -> list[TrialSpec]:
                 match = pattern.search(stem(source))
                 if match is None:
                     raise SourceError(
-                        source, f"its name does not match trials.pattern of {imap.path}"
+                        source,
+                        f"its name does not match trials.pattern of {imap} (e.g. "
+                        "P03_right_wide_0.7_indoor or P101_T01); name each trial's participant, "
+                        f"turn, radius and speed_mps in a trials CSV instead ({CSV_HINT})",
                     )
                 values = _typed(
                     {k: v for k, v in match.groupdict().items() if v is not None},
@@ -129,8 +139,8 @@ def trial_specs(sources: list[Path], imap: ImportMap) -> list[TrialSpec]:
             if missing:
                 raise SourceError(
                     source,
-                    f"no {', '.join(missing)} for this trial (from {where}; give them in the "
-                    "trials CSV, the file-name pattern or trials.defaults)",
+                    f"no {', '.join(missing)} for this trial (from {where}; give them in a "
+                    f"trials CSV ({CSV_HINT}), the file-name pattern or trials.defaults)",
                 )
             default_id = stem(source) if len(found) == 1 else f"{stem(source)}_{k + 1:02d}"
             specs.append(

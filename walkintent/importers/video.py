@@ -86,9 +86,7 @@ def _depth(path: Path, imap: ImportMap, size: tuple[int, int]) -> tuple[list[np.
             mm[~np.isfinite(mm) | (mm <= 0)] = 0
             array, scale = np.clip(np.rint(mm), 0, 65535).astype(np.uint16), 1.0
         elif imap.depth.scale_mm is None:
-            raise SourceError(
-                path, f"integer depth without a scale: set depth.scale_mm in {imap.path}"
-            )
+            raise SourceError(path, f"integer depth without a scale: set depth.scale_mm in {imap}")
         else:
             array, scale = array.astype(np.uint16), imap.depth.scale_mm
         frames = [
@@ -97,7 +95,7 @@ def _depth(path: Path, imap: ImportMap, size: tuple[int, int]) -> tuple[list[np.
         ]
         return frames, scale
     if imap.depth.scale_mm is None:
-        raise SourceError(path, f"depth video without a scale: set depth.scale_mm in {imap.path}")
+        raise SourceError(path, f"depth video without a scale: set depth.scale_mm in {imap}")
     frames, _ = _frames(path, size, grey=True)
     return [f.astype(np.uint16) for f in frames], imap.depth.scale_mm
 
@@ -155,7 +153,7 @@ def read_video_source(
         times = np.arange(len(colour)) / fps
     stamps = np.rint(times * 1e9).astype(np.int64)
     if imap.labels_file is None:
-        raise SourceError(source, f"no labels: set labels.file in {imap.path}")
+        raise SourceError(source, f"no labels: set labels.file in {imap}")
     return Recording(
         source=source,
         colour_t=stamps,

@@ -27,5 +27,7 @@ labels:
     linear_threshold: 0.05   # m/s
     angular_threshold: 0.15  # rad/s
 trials:
-  # One bag per trial; metadata from the file name, e.g. P03_right_wide_0.7_indoor.bag
-  pattern: '^P(?P<participant>\d+)_(?P<turn>right|left)_(?P<radius>wide|tight)_(?P<speed_mps>[0-9.]+)(_(?P<light>\w+))?'
+  # One bag per trial; metadata from the file name, e.g. P03_right_wide_0.7_indoor.bag; a name
+  # like P101_T01.bag gives the participant only: the circuit and speed then come from a trials
+  # CSV (trials.csv: source,participant,turn,radius,speed_mps) or trials.defaults
+  pattern: '^P(?P<participant>\d+)_(?:(?P<turn>right|left)_(?P<radius>wide|tight)_(?P<speed_mps>[0-9.]+)(_(?P<light>\w+))?|T\d+)'

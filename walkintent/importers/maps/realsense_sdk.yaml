@@ -19,4 +19,4 @@ camera:
 labels:
   file: '{stem}_labels.csv'   # time_s, joy, vel (seconds after the first colour frame)
 trials:
-  pattern: '^P(?P<participant>\d+)_(?P<turn>right|left)_(?P<radius>wide|tight)_(?P<speed_mps>[0-9.]+)(_(?P<light>\w+))?'
+  pattern: '^P(?P<participant>\d+)_(?:(?P<turn>right|left)_(?P<radius>wide|tight)_(?P<speed_mps>[0-9.]+)(_(?P<light>\w+))?|T\d+)'
