@@ -13,7 +13,6 @@ from conftest import make_dataset
 from walkintent.data.datamodule import EpochShuffleSampler, WalkIntentDataModule
 from walkintent.data.format import open_dataset
 from walkintent.data.schema import CLASSES
-from walkintent.errors import ConfigError
 from walkintent.data.splits import Split
 from walkintent.data.summary import summarize
 from walkintent.errors import ConfigError
