@@ -28,7 +28,7 @@ _CAUSE_TEXT = {
     "short": "{phase} segment too short ({length} of {seq_len} frames)",
     "gaps": (
         "{phase} lost to gaps (longest gap-free stretch {length} of {seq_len} frames in a "
-        "{segment}-frame segment)"
+        "{segment}-tick segment)"
     ),
 }
 

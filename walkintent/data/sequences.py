@@ -525,8 +525,11 @@ def plan_trial(
             seg = _longest_gap_free(seg, stretches)
         start = centred_start(seg, seq_len)
         if start is None:
-            cause = "short" if whole.length < seq_len else "gaps"
-            skipped.append(SkippedSequence(phase, seg.length, cause, whole.length))
+            span = whole.length  # the segment's length in ticks, its missing ones included
+            if selection is not None and whole.length:
+                span = int(selection.ticks[whole.end - 1] - selection.ticks[whole.start]) + 1
+            cause = "short" if span < seq_len else "gaps"
+            skipped.append(SkippedSequence(phase, seg.length, cause, span))
             continue
         cam = tuple(int(i) for i in idx[start : start + seq_len])
         stand_ins = ()
