@@ -74,8 +74,8 @@ def trials_table(report: ImportReport) -> Table:
         table.add_column("contacts", justify="right")
     table.caption = (
         "drops: frames the camera never delivered (gaps > drop_factor periods in the colour "
-        "stamps); frames + unpaired + drops = the frames the trial's span should have; "
-        "JOY/VEL: frames of "
+        f"stamps); frames + {'unpaired + ' if optional['unpaired'] else ''}drops = the frames "
+        "the trial's span should have; JOY/VEL: frames of "
         + "/".join(_SHORT[n] for n in CLASSES)
         + (
             "; unpaired: colour frames delivered without a depth frame (left out)"
