@@ -29,10 +29,8 @@ from walkintent.data.sequences import (
     plan_trial,
     timestamp_selection,
 )
-from walkintent.synthetic import gait
-from walkintent.synthetic.circuits import label_timeline, plan_timeline, sample_delays, schedule
-from walkintent.synthetic.generator import STAND_S, trial_seed
-from walkintent.synthetic.motion import commanded_speed, follow, pelvis_path
+from walkintent.synthetic.circuits import schedule
+from walkintent.synthetic.generator import simulate, trial_seed
 from walkintent.synthetic.participants import sample_participants
 
 FPS = 30.0
@@ -42,32 +40,14 @@ def synthetic_labels(
     participants: int, seed: int = 0
 ) -> list[tuple[str, int, np.ndarray, np.ndarray]]:
     """(trial_id, participant, joy, vel) of each trial of ``walkintent synth``'s dataset, by the
-    generator's own random draws up to the labels (no frame rendered)."""
+    generator's own simulation (:func:`~walkintent.synthetic.generator.simulate`, no frame
+    rendered)."""
     out = []
     for person in sample_participants(participants, seed):
         for spec in schedule(person.info.id, 2, seed):
             rng = np.random.default_rng(trial_seed(seed, spec.participant, spec.index))
-            body, style, circuit, speed = person.body, person.gait, spec.circuit, spec.speed_mps
-            tl = plan_timeline(circuit, speed, rng)
-
-            def speed_of(t: float, tl=tl, circuit=circuit, speed=speed) -> float:
-                return float(commanded_speed(np.asarray(t), tl, circuit, speed))
-
-            bounds, step_s = gait.step_boundaries(tl, speed_of, body, style)
-            stop_s = float(bounds[-3])
-            n = int(round((stop_s + STAND_S + rng.uniform(0.3, 1.0)) * FPS))
-            t = np.arange(n) / FPS
-            path = pelvis_path(t, tl, circuit, speed, stop_s, step_s)
-            sign = -1.0 if circuit.turn == "right" else 1.0
-            steps = gait.plan_steps(bounds, path, body, style, sign)
-            gait.leg_poses(path, steps, bounds, body, style, rng)
-            follow(path, rng)
-            onsets = {"walk": tl.walk_s, "turn": tl.turn_s, "walk_after_turn": tl.walk_after_turn_s,
-                      "stop": stop_s}  # fmt: skip
-            delays = sample_delays(rng)
-            joy = label_timeline(onsets, delays.joy_s, circuit, n)
-            vel = label_timeline(onsets, delays.vel_s, circuit, n)
-            out.append((spec.trial_id, spec.participant, joy, vel))
+            sim = simulate(person, spec, rng)
+            out.append((spec.trial_id, spec.participant, sim.joy, sim.vel))
     return out
 
 

@@ -162,7 +162,7 @@ def test_a_class_lost_to_gaps_is_an_error_unless_allowed(tmp_path: Path) -> None
     message = str(error.value)
     assert "the train split (participants 1) has no" in message
     assert "lost to gaps (longest gap-free stretch" in message and "P01_" in message
-    assert "data.allow_missing_classes=true" in message
+    assert "data.allow_missing_classes=true" in message and "data.bridge_ticks" in message
     dm = WalkIntentDataModule(**args, allow_missing_classes=True)
     dm.setup("fit")
     assert "train" in dm.datasets  # allowed: a warning, no error
@@ -175,6 +175,29 @@ def test_a_class_lost_to_gaps_is_an_error_unless_allowed(tmp_path: Path) -> None
         n for part in counted["lost_to_gaps"].values() for n in part.values()
     ) > 0  # fmt: skip
     assert "lost to gaps" in counted["missing_classes"]["train"]
+
+
+def test_fit_refuses_a_split_without_a_class_in_one_line(tmp_path: Path) -> None:
+    from conftest import make_dataset
+
+    root = make_dataset(tmp_path / "d", (1, 2, 3), 2, short=("P01_T01",))
+    fit = [
+        "fit", "--approach", "2", "--model", "resnet18_ca", "--accelerator", "cpu",
+        "--data", str(root), "--val", "2", "--test", "3", "--set", "data.image_size=32",
+        "--set", "data.num_workers=0", "--set", "trainer.max_epochs=1",
+        "--out", str(tmp_path / "run"), "--quiet",
+    ]  # fmt: skip
+    result = runner.invoke(app, fit, env={"WALKINTENT_CACHE": str(tmp_path / "cache")})
+    assert result.exit_code == 2, result.output
+    errors = [line for line in result.output.splitlines() if line.startswith("error:")]
+    assert errors == [
+        "error: the train split (participants 1) has no turn_right sequence (P01_T01 turn "
+        "segment too short (12 of 40 frames)); allow it with --set "
+        "data.allow_missing_classes=true"
+    ]
+    assert not (tmp_path / "run" / "checkpoints").exists() or not any(
+        (tmp_path / "run" / "checkpoints").iterdir()
+    )
 
 
 # --------------------------------------------------------------------------- resume

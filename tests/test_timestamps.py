@@ -623,3 +623,47 @@ def test_approach4_clips_never_span_a_gap(dropped: tuple[Path, TrialData], tmp_p
         plan = plan_clips([trial], [entry.camera_frames], 4, 12, 4, 2, cover=cover)
         assert len(plan.window_ends[0]) == len(ticks) - 3  # without ticks: windows across gaps
     assert data.plan.window_ends[0].size == n_windows
+
+
+def test_clips_windows_and_the_replay_bridge_the_same_gaps(tmp_path: Path) -> None:
+    """One bridged gap (5 frames dropped: one tick without a frame within a period) and one
+    that splits (10 frames: four ticks): the trial windows, approach 4's clips and the replay
+    all run across the first and restart after the second."""
+    from test_simulate_trials import TinyNet, contract
+
+    from walkintent.data.clips import ClipDataset
+    from walkintent.online import StreamingDecoder
+    from walkintent.replay.simulate import simulate_trial
+
+    full = make_trial("P01_T01", 1, "right", tag=3)
+    n = full.meta.n_frames
+    keep = np.setdiff1d(np.arange(n), [*range(100, 105), *range(300, 310)])
+    times = np.arange(n) / FPS
+    trial = replace(
+        full, meta=replace(full.meta, n_frames=len(keep)), rgb=full.rgb[keep],
+        depth=full.depth[keep], joy=full.joy[keep], vel=full.vel[keep], contacts=None,
+        rgb_timestamps=times[keep],
+    )  # fmt: skip
+    loaded = open_dataset(_write(tmp_path / "d", trial)).trials[0]
+    entry = FrameCache(tmp_path / "cache").trial_frames(loaded)
+    assert entry.filled is not None and entry.ticks is not None
+    assert entry.ticks[entry.filled].tolist() == [51]  # tick 51 holds the nearest frame
+    splits = np.flatnonzero(np.diff(entry.ticks) > 1)
+    assert entry.ticks[splits + 1].tolist() == [155]  # the only jump: ticks 151..154 missing
+    windows = TrialWindowDataset(loaded, entry, "dif", image_size=16)
+    assert len(windows) == len(entry.ticks) - 3 - 3  # only the 3 windows across the split go
+    across = [e for e in windows.ends if entry.ticks[e - 3] <= 51 <= entry.ticks[e]]
+    assert len(across) == 4  # the bridged tick is in four windows
+    clips = ClipDataset([loaded], [entry], "dif", image_size=16, clip_len=12, stride=4,
+                        warmup=2, cover=True)  # fmt: skip
+    assert clips.plan.window_ends[0].tolist() == windows.ends.tolist()
+    assert int(clips.loss_mask.sum()) == len(windows)
+    assert any(  # a clip runs across the bridged gap, none across the splitting one
+        entry.ticks[clips.window_ends(i)[0]] < 51 < entry.ticks[clips.window_ends(i)[-1]]
+        for i in range(len(clips))
+    )
+    for i in range(len(clips)):
+        real = entry.ticks[clips.window_ends(i)[: int(clips.clips[i, 2])]]
+        assert (np.diff(real) == 1).all()
+    result = simulate_trial(StreamingDecoder(TinyNet(), contract()), windows)
+    np.testing.assert_allclose(result.times_s, windows.times_s)  # one decision per window

@@ -78,6 +78,7 @@ def missing_class_message(
         return None
     ids = ", ".join(map(str, participants)) or "none"
     pieces = []
+    gaps = False
     for c in missing:
         reasons = [
             f"{t.trial_id} "
@@ -88,15 +89,19 @@ def missing_class_message(
             for s in t.skipped
             if s.label(t.turn_class) == c
         ]
+        gaps = gaps or any(
+            s.cause == "gaps" for t in trials for s in t.skipped if s.label(t.turn_class) == c
+        )
         if not reasons:
             why = "no trial of the split contributes this phase"
         else:
             more = len(reasons) - MAX_NAMED_TRIALS
             why = "; ".join(reasons[:MAX_NAMED_TRIALS]) + (f"; and {more} more" if more > 0 else "")
         pieces.append(f"no {CLASSES[c]} sequence ({why})")
+    bridge = "bridge longer gaps with --set data.bridge_ticks=N, or " if gaps else ""
     return (
-        f"the {part} split (participants {ids}) has {', '.join(pieces)}; bridge longer gaps "
-        "with --set data.bridge_ticks=N, or allow it with --set data.allow_missing_classes=true"
+        f"the {part} split (participants {ids}) has {', '.join(pieces)}; {bridge}allow it "
+        "with --set data.allow_missing_classes=true"
     )
 
 
