@@ -10,8 +10,10 @@ the others, and each problem names its file.
 Format 1.1: the timestamp files are checked like the labels (one per frame, finite, strictly
 increasing; the depth stream's frame count is its timestamps' count), and each trial with
 timestamps gets a :class:`TrialTiming` line: frames dropped per stream (from the intervals) and
-the gaps the 15 Hz selection by timestamp finds with the default tolerance
-(:func:`~walkintent.data.sequences.timestamp_selection`), where no window will be made.
+the gaps the 15 Hz selection by timestamp finds with the default tolerance and bridge
+(:func:`~walkintent.data.sequences.timestamp_selection`): those bridged with the nearest
+frames, and those that split (no window is made across them); then the candidate sequences
+each class lost to gaps, the trials planned as the preparation plans them.
 Drops and gaps are facts about the recording, not problems: they do not fail the check.  A
 camera whose depth is not registered to colour gets a warning (depth-based leg masks assume
 registered depth).
