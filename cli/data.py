@@ -119,6 +119,69 @@ def truth(
     )
 
 
+@app.command("kinematics")
+@user_errors
+def kinematics(
+    data_dir: Annotated[Path, typer.Argument(help="A synthetic dataset with generator truth.")],
+    trials: Annotated[
+        int | None,
+        typer.Option(min=1, help="Measure this many trials, spread evenly (default: all)."),
+    ] = None,
+    participants: Annotated[
+        str | None,
+        typer.Option(help="Only these participants' trials, e.g. '8,11,15' (default: all)."),
+    ] = None,
+    as_json: AsJson = False,
+    quiet: Quiet = False,
+) -> None:
+    """Measure the depth leg geometry against the generator's truth: median and 90th
+    percentile foot and shank position errors (cm) and foot yaw and shank pitch errors
+    (degrees), overall and per speed; reads frames, writes nothing."""
+    import cv2
+    from rich.progress import track
+
+    from walkintent.data.format import open_dataset
+    from walkintent.kinematics.accuracy import MEASURES, evenly, measure_trials
+
+    cv2.setNumThreads(1)
+    recordings = open_dataset(data_dir)
+    chosen = recordings.trials
+    if participants:
+        try:
+            wanted = {int(p) for p in participants.split(",") if p.strip()}
+        except ValueError:
+            raise typer.BadParameter("must be participant ids like 8,11,15") from None
+        chosen = [t for t in chosen if t.meta.participant in wanted]
+    chosen = evenly(chosen, trials)
+    bar = None
+    if not quiet and not as_json:
+
+        def bar(items):  # type: ignore[no-untyped-def]
+            return track(items, description="measuring trials", transient=True)
+
+    summary = measure_trials(chosen, progress=bar)
+    if as_json:
+        typer.echo(json.dumps(summary, indent=2))
+        return
+    typer.echo(
+        f"{data_dir}: {summary['trials']} trials, {summary['ticks']} ticks at 15 Hz, "
+        f"extraction {summary['ms_per_tick']:.2f} ms per tick (masks included, 1 thread)"
+    )
+    rows = [("all", summary)] + [(f"{k} m/s", v) for k, v in summary["per_speed"].items()]
+    for measure in MEASURES:
+        parts = []
+        for label, block in rows:
+            stats = block[measure]
+            if stats["median"] is None:
+                parts.append(f"{label}: none valid")
+                continue
+            parts.append(
+                f"{label}: median {stats['median']:.2f}, p90 {stats['p90']:.2f} "
+                f"(valid {100 * stats['valid']:.0f} %)"
+            )
+        typer.echo(f"{measure}: " + "; ".join(parts))
+
+
 def _print_table(root: Path, result: dict) -> None:
     from rich.console import Console
     from rich.table import Table

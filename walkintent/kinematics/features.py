@@ -9,8 +9,10 @@ per 15 Hz tick (the model rate), for each leg in ``FEET`` order (left, right):
   axis, radians (+ = toward the walker's left);
 * ``{leg}_shank_x/_y/_z``: the shank's centre line at :data:`SHANK_HEIGHT_M` above the floor,
   camera frame, metres;
-* ``{leg}_shank_pitch``: the shank's lean from vertical in the walker's sagittal plane,
-  radians (+ = the knee ahead of the ankle, toward the walker);
+* ``{leg}_shank_pitch``: the lower leg's lean from vertical in the walker's sagittal plane: of
+  the line from the foot point up to the shank point, radians (+ = the shank point ahead of the
+  foot, toward the walker).  Both sources form it from their own two points (a depth camera
+  sees the trouser's surface, not the knee joint);
 
 then ``feet_dx`` / ``feet_dy`` (left foot minus right foot in the walker frame: x ahead, y left)
 and ``feet_distance`` (3-D, metres); and each of those as a rate, ``d_<name>`` (per second, the
@@ -34,6 +36,7 @@ rate spans a gap.  Two sources give the same leg features: :func:`truth_stream` 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -191,6 +194,7 @@ def pose_vector(
     inter = np.concatenate([diff[..., :2], np.linalg.norm(diff, axis=-1, keepdims=True)], -1)
     values[..., -3:] = np.where(both[..., None], inter, np.nan)
     valid[..., -3:] = both[..., None]
+    valid &= np.isfinite(values)  # a value that could not be formed is never valid
     return values, valid
 
 
@@ -258,13 +262,17 @@ class RateState:
 # --------------------------------------------------------------------------- the truth source
 
 
-def _shank_from_joints(ankle_w: np.ndarray, knee_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The shank point at :data:`SHANK_HEIGHT_M` (walker frame) and the shank pitch."""
+def _shank_point(ankle_w: np.ndarray, knee_w: np.ndarray) -> np.ndarray:
+    """The point of the ankle→knee line at :data:`SHANK_HEIGHT_M` (walker frame)."""
     d = knee_w - ankle_w
     s = (SHANK_HEIGHT_M - ankle_w[..., 2]) / np.where(np.abs(d[..., 2]) > 1e-6, d[..., 2], 1e-6)
-    point = ankle_w + s[..., None] * d
-    pitch = np.arctan2(d[..., 0], d[..., 2])
-    return point, pitch
+    return ankle_w + s[..., None] * d
+
+
+def lean(foot_w: np.ndarray, shank_w: np.ndarray) -> np.ndarray:
+    """``{leg}_shank_pitch``: the lean of foot point → shank point from vertical (walker x-z)."""
+    d = shank_w - foot_w
+    return np.arctan2(d[..., 0], d[..., 2])
 
 
 def truth_pose(
@@ -276,7 +284,8 @@ def truth_pose(
     heel_w, toe_w = floor.to_walker(heel), floor.to_walker(toe)
     along = toe_w - heel_w
     foot_yaw = np.arctan2(along[..., 1], along[..., 0])
-    shank_w, pitch = _shank_from_joints(floor.to_walker(ankle), floor.to_walker(knee))
+    shank_w = _shank_point(floor.to_walker(ankle), floor.to_walker(knee))
+    pitch = lean(floor.to_walker(foot), shank_w)
     shank = shank_w @ floor.axes + floor.origin  # back to the camera frame
     ok = np.ones(foot.shape[:-1], dtype=bool)
     return pose_vector(foot, foot_yaw, shank, pitch, ok, ok, floor)
@@ -361,5 +370,80 @@ def truth_stream(
         valid=np.concatenate(oks, axis=1),
         ticks=selection.ticks.astype(np.int64),
         camera_frames=idx.astype(np.int64),
+        target_fps=selection.target_fps,
+    )
+
+
+# --------------------------------------------------------------------------- the depth source
+
+
+def depth_stream(
+    trial: TrialRecording,
+    params: PrepParams | None = None,
+    *,
+    odometry: bool = False,
+    cache: bool = True,
+    cache_root: Path | str | None = None,
+) -> KinematicStream:
+    """The trial's :data:`LEG_FEATURES` measured from its depth frames and depth leg masks
+    (:mod:`walkintent.kinematics.depth`), at the model rate (the same rows as
+    :func:`truth_stream` and the frame cache's whole-trial entry).
+
+    Cached under the preparation cache (``cache_root``, default the frame cache's folder) by
+    the trial's fingerprint, the selection parameters and the geometry's and masks' settings
+    (:mod:`walkintent.kinematics.cache`).  ``odometry`` appends :data:`ODOMETRY_FEATURES` from
+    the trial's odometry; the recording format has none yet, so only the synthetic truth can
+    give it (ConfigError naming the trial otherwise).
+    """
+    from walkintent.kinematics.cache import cached_depth_stream
+
+    stream = cached_depth_stream(trial, params, use_cache=cache, root=cache_root)
+    if not odometry:
+        return stream
+    from walkintent.kinematics.truth import load_truth
+
+    truth = load_truth(trial.path)
+    if truth is None:
+        raise ConfigError(
+            f"{trial.path}: no walker odometry in this recording (only synthetic trials have "
+            "it, in truth/kinematics.npz); leave odometry off"
+        )
+    idx = stream.camera_frames
+    odo = np.stack([truth.walker_speed[idx], truth.walker_yaw_rate[idx]], axis=1)
+    return KinematicStream(
+        names=stream.names + ODOMETRY_FEATURES,
+        times_s=stream.times_s,
+        values=np.concatenate([stream.values, odo.astype(np.float32)], axis=1),
+        valid=np.concatenate([stream.valid, np.ones(odo.shape, dtype=bool)], axis=1),
+        ticks=stream.ticks,
+        camera_frames=stream.camera_frames,
+        target_fps=stream.target_fps,
+    )
+
+
+def measure_depth_stream(
+    trial: TrialRecording, params: PrepParams | None = None
+) -> KinematicStream:
+    """:func:`depth_stream` without the cache: every kept frame through
+    :class:`~walkintent.kinematics.depth.LegKinematics`, one at a time, as a walker would."""
+    from walkintent.kinematics.depth import LegKinematics
+    from walkintent.masks.depth import DepthMaskConfig, floor_plane
+
+    selection = _selection(trial, params)
+    depth = trial.read_depth_stream(selection.depth)
+    plane = floor_plane(depth, trial.camera, DepthMaskConfig())
+    extractor = LegKinematics(trial.camera, plane, target_fps=selection.target_fps)
+    times = trial.frame_times(selection.rgb)
+    values = np.full((len(depth), len(LEG_FEATURES)), np.nan)
+    valid = np.zeros(values.shape, dtype=bool)
+    for i in range(len(depth)):
+        values[i], valid[i] = extractor.step(depth[i], int(selection.ticks[i]), float(times[i]))
+    return KinematicStream(
+        names=LEG_FEATURES,
+        times_s=times,
+        values=values.astype(np.float32),
+        valid=valid,
+        ticks=selection.ticks.astype(np.int64),
+        camera_frames=selection.rgb.astype(np.int64),
         target_fps=selection.target_fps,
     )

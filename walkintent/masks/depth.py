@@ -190,7 +190,7 @@ def keep_central_components(mask: np.ndarray, config: DepthMaskConfig) -> np.nda
     if n <= 1:
         return np.zeros_like(mask)
     central = np.zeros(n, dtype=bool)
-    central[np.unique(labels[:, central_columns(w, config.central_fraction)])] = True
+    central[labels[:, central_columns(w, config.central_fraction)].ravel()] = True  # no sort
     big = stats[:, cv2.CC_STAT_AREA] >= config.min_component_fraction * h * w
     keep = central & big
     keep[0] = False
