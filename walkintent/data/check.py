@@ -178,14 +178,14 @@ class CheckReport:
             "lost_phases": [{"trial": t, "phase": p} for t, p in self.lost_phases],
         }
 
-    def count_lost(self, params: PrepParams) -> None:
+    def count_lost(self, params: PrepParams, fps: float) -> None:
         """Plan the trials with timestamps as the preparation does (their position among their
         participant's trials picks the phases) and count what gaps took away."""
         positions = participant_positions(self._order)
         given = []
         for meta, joy, vel, selection in self._timed:
             plan = plan_trial(
-                joy, vel, 0.0, positions[meta.trial_id], target_fps=params.target_fps,
+                joy, vel, fps, positions[meta.trial_id], target_fps=params.target_fps,
                 seq_len=params.seq_len, selection=selection,
             )  # fmt: skip
             given.append(TrialSequences(
@@ -239,7 +239,7 @@ def check_dataset(
                 Problem(folder / "trial.json", f"trial_id {trial_id!r} repeats {seen[trial_id]}")
             )
         seen.setdefault(trial_id, folder)
-    report.count_lost(PrepParams())
+    report.count_lost(PrepParams(), info.camera.fps)
     return report
 
 
