@@ -336,14 +336,16 @@ def test_mask_source_is_part_of_the_key(
 
 
 def test_no_silhouettes_is_a_config_error(plain_dataset: Path, tmp_path: Path) -> None:
-    dm = _dm(plain_dataset, tmp_path / "cache")
+    # one trial per participant: each split lacks classes, which is allowed here (the subject
+    # is the masks' error)
+    dm = _dm(plain_dataset, tmp_path / "cache", allow_missing_classes=True)
     with pytest.raises(ConfigError) as info:
         dm.prepare_data()
     message = str(info.value)
     assert "\n" not in message and "no silhouettes" in message and "depth" in message
     assert str(plain_dataset / "trials" / "P01_T01") in message
     # Without masks the same dataset still works.
-    dm = _dm(plain_dataset, tmp_path / "cache", masks=None)
+    dm = _dm(plain_dataset, tmp_path / "cache", masks=None, allow_missing_classes=True)
     x, y = next(iter(dm.val_dataloader()))
     assert x.shape == (8, 3, SIZE, SIZE)
 
