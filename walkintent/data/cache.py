@@ -291,6 +291,17 @@ def _source_masks(
     return masks, rejected
 
 
+def selection_key(trial: TrialRecording, params: PrepParams) -> dict[str, Any]:
+    """The 15 Hz selection's part of a whole-trial key (frames, masks, kinematics): the
+    tolerance when set, as before the timing rule for version 1.0; with timestamps also the
+    rule's version and the bridge, so an entry selected under another rule is never served."""
+    tolerance = params.tolerance_s
+    key: dict[str, Any] = {} if tolerance is None else {"tolerance_s": tolerance}
+    if _timed(trial):
+        key["timing"] = {"rule": TIMING_RULE_VERSION, "bridge_ticks": params.bridge_ticks}
+    return key
+
+
 def _timed(trial: TrialRecording) -> bool:
     """Whether the trial is selected by timestamp (format 1.1), so its keys carry the rule."""
     return trial.rgb_timestamps is not None
@@ -371,12 +382,7 @@ class FrameCache:
         )
 
     def _tolerance_key(self, trial: TrialRecording) -> dict[str, Any]:
-        """A whole-trial key's timing part: as before the timing rule for version 1.0."""
-        tolerance = self.params.tolerance_s
-        key: dict[str, Any] = {} if tolerance is None else {"tolerance_s": tolerance}
-        if _timed(trial):
-            key["timing"] = {"rule": TIMING_RULE_VERSION, "bridge_ticks": self.params.bridge_ticks}
-        return key
+        return selection_key(trial, self.params)
 
     def masks_key(self, trial: TrialRecording, position: int, source: MaskSource) -> str:
         return _digest(

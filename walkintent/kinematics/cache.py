@@ -6,11 +6,11 @@ Layout (under the frame cache's root, :func:`walkintent.data.cache.default_cache
     kin-<key>.json   names, shape and the key's inputs (written last: the commit marker)
 
 The key is the sha256 of the trial's ``fingerprint()``, the frame selection's parameters (target
-rate and, when set, the timestamp tolerance: the same inputs as the frame cache's whole-trial
-key), the depth-mask and quality settings, the geometry settings and :data:`KIN_CACHE_VERSION`,
-so a changed recording or setting never serves a stale entry.  Both files are written under a
-temporary name and renamed; an entry that cannot be read back, or whose shapes disagree, is
-rebuilt.
+rate and :func:`~walkintent.data.cache.selection_key`: the same inputs as the frame cache's
+whole-trial key), the depth-mask and quality settings, the geometry settings and
+:data:`KIN_CACHE_VERSION`, so a changed recording or setting never serves a stale entry.
+Both files are written under a temporary name and renamed; an entry that cannot be read back,
+or whose shapes disagree, is rebuilt.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from walkintent import atomic
-from walkintent.data.cache import PrepParams, default_cache_dir
+from walkintent.data.cache import PrepParams, default_cache_dir, selection_key
 from walkintent.data.format import TrialRecording
 from walkintent.kinematics.depth import GeometryConfig
 from walkintent.kinematics.features import LEG_FEATURES, KinematicStream, measure_depth_stream
@@ -48,8 +48,7 @@ def kinematics_key(trial: TrialRecording, params: PrepParams) -> str:
         "geometry": GeometryConfig().key(),
         "names": list(LEG_FEATURES),
     }
-    if params.tolerance_s is not None:
-        data["tolerance_s"] = params.tolerance_s
+    data.update(selection_key(trial, params))  # the frame cache's: tolerance, timing rule
     text = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 
