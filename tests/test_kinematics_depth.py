@@ -284,7 +284,9 @@ def test_depth_stream_of_a_format_1_1_trial_with_a_gap(tmp_path: Path) -> None:
         )
         np.testing.assert_array_equal(valid, stream.valid[i])
         np.testing.assert_allclose(values[valid], stream.values[i, valid], rtol=1e-6, atol=1e-6)
-    jump = int(np.flatnonzero(np.diff(stream.ticks) > 1)[0]) + 1
-    rates = [k for k, name in enumerate(LEG_FEATURES) if name.startswith("d_")]
-    assert not stream.valid[jump, rates].any() and not stream.valid[0, rates].any()
-    assert stream.valid[jump + 1, rates].any()
+    # A rate is valid exactly where its tick and the previous one are, with no gap between.
+    n = len(POSE_FEATURES)
+    step = (np.diff(stream.ticks) == 1)[:, None]
+    expected = stream.valid[1:, :n] & stream.valid[:-1, :n] & step
+    np.testing.assert_array_equal(stream.valid[1:, n:], expected)
+    assert not stream.valid[0, n:].any() and not step.all()

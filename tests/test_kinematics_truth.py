@@ -229,3 +229,47 @@ def test_truth_file_that_is_damaged_is_refused(generated: Path, tmp_path: Path) 
     (folder / TRUTH_FILE).write_bytes(truth_bytes(short))
     with pytest.raises(WalkIntentError, match="'heel' has shape"):
         load_truth(folder)
+
+
+def test_ticks_a_bridged_gap_fills_are_kept_but_flagged(tmp_path: Path) -> None:
+    camera = CameraInfo(
+        fps=30.0,
+        width=16,
+        height=16,
+        fx=12.0,
+        fy=12.0,
+        cx=8.0,
+        cy=8.0,
+        height_m=0.45,
+        pitch_deg=35.0,
+    )
+    root = tmp_path / "data"
+    write_dataset_info(root, DatasetInfo("gap", camera, (0, 0, 16, 16), (Participant(1),)))
+    kept = np.concatenate([np.arange(0, 40), np.arange(46, 90)])  # a short drop: bridged
+    n = len(kept)
+    labels = np.zeros(n, dtype=np.int64)
+    trial = TrialData(
+        meta=TrialMeta("P01_T01", 1, Circuit("right", "wide"), 0.7, "indoor", n, 0),
+        rgb=np.zeros((n, 16, 16, 3), np.uint8),
+        depth=np.full((n, 16, 16), 900, np.uint16),
+        joy=labels,
+        vel=labels,
+        rgb_timestamps=kept / 30.0,
+    )
+    write_trial(
+        root, trial, rgb_format="png", extra_files={TRUTH_FILE: truth_bytes(_ramp_truth(n))}
+    )
+    recording = open_dataset(root).trials[0]
+    selection = PrepParams().frames(recording)
+    assert selection.filled is not None and selection.filled.any()
+    entry = FrameCache(tmp_path / "cache").trial_frames(recording)
+    stream = truth_stream(recording)
+    assert stream is not None
+    np.testing.assert_array_equal(stream.camera_frames, entry.camera_frames)
+    np.testing.assert_array_equal(stream.ticks, selection.ticks)
+    filled = np.flatnonzero(selection.filled)
+    assert not stream.valid[filled].any() and np.isnan(stream.values[filled]).all()
+    after = filled[-1] + 1
+    rate = stream.names.index("d_left_foot_x")
+    assert stream.valid[after, 0] and not stream.valid[after, rate]
+    assert stream.valid[~np.isin(np.arange(len(stream)), np.r_[0, filled, after])].all()

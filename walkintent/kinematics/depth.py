@@ -60,8 +60,11 @@ _OPEN = np.ones((3, 3), np.uint8)
 class GeometryConfig:
     """Thresholds of the leg geometry (metres unless named otherwise)."""
 
-    #: Mask pixels lower than this are foot pixels (a shoe is about 9 cm high at the ankle).
-    foot_top_m: float = 0.10
+    #: Mask pixels lower than this are foot pixels: the shoe (about 9 cm high at the ankle) and
+    #: the trouser hem around the ankle.  Chosen on train participants of the synthetic default
+    #: (10 trials of participants 1-7): 0.11 / 0.12 / 0.13 m gave a median foot error of
+    #: 1.9 / 1.55 / 1.6 cm, p90 3.5 / 3.0 / 5.3 cm; 0.10 gave 3.1 cm (4 trials).
+    foot_top_m: float = 0.12
     #: Points this far *below* the floor plane are still foot (a toe's reading can land there).
     foot_bottom_m: float = -0.30
     #: Foot pixels below this height are the shoe (no trouser): its outline gives the yaw.

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -291,6 +291,26 @@ def truth_pose(
     return pose_vector(foot, foot_yaw, shank, pitch, ok, ok, floor)
 
 
+def _unfilled(
+    values: np.ndarray, valid: np.ndarray, selection: Any, names: tuple[str, ...]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of ticks that a bridged gap filled with the nearest frame (format 1.1) are kept, so
+    the rows stay the frame cache's, but flagged: nothing was measured at that tick.  The rate
+    of the row after one is flagged too (its previous tick is not a measurement)."""
+    filled = getattr(selection, "filled", None)
+    if filled is None or not np.any(filled):
+        return values, valid
+    bad = np.asarray(filled, dtype=bool)
+    rate = np.array([n.startswith("d_") for n in names])
+    valid, values = valid.copy(), values.copy()
+    valid[bad] = False
+    after = np.zeros_like(bad)
+    after[1:] = bad[:-1]
+    valid[np.ix_(after, rate)] = False
+    values[~valid] = np.nan
+    return values, valid
+
+
 def _floor_of(trial: TrialRecording) -> FloorFrame:
     floor = FloorFrame.from_camera(trial.camera)
     if floor is None:
@@ -363,11 +383,14 @@ def truth_stream(
         parts.append(extra)
         oks.append(extra_ok)
         names = names + TRUTH_EXTRA_FEATURES
+    values, valid = _unfilled(
+        np.concatenate(parts, axis=1), np.concatenate(oks, axis=1), selection, names
+    )
     return KinematicStream(
         names=names,
         times_s=trial.frame_times(idx),
-        values=np.concatenate(parts, axis=1).astype(np.float32),
-        valid=np.concatenate(oks, axis=1),
+        values=values.astype(np.float32),
+        valid=valid,
         ticks=selection.ticks.astype(np.int64),
         camera_frames=idx.astype(np.int64),
         target_fps=selection.target_fps,
@@ -438,6 +461,7 @@ def measure_depth_stream(
     valid = np.zeros(values.shape, dtype=bool)
     for i in range(len(depth)):
         values[i], valid[i] = extractor.step(depth[i], int(selection.ticks[i]), float(times[i]))
+    values, valid = _unfilled(values, valid, selection, LEG_FEATURES)
     return KinematicStream(
         names=LEG_FEATURES,
         times_s=times,
