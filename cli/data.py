@@ -33,13 +33,35 @@ def summary(
             "data) or 'none' (classification counts only, no frame read)."
         ),
     ] = "depth",
+    tolerance_s: Annotated[
+        float | None,
+        typer.Option(
+            "--tolerance-s",
+            help="Trials with timestamps: the 15 Hz selection tolerance, as fit's "
+            "data.timestamp_tolerance_s (default: one camera period).",
+        ),
+    ] = None,
+    bridge_ticks: Annotated[
+        int | None,
+        typer.Option(
+            "--bridge-ticks",
+            min=0,
+            help="Trials with timestamps: the longest gap bridged, in 15 Hz ticks, as fit's "
+            "data.bridge_ticks (default: 2).",
+        ),
+    ] = None,
     quiet: Quiet = False,
 ) -> None:
     """Count images per split and class, trials per split, and the segmentation set."""
     from rich.progress import track
 
     from walkintent.data.api import load_recordings, resolve_split
+    from walkintent.data.cache import PrepParams
     from walkintent.data.summary import summarize
+
+    params = PrepParams(tolerance_s=tolerance_s)
+    if bridge_ticks is not None:
+        params = PrepParams(tolerance_s=tolerance_s, bridge_ticks=bridge_ticks)
 
     recordings = load_recordings(data_dir, progress=not quiet)
     split = resolve_split(recordings, val=val, test=test)
@@ -50,7 +72,7 @@ def summary(
         def bar(jobs):  # type: ignore[no-untyped-def]
             return track(jobs, description=f"{source} masks", transient=True)
 
-    result = summarize(recordings, split, masks=source, progress=bar)
+    result = summarize(recordings, split, params, masks=source, progress=bar)
     if as_json:
         typer.echo(json.dumps(result, indent=2))
         return

@@ -175,6 +175,19 @@ def test_a_class_lost_to_gaps_is_an_error_unless_allowed(tmp_path: Path) -> None
         n for part in counted["lost_to_gaps"].values() for n in part.values()
     ) > 0  # fmt: skip
     assert "lost to gaps" in counted["missing_classes"]["train"]
+    shown = runner.invoke(
+        app, ["data", "summary", str(out), "--val", "2", "--test", "3", "--masks", "none",
+              "--tolerance-s", str(1 / 60), "--bridge-ticks", "0"], env={"COLUMNS": "400"},
+    )  # fmt: skip
+    assert shown.exit_code == 0, shown.output
+    lost = [line for line in shown.output.splitlines() if "lost to gaps:" in line]
+    assert lost and lost[0].startswith(f"{counted['skipped_by_cause']['gaps']} candidate")
+    assert "train: " in lost[0]
+    assert any(line.startswith("the train split (participants 1) has no") for line in
+               shown.output.splitlines())  # fmt: skip
+    default = runner.invoke(app, ["data", "summary", str(out), "--val", "2", "--test", "3",
+                                  "--masks", "none", "--json"])  # fmt: skip
+    assert json.loads(default.output)["timestamps"]["bridge_ticks"] == 2
 
 
 def test_fit_refuses_a_split_without_a_class_in_one_line(tmp_path: Path) -> None:
