@@ -267,6 +267,41 @@ def test_an_interrupted_batch_import_is_resumed(tmp_path: Path) -> None:
     assert refused.exit_code != 0 and "--resume" in refused.output and "--force" in refused.output
 
 
+def test_a_killed_import_is_resumed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Killed while writing its second trial (a half-written hidden folder left behind), and a
+    trial whose record was never written (killed between the rename and the record): the
+    rerun keeps only the first trial, removes the leftover and imports the rest."""
+    import walkintent.data.writer as writer
+
+    bags = _small_bags(tmp_path / "bags")
+    imap = _map(tmp_path / "bags")
+    out = tmp_path / "data"
+    real = writer.write_trial
+    calls = []
+
+    def killed_on_the_second(root: Path, trial, **kw):  # type: ignore[no-untyped-def]
+        calls.append(trial.meta.trial_id)
+        if len(calls) == 2:
+            (root / "trials" / f".{trial.meta.trial_id}.partial-x").mkdir(parents=True)
+            raise KeyboardInterrupt
+        return real(root, trial, **kw)
+
+    monkeypatch.setattr(writer, "write_trial", killed_on_the_second)
+    args = ["import", "bag", *map(str, bags), str(out), "--map", str(imap), "--quiet"]
+    runner.invoke(app, args)
+    monkeypatch.setattr(writer, "write_trial", real)
+    assert calls == ["P01_right_wide_0.7", "P02_right_wide_0.7"]
+    assert not (out / "dataset.json").exists()
+    result = runner.invoke(app, [*args, "--json"])
+    assert result.exit_code == 0, result.output
+    assert [t["kept"] for t in json.loads(result.output)["trials"]] == [True, False, False]
+    assert not [p for p in (out / "trials").iterdir() if ".partial-" in p.name]
+    assert len(open_dataset(out).trials) == 3
+    (out / ".walkintent-import" / "trials" / "P03_right_wide_0.7.json").unlink()
+    again = runner.invoke(app, [*args, "--json"])
+    assert [t["kept"] for t in json.loads(again.output)["trials"]] == [True, True, False]
+
+
 def test_a_folder_that_is_no_import_is_refused_and_force_replaces(tmp_path: Path) -> None:
     bags = _small_bags(tmp_path / "bags", 1)
     imap = _map(tmp_path / "bags")
