@@ -50,6 +50,14 @@ def summary(
             "data.bridge_ticks (default: 2).",
         ),
     ] = None,
+    mask_rejection: Annotated[
+        str,
+        typer.Option(
+            help="What a rejected mask frame removes from the segmentation set: 'sequence' (its "
+            "whole 40-frame sequence, as the paper counts) or 'window' (the windows containing "
+            "it); config data.mask_rejection."
+        ),
+    ] = "sequence",
     quiet: Quiet = False,
 ) -> None:
     """Count images per split and class, trials per split, and the segmentation set."""
@@ -72,7 +80,9 @@ def summary(
         def bar(jobs):  # type: ignore[no-untyped-def]
             return track(jobs, description=f"{source} masks", transient=True)
 
-    result = summarize(recordings, split, params, masks=source, progress=bar)
+    result = summarize(
+        recordings, split, params, masks=source, progress=bar, mask_rejection=mask_rejection
+    )
     if as_json:
         typer.echo(json.dumps(result, indent=2))
         return
@@ -221,12 +231,16 @@ def _print_table(root: Path, result: dict) -> None:
     console = Console()
     console.print(table)
     if "segmentation" in result:
-        seg = Table(title=f"Segmentation images ({result['mask_source']} masks)")
+        rule = result["mask_rejection"]
+        seg = Table(
+            title=f"Segmentation images ({result['mask_source']} masks, a rejected frame "
+            f"removes its {rule})"
+        )
         seg.add_column("split")
-        for name in (*CLASSES, "total", "rejected_windows"):
+        names = (*CLASSES, "total", "rejected_windows", "rejected_sequences")
+        for name in names:
             seg.add_column(name.replace("_", " "), justify="right")
         for part, counts in result["segmentation"].items():
-            names = (*CLASSES, "total", "rejected_windows")
             seg.add_row(part, *(str(counts[name]) for name in names))
         console.print(seg)
     causes = result.get("skipped_by_cause", {})

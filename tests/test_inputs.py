@@ -121,3 +121,25 @@ def test_augmentation_never_flips() -> None:
         out = aug(image.copy(), 0, i)
         row = out[16, 8:24, 0]
         assert row[-1] >= row[0]
+
+
+def test_add_light_keeps_the_padding_at_zero_and_is_a_gain() -> None:
+    """ADD's brightness/contrast touch the content only: the padding stays exactly 0 (as at
+    evaluation), and a uniform content is multiplied by a gain (Keras' brightness_range)."""
+    from walkintent.data.augment import AugmentConfig, content_box
+
+    frames = np.full((4, 32, 12, 3), 100, dtype=np.uint8)  # tall crop: padding left and right
+    image = make_input(frames, "add", 32)
+    rows, cols = content_box(image, 0.0)
+    assert (rows, cols) == (slice(0, 32), slice(10, 22))
+    config = AugmentConfig(p_brightness_contrast=1.0, p_affine=0.0, p_blur=0.0)
+    aug = Augmenter("add", seed=3, config=config)
+    gains = []
+    for index in range(20):
+        out = aug(image.copy(), 0, index)
+        assert (out[:, :10] == 0).all() and (out[:, 22:] == 0).all()
+        content = out[rows, cols]
+        assert np.ptp(content) < 1e-6  # uniform stays uniform: contrast about its own mean
+        gains.append(float(content[0, 0, 0] / image[0, 10, 0]))
+    assert min(gains) >= 0.8 - 1e-6 and max(gains) <= 1.2 + 1e-6
+    assert np.ptp(gains) > 0.1

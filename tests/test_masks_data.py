@@ -380,3 +380,57 @@ def test_loader_batches_with_masks(sil_dataset: Path, tmp_path: Path) -> None:
     # Classification only: unchanged (image, label) batches.
     x, y = next(iter(_dm(sil_dataset, tmp_path / "cache", masks=None).val_dataloader()))
     assert x.shape == (8, 3, SIZE, SIZE)
+
+
+# -- the segmentation set: a rejected mask frame removes its sequence (the paper's counts) ------
+
+
+def _one_rejected_frame(trial_id: str, camera_frame: int) -> MaskSource:
+    """Silhouettes, with exactly one frame (``camera_frame`` of ``trial_id``) rejected."""
+
+    def read_flagged(trial: TrialRecording, frames: np.ndarray):  # type: ignore[no-untyped-def]
+        masks = trial.read_silhouette(frames.tolist())
+        rejected = (frames == camera_frame) & (trial.meta.trial_id == trial_id)
+        masks[rejected] = False
+        return masks, rejected
+
+    return MaskSource("one-rejected", lambda t, f: None, "has no masks", version=100 + camera_frame,
+                      read_flagged=read_flagged)  # fmt: skip
+
+
+@pytest.mark.parametrize("rule", ["sequence", "window"])
+def test_a_rejected_frame_removes_its_whole_sequence_or_its_windows(
+    sil_dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, rule: str
+) -> None:
+    plain = _dm(sil_dataset, tmp_path / "cache", masks=None)._dataset("test")
+    entry = plain.entries[0]  # P03_T01's first selected sequence, frame 20 of 40
+    bad = int(entry.camera_frames[0, 20])
+    monkeypatch.setitem(MASK_SOURCES, "one-rejected", _one_rejected_frame(entry.trial_id, bad))
+    dm = _dm(sil_dataset, tmp_path / "cache", masks="one-rejected", mask_rejection=rule)
+    test = dm._dataset("test")
+    lost = 37 if rule == "sequence" else 4  # windows starting at frames 17..20 contain frame 20
+    assert len(test) == len(plain) - lost
+    assert test.rejected_windows == lost and test.rejected_sequences == 1
+    kept = {(int(e), int(s)) for e, s, _ in test.windows}
+    assert ((0, 0) in kept) == (rule == "window")
+    assert {(0, 1)} <= kept  # the trial's other sequence is whole
+    cams = {int(c) for e, s, w in test.windows for c in test.entries[e].camera_frames[s, w : w + 4]}
+    assert bad not in cams
+    for part in ("train", "val"):  # the other splits lose nothing
+        assert dm.rejected_windows()[part] == 0
+    seg = dm.summary()["segmentation"]["test"]
+    assert seg["total"] == len(test) and seg["rejected_windows"] == lost
+    assert seg["rejected_sequences"] == 1
+    assert dm.summary()["mask_rejection"] == rule
+    trials = dm.trial_datasets("test", with_masks=True)  # whole trials: by window either way
+    assert sum(t.rejected_windows for t in trials) == 4
+
+
+def test_mask_rejection_rule_is_validated(sil_dataset: Path, tmp_path: Path) -> None:
+    from walkintent.config import load_config
+
+    with pytest.raises(ConfigError, match="mask rejection rule 'frame'"):
+        _dm(sil_dataset, tmp_path / "cache", mask_rejection="frame")
+    with pytest.raises(ConfigError, match="data.mask_rejection"):
+        load_config("approach3", overrides=["data.mask_rejection=frame"])
+    assert load_config("approach3")["data"]["mask_rejection"] == "sequence"

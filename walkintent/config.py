@@ -67,9 +67,13 @@ class DataConfig:
     bridge_ticks: int = 2
     # a split in which a class has no sequence is an error unless this is true
     allow_missing_classes: bool = False
+    # segmentation set (masks): a rejected mask frame removes its whole sequence (the paper's
+    # counts) or only the windows that contain it
+    mask_rejection: str = "sequence"
 
     def __post_init__(self) -> None:
         _choice("data.input_form", self.input_form, INPUT_FORMS)
+        _choice("data.mask_rejection", self.mask_rejection, ("sequence", "window"))
         if self.timestamp_tolerance_s is not None:
             from walkintent.data.sequences import check_tolerance
 

@@ -10,11 +10,20 @@ therefore depends only on those three numbers, not on which DataLoader worker dr
 which order: the same seed gives the same epoch whatever ``num_workers`` is.
 
 Photometric augmentation models a change of light in the camera frames, applied as if to the
-four frames before they are combined. For ``add`` that is brightness/contrast on the sum itself.
-For ``dif`` a brightness offset cancels in the difference and a contrast factor scales it, so
-``dif`` gets only a contrast change about 0.5 (the "no motion" level): shifting that level, as a
-plain brightness change of the DIF image would, tells the network that a still scene moved
-(observed: a ResNet trained so classified every unaugmented stop window as walk in eval mode).
+four frames before they are combined, and never to the centred padding, which is the form's
+"no content" value at evaluation and must stay so in training:
+
+* ``add`` (:class:`AddLight`): a contrast change about the content's mean, then a
+  multiplicative brightness (a gain, as Keras' ``brightness_range``: a change of exposure
+  multiplies each frame and hence their sum), both on the content only; the zero padding stays
+  exactly 0.  Until issue 23 this was albumentations' ``RandomBrightnessContrast``, whose
+  brightness is *additive* (``x + b``): it lifted the padding (45 % of a cropped 64 px image)
+  off 0 in half of the training images.
+* ``dif`` (:class:`DifferenceContrast`): a brightness offset cancels in the difference and a
+  contrast factor scales it, so only a contrast change about 0.5 (the "no motion" level, also
+  the padding, which it leaves at 0.5): shifting that level, as a plain brightness change of the
+  DIF image would, tells the network that a still scene moved (observed: a ResNet trained so
+  classified every unaugmented stop window as walk in eval mode).
 
 Segmentation (approach 3): :meth:`Augmenter.pair` augments an image and its leg mask together.
 The spatial transform (``A.Affine`` shift/zoom) moves both identically (the mask with
@@ -39,7 +48,7 @@ from walkintent.data.inputs import pad_value
 class AugmentConfig:
     """Ranges of the random transforms (each applied with its own probability)."""
 
-    brightness: float = 0.2  # ± fraction of the maximum value
+    brightness: float = 0.2  # add: gain in 1 ± this (multiplicative, as Keras' brightness_range)
     contrast: float = 0.2  # ± fraction
     p_brightness_contrast: float = 0.5
     shift: float = 0.1  # ± fraction of the width/height
@@ -79,6 +88,58 @@ class DifferenceContrast(A.ImageOnlyTransform):
         return ("limit",)
 
 
+def content_box(image: np.ndarray, fill: float) -> tuple[slice, slice]:
+    """The rows and columns of ``image`` [H, W, C] inside its centred padding.
+
+    The padding is what :func:`walkintent.data.inputs.resize_pad` writes: whole border rows or
+    columns equal to ``fill``.  A content row that is entirely ``fill`` at the border is counted
+    as padding, which changes nothing for a gain (0 stays 0).
+    """
+    content = np.any(image != fill, axis=-1)
+    rows, cols = np.flatnonzero(content.any(axis=1)), np.flatnonzero(content.any(axis=0))
+    if rows.size == 0:
+        return slice(0, 0), slice(0, 0)
+    return slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1)
+
+
+class AddLight(A.ImageOnlyTransform):
+    """A change of light of the four frames, on an ADD image: contrast about the content's mean
+    by a factor in 1 ± ``contrast``, then a gain in 1 ± ``brightness``; the padding stays 0.
+
+    The gain is Keras' ``brightness_range`` (multiplicative); albumentations' brightness is
+    additive, which would move the padding and every black pixel.
+    """
+
+    class InitSchema(A.ImageOnlyTransform.InitSchema):
+        brightness: float
+        contrast: float
+
+    def __init__(self, brightness: float = 0.2, contrast: float = 0.2, p: float = 0.5) -> None:
+        super().__init__(p=p)
+        self.brightness = brightness
+        self.contrast = contrast
+
+    def get_params(self) -> dict[str, float]:
+        return {
+            "alpha": self.py_random.uniform(1.0 - self.contrast, 1.0 + self.contrast),
+            "gain": self.py_random.uniform(1.0 - self.brightness, 1.0 + self.brightness),
+        }
+
+    def apply(
+        self, img: np.ndarray, alpha: float = 1.0, gain: float = 1.0, **params: object
+    ) -> np.ndarray:
+        rows, cols = content_box(img, 0.0)
+        out = img.copy()
+        content = out[rows, cols]
+        if content.size:
+            mean = content.mean(axis=(0, 1), keepdims=True)
+            out[rows, cols] = np.clip(((content - mean) * alpha + mean) * gain, 0.0, 1.0)
+        return out
+
+    def get_transform_init_args_names(self) -> tuple[str, ...]:
+        return ("brightness", "contrast")
+
+
 class Augmenter:
     """Callable ``(image float32 HWC [0,1], epoch, index) -> augmented image``; :meth:`pair`
     augments an image and its mask together."""
@@ -92,13 +153,7 @@ class Augmenter:
         photometric = (
             [DifferenceContrast(c.contrast, p=c.p_brightness_contrast)]
             if form == "dif"
-            else [
-                A.RandomBrightnessContrast(
-                    brightness_limit=(-c.brightness, c.brightness),
-                    contrast_limit=(-c.contrast, c.contrast),
-                    p=c.p_brightness_contrast,
-                )
-            ]
+            else [AddLight(c.brightness, c.contrast, p=c.p_brightness_contrast)]
         )
         self.compose = A.Compose(
             [

@@ -70,6 +70,7 @@ class ClipDataModule(WalkIntentDataModule):
         timestamp_tolerance_s: float | None = None,
         bridge_ticks: int = DEFAULT_BRIDGE_TICKS,
         allow_missing_classes: bool = False,
+        mask_rejection: str = "sequence",
         clip_len: int = 24,
         clip_stride: int = 8,
         eval_clip_len: int = 96,
@@ -121,6 +122,7 @@ class ClipDataModule(WalkIntentDataModule):
             timestamp_tolerance_s=timestamp_tolerance_s,
             bridge_ticks=bridge_ticks,
             allow_missing_classes=allow_missing_classes,
+            mask_rejection=mask_rejection,
         )
         temporal = {
             "clip_len": int(clip_len),

@@ -11,7 +11,8 @@ mask source of :data:`walkintent.masks.registry.MASK_SOURCES` (``"silhouette"``)
 window's per-frame masks, cropped, resized and augmented like the image (see
 :mod:`walkintent.data.inputs` and :mod:`walkintent.data.augment`).  The masks are cached next
 to the frames.  With ``masks``, :meth:`WalkIntentDataModule.summary` also counts the
-segmentation set (windows with a rejected frame left out).
+segmentation set: ``mask_rejection="sequence"`` (default, as the paper counts it) removes every
+sequence with a rejected mask frame, ``"window"`` only the windows containing one.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from walkintent.data.coverage import TrialSequences, check_classes
 from walkintent.data.datasets import TrialWindowDataset, WindowDataset
 from walkintent.data.format import Recordings
 from walkintent.data.inputs import check_form
-from walkintent.data.sequences import DEFAULT_BRIDGE_TICKS
+from walkintent.data.sequences import DEFAULT_BRIDGE_TICKS, check_mask_rejection
 from walkintent.data.splits import PAPER_SPLIT, SPLIT_NAMES, Split
 from walkintent.data.summary import split_trials, summarize, trial_positions
 from walkintent.errors import ConfigError
@@ -136,9 +137,11 @@ class WalkIntentDataModule(L.LightningDataModule):
         timestamp_tolerance_s: float | None = None,
         bridge_ticks: int = DEFAULT_BRIDGE_TICKS,
         allow_missing_classes: bool = False,
+        mask_rejection: str = "sequence",
     ) -> None:
         super().__init__()
         check_form(input_form)
+        self.mask_rejection = check_mask_rejection(mask_rejection)
         if masks is not None:
             get_mask_source(masks)  # ConfigError for an unknown source
         if image_size < 8 or batch_size < 1 or num_workers < 0:
@@ -192,7 +195,10 @@ class WalkIntentDataModule(L.LightningDataModule):
     def summary(self) -> dict[str, Any]:
         """Counts per split and class (see :func:`summarize`); with ``masks`` also the
         segmentation set's counts (computing the masks into the cache if needed)."""
-        return summarize(self.recordings, self.split, self.params, self.masks, self.cache)
+        return summarize(
+            self.recordings, self.split, self.params, self.masks, self.cache,
+            mask_rejection=self.mask_rejection,
+        )  # fmt: skip
 
     def _entries(self, part: str) -> list[CachedSequences]:
         """The split's cached sequences; a split in which a class has no sequence is a
@@ -260,6 +266,7 @@ class WalkIntentDataModule(L.LightningDataModule):
                 augmenter,
                 self.params.window,
                 self._mask_entries(part),
+                self.mask_rejection,
             )
             skipped = sum(len(e.skipped) for e in entries)
             if skipped:

@@ -9,8 +9,11 @@ frame entries), items are ``(image, label, mask)``: the mask float32 ``[1, S, S]
 the union of the window's per-frame masks, cropped and resized like the image
 (:func:`walkintent.data.inputs.make_mask`), and moved by the same augmentation shift/zoom.
 When the mask source flags rejected frames (:attr:`CachedMasks.rejected`, e.g. depth masks
-corrupted by sunlight), the windows containing one are left out (never given a replacement
-mask) and counted in ``rejected_windows``.
+corrupted by sunlight), ``mask_rejection`` decides what is left out (never given a replacement
+mask): ``"sequence"`` (default, the paper's counts) every window of a sequence with a rejected
+frame, ``"window"`` only the windows containing one; ``rejected_windows`` and
+``rejected_sequences`` count them.  Whole-trial windows (:class:`TrialWindowDataset`) have no
+sequences: there a window is left out when it contains a rejected frame.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from walkintent.data.format import TrialRecording
 from walkintent.data.inputs import Roi, check_form, make_input, make_mask
 from walkintent.data.schema import CLASSES
 from walkintent.data.sequences import (
+    check_mask_rejection,
     kept_window_starts,
     snap_labels,
     trial_window_ends,
@@ -71,7 +75,9 @@ class WindowDataset(Dataset):
         augmenter: Augmenter | None = None,
         window: int = 4,
         masks: Sequence[CachedMasks] | None = None,
+        mask_rejection: str = "sequence",
     ) -> None:
+        self.mask_rejection = check_mask_rejection(mask_rejection)
         self.entries = list(entries)
         self.masks = None if masks is None else list(masks)
         if self.masks is not None:
@@ -85,15 +91,18 @@ class WindowDataset(Dataset):
         self.augmenter = augmenter
         self.window = window
         rows, labels, participants = [], [], []
-        #: Windows left out because one of their frames' masks was rejected.
+        #: Windows left out for rejected masks, and the sequences that lost at least one.
         self.rejected_windows = 0
+        self.rejected_sequences = 0
         for e, entry in enumerate(self.entries):
             n_seq, seq_len = entry.shape[:2]
             n_win = windows_per_sequence(seq_len, window)
             flags = None if self.masks is None else self.masks[e].rejected
             for s in range(n_seq):
-                starts = kept_window_starts(None if flags is None else flags[s], seq_len, window)
+                seq_flags = None if flags is None else flags[s]
+                starts = kept_window_starts(seq_flags, seq_len, window, self.mask_rejection)
                 self.rejected_windows += n_win - len(starts)
+                self.rejected_sequences += len(starts) < n_win
                 rows.extend((e, s, w) for w in starts)
                 labels.extend([int(entry.labels[s])] * len(starts))
                 participants.extend([entry.participant] * len(starts))

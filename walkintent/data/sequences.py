@@ -566,18 +566,36 @@ def windows_per_sequence(seq_len: int = 40, window: int = 4) -> int:
     return max(0, seq_len - window + 1)
 
 
+#: How a rejected mask frame shrinks the segmentation set: ``sequence`` removes its whole
+#: 40-frame sequence (the paper's counts, 13209 / 1295 / 4736 = 357 / 35 / 128 sequences x 37
+#: windows), ``window`` only the windows that contain it (the project's rule before issue 23).
+MASK_REJECTION_RULES: tuple[str, ...] = ("sequence", "window")
+
+
+def check_mask_rejection(rule: str) -> str:
+    if rule not in MASK_REJECTION_RULES:
+        known = ", ".join(MASK_REJECTION_RULES)
+        raise ConfigError(f"unknown mask rejection rule {rule!r}; expected one of {known}")
+    return rule
+
+
 def kept_window_starts(
-    rejected: np.ndarray | None, seq_len: int = 40, window: int = 4
+    rejected: np.ndarray | None, seq_len: int = 40, window: int = 4, rule: str = "sequence"
 ) -> list[int]:
-    """Starts of a sequence's stride-1 windows that contain no rejected frame.
+    """Starts of a sequence's stride-1 windows kept for segmentation.
 
     ``rejected`` is the sequence's per-frame flag (bool ``[seq_len]``, from a mask source that
-    rejects corrupted frames) or None (every window kept).  The segmentation datasets and the
-    data summary both count with this, so their numbers agree.
+    rejects corrupted frames) or None (every window kept).  ``rule`` (see
+    :data:`MASK_REJECTION_RULES`): ``sequence`` keeps no window of a sequence with a rejected
+    frame, ``window`` keeps the windows without one.  The segmentation datasets and the data
+    summary both count with this, so their numbers agree.
     """
+    check_mask_rejection(rule)
     starts = range(windows_per_sequence(seq_len, window))
     if rejected is None:
         return list(starts)
+    if rule == "sequence":
+        return [] if np.asarray(rejected).any() else list(starts)
     return [w for w in starts if not rejected[w : w + window].any()]
 
 

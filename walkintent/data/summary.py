@@ -3,10 +3,11 @@ read), and, when asked, the segmentation set's counts, which need the leg masks.
 
 It calls the same planning functions as the frame cache, so its counts are exactly the lengths
 and class counts of the datasets the DataModule builds.  The segmentation set (approach 3's
-segmentation stage and the focus evaluation) is smaller: windows with a frame whose mask the
-source rejected (e.g. depth corrupted by sunlight) are left out, as the paper's smaller mask
-datasets.  Its counts read the masks from the frame cache (computing and caching them on first
-use), never the RGB frames.
+segmentation stage and the focus evaluation) is smaller: sequences with a frame whose mask the
+source rejected (e.g. depth corrupted by sunlight) are removed whole, as the paper's smaller mask
+datasets (``mask_rejection="window"``: only the windows containing such a frame).  Its counts
+read the masks from the frame cache (computing and caching them on first use), never the RGB
+frames.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from walkintent.data.schema import CLASSES
 from walkintent.data.sequences import (
     SKIP_CAUSES,
     TrialPlan,
+    check_mask_rejection,
     kept_window_starts,
     participant_positions,
     windows_per_sequence,
@@ -55,8 +57,10 @@ def segmentation_counts(
     params: PrepParams | None = None,
     cache: FrameCache | None = None,
     progress: Any = None,
+    mask_rejection: str = "sequence",
 ) -> dict[str, dict[str, int]]:
-    """Per split: the windows per class kept for segmentation, and ``rejected_windows``.
+    """Per split: the windows per class kept for segmentation, ``rejected_windows`` and
+    ``rejected_sequences`` (those that lost at least one window) under ``mask_rejection``.
 
     ``progress``, when given, wraps the list of trials (e.g. ``rich.progress.track``).
     """
@@ -65,7 +69,8 @@ def segmentation_counts(
     source = get_mask_source(source)
     positions = trial_positions(recordings)
     parts = split_trials(recordings, split)
-    counts = {part: {**dict.fromkeys(CLASSES, 0), "rejected_windows": 0} for part in SPLIT_NAMES}
+    zero = {**dict.fromkeys(CLASSES, 0), "rejected_windows": 0, "rejected_sequences": 0}
+    counts = {part: dict(zero) for part in SPLIT_NAMES}
     jobs = [(part, t) for part in SPLIT_NAMES for t in parts[part]]
     per_seq = windows_per_sequence(params.seq_len, params.window)
     for part, trial in progress(jobs) if progress is not None else jobs:
@@ -73,9 +78,10 @@ def segmentation_counts(
         plan = params.plan(trial, positions[trial.meta.trial_id])
         for s, seq in enumerate(plan.sequences):
             flags = None if entry.rejected is None else entry.rejected[s]
-            kept = len(kept_window_starts(flags, params.seq_len, params.window))
+            kept = len(kept_window_starts(flags, params.seq_len, params.window, mask_rejection))
             counts[part][CLASSES[seq.label]] += kept
             counts[part]["rejected_windows"] += per_seq - kept
+            counts[part]["rejected_sequences"] += kept < per_seq
     for c in counts.values():
         c["total"] = sum(c[name] for name in CLASSES)
     return counts
@@ -88,6 +94,7 @@ def summarize(
     masks: str | MaskSource | None = None,
     cache: FrameCache | None = None,
     progress: Any = None,
+    mask_rejection: str = "sequence",
 ) -> dict[str, Any]:
     """Windows per class and split, trials per split and the number of skipped sequences
     (``skipped_by_cause``: phase missing, segment too short, lost to gaps; ``lost_to_gaps``:
@@ -96,6 +103,7 @@ def summarize(
     1.1), bridged or splitting;
     with ``masks`` (a mask source name) also ``segmentation`` (:func:`segmentation_counts`)
     and ``mask_source``."""
+    check_mask_rejection(mask_rejection)
     split = split or PAPER_SPLIT
     params = params or PrepParams()
     per_seq = windows_per_sequence(params.seq_len, params.window)
@@ -142,7 +150,8 @@ def summarize(
         }
     if masks is not None:
         result["mask_source"] = get_mask_source(masks).name
+        result["mask_rejection"] = mask_rejection
         result["segmentation"] = segmentation_counts(
-            recordings, split, masks, params, cache, progress
+            recordings, split, masks, params, cache, progress, mask_rejection
         )
     return result
