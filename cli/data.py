@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
-from walkintent_cli.options import AsJson, DataArgument, Quiet
+from walkintent_cli.options import AsJson, DataArgument, Quiet, Threads
 
 app = typer.Typer(help="Inspect datasets.", no_args_is_help=True)
 
@@ -87,6 +87,102 @@ def summary(
         typer.echo(json.dumps(result, indent=2))
         return
     _print_table(recordings.root, result)
+
+
+@app.command("inputs")
+@user_errors
+def inputs(
+    data_dir: DataArgument = None,
+    crop: Annotated[
+        bool, typer.Option("--crop/--no-crop", help="Crop to the dataset's ROI first.")
+    ] = False,
+    size: Annotated[int, typer.Option(min=8, help="Probe image size, px.")] = 32,
+    quick: Annotated[
+        bool,
+        typer.Option(
+            "--quick", help="At most 2400 train / 800 val windows, 4 epochs (else all, 8)."
+        ),
+    ] = False,
+    seed: Annotated[int, typer.Option(help="Seed of the window sample and the probe.")] = 0,
+    val: Annotated[
+        str | None, typer.Option(help="Validation participants, e.g. '5' (default: the paper's).")
+    ] = None,
+    test: Annotated[
+        str | None,
+        typer.Option(help="Test participants, e.g. '8,11,15' (never read); train is the rest."),
+    ] = None,
+    out: Annotated[Path | None, typer.Option(help="Folder for inputs.json and inputs.png.")] = None,
+    threads: Threads = None,
+    as_json: AsJson = False,
+    quiet: Quiet = False,
+) -> None:
+    """Per class, how much of an ADD / DIF image is motion, and a one-frame baseline: will ADD
+    results mean anything on this dataset? (docs/fidelity.md, "ADD")"""
+    import torch
+    from rich.progress import track
+
+    from walkintent.atomic import write_json
+    from walkintent.data.api import load_recordings, resolve_split
+    from walkintent.input_check import check_inputs, plot_input_check
+
+    if threads is not None:
+        torch.set_num_threads(threads)
+    recordings = load_recordings(data_dir, progress=not quiet)
+    split = resolve_split(recordings, val=val, test=test)
+    bar = None
+    if not quiet and not as_json:
+
+        def bar(items, description):  # type: ignore[no-untyped-def]
+            return track(list(items), description=description, transient=True)
+
+    result = check_inputs(
+        recordings.root, split, crop_roi=crop, size=size, quick=quick, seed=seed, progress=bar
+    )
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "inputs.json", result)
+        plot_input_check(result, out / "inputs.png")
+    if as_json:
+        typer.echo(json.dumps(result, indent=2))
+        return
+    _print_inputs(result)
+    if out is not None:
+        typer.echo(f"written: {out / 'inputs.json'}, {out / 'inputs.png'}")
+
+
+def _print_inputs(result: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from walkintent.data.schema import CLASSES
+    from walkintent.input_check import PROBE_INPUTS
+
+    crop = "cropped" if result["crop"] else "not cropped"
+    table = Table(
+        title=f"Inputs of {result['dataset']} ({crop}; probe at {result['size']} px, "
+        f"{result['windows']['train']} train / {result['windows']['val']} val windows)"
+    )
+    table.add_column("class")
+    table.add_column("ADD motion", justify="right")
+    table.add_column("DIF motion", justify="right")
+    for name in PROBE_INPUTS:
+        table.add_column(f"val {name if name == 'frame' else name.upper()}", justify="right")
+    for key in (*CLASSES, "all"):
+        accs = []
+        for name in PROBE_INPUTS:
+            val = result["baseline"][name]["val"]
+            value = val["acc"] if key == "all" else val["per_class"][key]
+            accs.append("-" if value is None else f"{100 * value:.1f} %")
+        shares = (result["shares"][form][key]["motion_share"] for form in ("add", "dif"))
+        table.add_row(key, *(f"{100 * v:.1f} %" for v in shares), *accs)
+    train = ", ".join(
+        f"{name} {100 * result['baseline'][name]['train']['acc']:.1f} %" for name in PROBE_INPUTS
+    )
+    console = Console()
+    console.print(table)
+    console.print(f"probe train accuracy: {train}")
+    for line in result["verdict"]:
+        console.print(line)
 
 
 @app.command("check")

@@ -3,10 +3,11 @@
 >>> from walkintent.models import get_model, list_models
 >>> model = get_model("resnet50_ca", num_classes=4, weights="none")
 
-Importing this package registers every builder (``backbones``, ``temporal`` and ``unet``).
+Importing this package registers every builder (``backbones``, ``probe``, ``temporal`` and
+``unet``).
 """
 
-from walkintent.models import backbones, temporal, unet  # noqa: F401  (registers the builders)
+from walkintent.models import backbones, probe, temporal, unet  # noqa: F401  (registers the builders)
 from walkintent.models.attention import ChannelAttention
 from walkintent.models.backbones import (
     mobilenet_v3_small,
