@@ -32,6 +32,7 @@ from walkintent.study.tables import (
     rules_table,
     segmentation_table,
     simulation_table,
+    simulations_table,
     write_beyond_tables,
     write_study_tables,
 )
@@ -804,3 +805,93 @@ def test_a_cell_finished_before_the_test_focus_gets_it_without_training(
     assert any(line.startswith(f"[1/1] {A2}: skipped training (finished:") for line in lines)
     assert result.results[0].focus_test["dice_mean"] == 0.3
     assert (tmp_path / "tables" / "focus_test.md").is_file()
+
+
+PAPERS = "a2-resnet18_ca-add-crop"  # quick's cell at the place of the paper's selected one
+
+
+def test_the_papers_cell_is_simulated_beside_the_best_and_alone_compared_with_the_paper(
+    tiny_synthetic: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    calls: list[dict[str, Any]] = []
+    fit = _fake_fit(calls)
+
+    def fit_dif_best(config: dict[str, Any], **kwargs: Any) -> SimpleNamespace:
+        result = fit(config, **kwargs)  # DIF: val F1 0.9, ADD: 0.5, so DIF is selected
+        f1 = 0.9 if config["data"]["input_form"] == "dif" else 0.5
+        result.metrics["val"] = {**result.metrics["val"], "f1": f1}
+        (Path(kwargs["out"]) / "metrics.json").write_text(json.dumps(result.metrics))
+        return result
+
+    simulated: list[str] = []
+
+    def simulation(source: Path, *, out: Path, **kwargs: Any) -> dict[str, Any]:
+        simulated.append(Path(source).name)
+        summary = _fake_simulation(source, out=out, **kwargs)
+        ia = 0.95 if Path(source).name == PAPERS else 0.9  # tells the two apart
+        summary.update(w_reading="per_class", ia=ia, wia=ia, ip=ia, cip=ia, acc_post=ia,
+                       by_rule=_by_rule())  # fmt: skip
+        (Path(out) / "summary.json").write_text(json.dumps(summary))
+        return summary
+
+    monkeypatch.setattr("walkintent.study.runs.fit", fit_dif_best)
+    monkeypatch.setattr("walkintent.study.runner.evaluate_focus", _fake_focus)
+    monkeypatch.setattr("walkintent.study.runner.run_simulation", simulation)
+    lines: list[str] = []
+    result = run_study(data_dir=tiny_synthetic, preset="quick", out=tmp_path, overrides=TINY,
+                       only=[CELLS[0], PAPERS], progress=False, echo=lines.append)  # fmt: skip
+    assert result.best is not None and result.best.cell.name == CELLS[0]
+    assert result.papers is not None and result.papers.cell.name == PAPERS
+    assert simulated == [CELLS[0], PAPERS]
+    assert (tmp_path / "simulation" / "summary.json").is_file()
+    assert (tmp_path / f"simulation-{PAPERS}" / "summary.json").is_file()
+    tables = tmp_path / "tables"
+    # both cells in the online tables, each with its role
+    with (tables / "simulation.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert [(r["cell"], r["role"]) for r in rows] == [
+        (CELLS[0], "the study's selected cell"), (PAPERS, "the paper's selected cell")]  # fmt: skip
+    assert [float(r["ia"]) for r in rows] == [0.9, 0.95]
+    simulation_md = (tables / "simulation.md").read_text()
+    assert f"{CELLS[0]} (the study's selected cell)" in simulation_md and PAPERS in simulation_md
+    with (tables / "rules.csv").open() as handle:
+        assert {r["cell"] for r in csv.DictReader(handle)} == {CELLS[0], PAPERS}
+    # only the paper's cell beside the paper's online range and trials A and B
+    with (tables / "paper_online.csv").open() as handle:
+        online = list(csv.DictReader(handle))
+    assert {r["cell"] for r in online} == {PAPERS}
+    lowest = next(r for r in online if r["measure"] == "Lowest of IA/wIA/IP/cIP")
+    assert float(lowest["ours"]) == pytest.approx(95.0)
+    assert "the simulated cell is" not in lowest["why"]  # the same cell as the paper's
+    with (tables / "trials.csv").open() as handle:
+        assert {r["cell"] for r in csv.DictReader(handle)} == {PAPERS}
+    with (tables / "paper_headline.csv").open() as handle:
+        headline = [r for r in csv.DictReader(handle) if r["section"] in ("online", "trials")]
+    assert headline and {r["cell"] for r in headline} == {PAPERS}
+    record = json.loads((tmp_path / "study.json").read_text())
+    assert record["best"] == CELLS[0] and record["beside_paper"] == PAPERS
+    report = (tmp_path / "report.md").read_text()
+    assert f"Simulated as well: **{PAPERS}**" in report
+    assert "walkintent data inputs" in report and "3 of its 8" in report
+    links = [part.split(")")[0] for part in report.split("](")[1:]]
+    assert f"simulation-{PAPERS}/delays.png" in links and "simulation/delays.png" in links
+    for link in links:
+        assert (tmp_path / link).is_file(), link
+    # rerun: both simulations are reused
+    lines.clear()
+    run_study(data_dir=tiny_synthetic, preset="quick", out=tmp_path, overrides=TINY,
+              only=[CELLS[0], PAPERS], progress=False, echo=lines.append)  # fmt: skip
+    assert f"simulation of {CELLS[0]}: skipped (done)" in lines
+    assert f"simulation of {PAPERS}: skipped (done)" in lines
+    assert simulated == [CELLS[0], PAPERS]
+
+
+def test_simulations_table_puts_cells_side_by_side() -> None:
+    one = _summary("paper", {"min_duration_s": 2.0})
+    two = _summary("paper", {"min_duration_s": 2.0}, frame_map=0.5)
+    table = simulations_table([("x", "the study's selected cell", one), ("y", "the paper's", two)])
+    assert table.columns == ["Measure", "x (the study's selected cell)", "y (the paper's)"]
+    rows = {row[0]: row[1:] for row in table.rows}
+    assert rows["Per-frame mAP (%)"] == ["—", "50.00"]
+    assert [r["cell"] for r in table.records] == ["x", "y"]
+    assert [r["role"] for r in table.records] == ["the study's selected cell", "the paper's"]

@@ -12,6 +12,7 @@ grid (``quick``'s ResNet-18 onto the paper's ResNet-50), which the side-by-side 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib.resources import files
@@ -30,6 +31,7 @@ __all__ = [
     "PaperTrial",
     "load_paper_results",
     "paper_cell",
+    "selected_cell_place",
 ]
 
 PAPER_FILE = "paper_results.yaml"
@@ -171,4 +173,16 @@ def paper_cell(cell: Cell) -> Cell | None:
         if cell.model in found:
             model = paper_models[found.index(cell.model)]
             return Cell(cell.approach, model, cell.input_form, cell.crop)
+    return None
+
+
+def selected_cell_place(cells: Sequence[Cell], paper: PaperResults | None = None) -> Cell | None:
+    """The cell of ``cells`` at the place of the paper's selected cell (``online.cell``:
+    approach 2, ADD, crop), the one whose simulation stands beside the paper's online range and
+    trials A and B; None when ``cells`` has none there."""
+    wanted = (paper or load_paper_results()).online["cell"]
+    for cell in cells:
+        theirs = paper_cell(cell)
+        if theirs is not None and theirs.name == wanted:
+            return cell
     return None

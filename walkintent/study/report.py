@@ -33,8 +33,8 @@ TABLE_TITLES = {
     "focus_test": "Focus evaluation (test Grad-CAMs vs masks)",
     "segmentation": "Approach 3: segmentation",
     "test_wrong": "Wrong predictions on the test set",
-    "simulation": "Trial simulations of the selected cell",
-    "rules": "Online results per decision rule (the selected cell, beyond the paper)",
+    "simulation": "Trial simulations of the selected cell (and of the paper's cell)",
+    "rules": "Online results per decision rule (the simulated cells, beyond the paper)",
     "trials": "Delays of trials A and B (the paper's layout)",
     "beyond": "Approach 4 beside the paper's best cell, per decision rule",
     "beyond_windows": "Approach 4: window-level results over whole trials",
@@ -44,6 +44,19 @@ RULE = (
     f"the highest validation F1; cells within {100 * F1_TIE:g} percentage point of it are tied "
     "and the tie goes to the highest validation focus Dice, then to the grid's order (the paper "
     "chose on classification and focus together)"
+)
+
+
+#: What ADD means, said in every report (docs/fidelity.md §6).
+ADD_NOTE = (
+    "ADD against DIF: the paper's best cell is approach 2 with cropped ADD (99.61 %), and ADD >= "
+    "DIF in 3 of its 8 approach-1/2 cells. An ADD image is four times the last frame's "
+    "appearance plus a small motion residue, so it behaves like a still image: where single "
+    "frames carry weak static cues of the action, as the synthetic renderer's do (in turns the "
+    "pelvis is about 9 degrees and the feet about 3 degrees off the walker's axis), ADD learns "
+    "appearance and falls behind DIF, and cropping makes it worse, not better. Measure, per "
+    "class, the share of an ADD image that is motion and a single-frame baseline on this "
+    "dataset with `walkintent data inputs {data} --crop --quick` (docs/fidelity.md, section 6)."
 )
 
 
@@ -119,26 +132,55 @@ def _trial_png(sim_dir: Path, trial_id: str) -> Path:
     return sim_dir / "trials" / f"{trial_id}.png"
 
 
-def _simulation(
-    out: Path, sim_dir: Path | None, best: CellResult | None, trials: TrialFigures
-) -> list[str]:
-    if best is None:
-        return ["No cell has finished yet, so nothing was simulated."]
-    if sim_dir is None or not (sim_dir / "summary.json").is_file():
-        return [f"The selected cell {best.cell.name} was not simulated (`--no-simulate`)."]
-    lines = [f"Decisions of {best.cell.name} on every test trial (`simulation/`)."]
+def _one_simulation(out: Path, sim_dir: Path, cell: str, role: str) -> list[str]:
+    folder = sim_dir.relative_to(out).as_posix()
+    lines = [f"Decisions of {cell} ({role}) on every test trial (`{folder}/`)."]
     if (sim_dir / "rules.csv").is_file():
         link = _link(out, sim_dir / "rules.csv", "rules.csv")
         lines += ["", f"The decision rules side by side on the same probabilities: {link}."]
     delays = sim_dir / "delays.png"
     if delays.is_file():
-        lines += ["", f"![delays per transition]({delays.relative_to(out).as_posix()})"]
+        lines += ["", f"![delays per transition, {cell}]({delays.relative_to(out).as_posix()})"]
+    return lines
+
+
+def _simulation(
+    out: Path,
+    sim_dir: Path | None,
+    best: CellResult | None,
+    trials: TrialFigures,
+    papers: CellResult | None = None,
+    papers_dir: Path | None = None,
+    trials_cell: str | None = None,
+) -> list[str]:
+    if best is None:
+        return ["No cell has finished yet, so nothing was simulated."]
+    if sim_dir is None or not (sim_dir / "summary.json").is_file():
+        return [f"The selected cell {best.cell.name} was not simulated (`--no-simulate`)."]
+    both = papers is not None and papers_dir is not None
+    role = "the study's selected cell" + ("" if both else ", the one beside the paper's")
+    lines = _one_simulation(out, sim_dir, best.cell.name, role)
+    if papers is not None and papers_dir is not None:
+        lines += [
+            "",
+            "The paper selected approach 2 with ADD and crop for its trial simulations; the "
+            "study's cell at that place is simulated too, and only it stands beside the paper's "
+            "online range and trials A and B (the headline and `paper_online` / `paper_trials` "
+            "tables):",
+            "",
+            *_one_simulation(out, papers_dir, papers.cell.name, "the paper's selected cell"),
+        ]
+    trial_dir = sim_dir
+    if papers is not None and papers_dir is not None and trials_cell == papers.cell.name:
+        trial_dir = papers_dir
+    if trials.chosen and trials_cell:
+        lines += ["", f"Trials A and B below are {trials_cell}'s decisions."]
     if trials.notes:
         lines += ["", "The representative trials, as the paper chose them:", ""]
         lines += [f"- {note}" for note in trials.notes]
     for c in trials.chosen:
         label = f"Trial {c.spec.label}: {c.trial_id} at {c.row.get('speed_mps')} m/s"
-        png = _trial_png(sim_dir, c.trial_id)
+        png = _trial_png(trial_dir, c.trial_id)
         if png.is_file():
             lines += ["", f"{label}:", "", f"![{label}]({png.relative_to(out).as_posix()})"]
         cams = trials.cams.get(c.spec.label)
@@ -172,6 +214,7 @@ def _paper(
             "fewer epochs): its figures show the pipeline at work, they are not a reproduction; "
             "only the paper preset on the paper's recordings reproduces the paper's setup."
         )
+    lines += ["", ADD_NOTE.format(data=info.get("data", "DATA"))]
     headline = tables.get("paper_headline")
     if headline is not None:
         lines += ["", headline[2].markdown(level=3).rstrip()]
@@ -250,6 +293,9 @@ def write_report(
     beyond_tables: dict[str, tuple[Path, Path, Table]] | None = None,
     trials: TrialFigures | None = None,
     paper_tables: dict[str, tuple[Path, Path, Table]] | None = None,
+    papers: CellResult | None = None,
+    papers_dir: Path | None = None,
+    trials_cell: str | None = None,
 ) -> Path:
     """Write ``<out>/report.md`` (atomically) and return its path; the "Beyond the paper"
     section comes when ``beyond_cells`` (the approach-4 cells of the study) is not empty."""
@@ -270,6 +316,12 @@ def write_report(
             f"{100 * best.val_f1:.2f} %, focus Dice {_pct(best.focus_dice)}), by this rule: "
             f"{RULE}.",
         ]
+        if papers is not None:
+            lines.append(
+                f"Simulated as well: **{papers.cell.name}**, at the place of the paper's selected "
+                "cell (approach 2, ADD, crop), which alone is put beside the paper's online "
+                "figures and trials A and B."
+            )
     lines += ["", "## Tables", ""]
     for n, (stem, (md, csv_path, _table)) in enumerate(tables.items(), start=1):
         title = TABLE_TITLES.get(stem, stem)
@@ -280,7 +332,8 @@ def write_report(
         lines += ["", "## The paper beside the study", "", *_paper(out, info, paper_tables)]
     lines += ["", "## Figures", "", *_figures(out, results)]
     shown = trials or TrialFigures()
-    lines += ["", "## Trial simulations", "", *_simulation(out, sim_dir, best, shown)]
+    simulations = _simulation(out, sim_dir, best, shown, papers, papers_dir, trials_cell)
+    lines += ["", "## Trial simulations", "", *simulations]
     if beyond_cells:
         section = _beyond(out, beyond_cells, beyond, best, beyond_tables or {})
         lines += ["", "## Beyond the paper", "", *section]

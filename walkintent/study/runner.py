@@ -8,7 +8,8 @@ Everything lands in one folder (default ``runs/study-<preset>``)::
       runs/<cell>/       one ``walkintent fit`` run per cell, plus focus.json / focus.png
                          (validation) and focus-test/ (the same on the test split)
       simulation/        ``walkintent simulate-trials`` of the selected cell
-      simulation-<cell>/ the same of each beyond-the-paper cell (``--beyond``)
+      simulation-<cell>/ the same of the paper's selected cell (approach 2, ADD, crop) when it
+                         is not the selected one, and of each beyond-the-paper cell
       figures/           the Grad-CAM sequences of trials A and B (gradcam-trial-<label>.png)
       tables/*.md|csv    the paper's tables (walkintent.study.tables) with trials.md (the
                          delays of trials A and B), the paper's published figures beside the
@@ -26,6 +27,13 @@ report stage's: made from the finished cells and simulation on every run, withou
 The representative trials are the paper's A and B (participant 11 turning left at 0.5 m/s,
 participant 15 turning right at 1 m/s) unless ``trials`` names others
 (:mod:`walkintent.study.trials`); a dataset without them shows the nearest, with a note.
+
+Two cells are simulated when they differ: the study's selected cell (the rule of
+:mod:`walkintent.study.selection`) and the cell at the place of the paper's selected one
+(approach 2, ADD, crop: :func:`walkintent.study.paper.selected_cell_place`). Both are in the
+``simulation`` and ``rules`` tables; only the paper's cell stands beside the paper's online range
+and trials A and B (its Grad-CAM figures, ``trials``, ``paper_online``, ``paper_trials``). When
+it has not finished, the selected cell stands there instead, its rows marked as another cell.
 
 With ``beyond=True`` the approach-4 cells (:func:`walkintent.study.grid.beyond_cells`) run after
 the grid's, by the same machinery but without focus (approach 4 computes none); each starts
@@ -71,7 +79,7 @@ from walkintent.study.grid import (
     study_grid,
 )
 from walkintent.study.markdown import Table, write_table
-from walkintent.study.paper import load_paper_results
+from walkintent.study.paper import load_paper_results, selected_cell_place
 from walkintent.study.report import environment, write_report
 from walkintent.study.results import (
     FOCUS_TEST,
@@ -114,6 +122,10 @@ class StudyResult:
     beyond_simulations: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: Trials A and B of the simulation and their Grad-CAM figures.
     trials: TrialFigures = field(default_factory=TrialFigures)
+    #: The paper's selected cell (approach 2, ADD, crop) when it is not ``best``, and its
+    #: simulation summary: what stands beside the paper's online figures and trials.
+    papers: CellResult | None = None
+    papers_simulation: dict[str, Any] | None = None
 
 
 def default_study_dir(preset: str) -> Path:
@@ -345,12 +357,23 @@ def run_study(
     if best is not None:
         summary = _simulate(best, sim_dir, data_dir=data_dir, run=simulate, say=echo)
     simulation = (best.cell.name, summary) if best is not None and summary is not None else None
+    # the paper's selected cell (approach 2, ADD, crop) is simulated too: only its simulation
+    # stands beside the paper's online range and trials A and B
+    papers = _papers_cell(results, best)
+    papers_dir = None if papers is None else out / f"simulation-{papers.cell.name}"
+    papers_summary = None
+    if papers is not None and papers_dir is not None:
+        papers_summary = _simulate(papers, papers_dir, data_dir=data_dir, run=simulate, say=echo)
+    beside, beside_dir, beside_summary = best, sim_dir, summary
+    if papers is not None and papers_summary is not None:
+        beside, beside_dir, beside_summary = papers, papers_dir, papers_summary
     shown = trial_figures(
-        out, best, sim_dir, paper_trials() if trials is None else trials, data_dir=data_dir,
-        say=echo,
+        out, beside, beside_dir, paper_trials() if trials is None else trials,
+        data_dir=data_dir, say=echo,
     )  # fmt: skip
-    extra, paper = _paper_tables(grid, results, best, summary, shown)
-    tables = write_study_tables(results, out / "tables", simulation, extra)
+    extra, paper = _paper_tables(grid, results, beside, beside_summary, shown)
+    simulated = _simulated_cells(best, summary, papers, papers_summary)
+    tables = write_study_tables(results, out / "tables", simulated, extra)
 
     beyond_results = finished_beyond(out, beyond_extra)
     beyond_sims: dict[str, dict[str, Any]] = {}
@@ -366,6 +389,7 @@ def run_study(
     info.update(
         finished=[r.cell.name for r in results],
         best=None if best is None else best.cell.name,
+        beside_paper=None if beside is None or beside_summary is None else beside.cell.name,
         rule=f"max val F1; ties within {F1_TIE:g} -> max focus Dice -> grid order",
         beyond=[r.cell.name for r in beyond_results],
     )
@@ -381,6 +405,9 @@ def run_study(
         best=best,
         tables=tables,
         sim_dir=sim_dir,
+        papers=None if papers_summary is None else papers,
+        papers_dir=papers_dir,
+        trials_cell=None if beside is None else beside.cell.name,
         beyond_cells=beyond_extra if beyond or beyond_results else [],
         beyond=beyond_results,
         beyond_tables=beyond_tables,
@@ -397,27 +424,60 @@ def run_study(
         beyond_results,
         beyond_sims,
         shown,
+        papers,
+        papers_summary,
     )
+
+
+def _papers_cell(results: Sequence[CellResult], best: CellResult | None) -> CellResult | None:
+    """The finished cell at the place of the paper's selected cell, when it is not ``best``
+    (None when it has not finished, or is the best: then one simulation serves both)."""
+    place = selected_cell_place([r.cell for r in results])
+    found = next((r for r in results if r.cell == place), None)
+    if found is None or (best is not None and found.cell == best.cell):
+        return None
+    return found
+
+
+def _simulated_cells(
+    best: CellResult | None,
+    summary: dict[str, Any] | None,
+    papers: CellResult | None,
+    papers_summary: dict[str, Any] | None,
+) -> list[tuple[str, str, dict[str, Any]]]:
+    """The simulations for the tables, each with its role: the study's selected cell, then the
+    paper's cell when it is another."""
+    out = []
+    if best is not None and summary is not None:
+        role = "the study's selected cell"
+        if selected_cell_place([best.cell]) is not None:
+            role += ", also the paper's"
+        out.append((best.cell.name, role, summary))
+    if papers is not None and papers_summary is not None:
+        out.append((papers.cell.name, "the paper's selected cell", papers_summary))
+    return out
 
 
 def _paper_tables(
     grid: Sequence[Cell],
     results: Sequence[CellResult],
-    best: CellResult | None,
+    compared: CellResult | None,
     summary: dict[str, Any] | None,
     shown: TrialFigures,
 ) -> tuple[dict[str, Table], dict[str, Table]]:
     """The report stage's extra paper-layout table (``trials``) and the comparisons with the
-    paper's published figures (``paper_headline`` first, then ``paper_<section>``)."""
+    paper's published figures (``paper_headline`` first, then ``paper_<section>``);
+    ``compared`` and ``summary``: the simulated cell put beside the paper's online figures and
+    trials (the paper's selected cell when it was simulated, else the study's)."""
     published = load_paper_results()
     extra: dict[str, Table] = {}
     comparisons = cell_comparisons(grid, results, published)
-    if best is not None and summary is not None:
-        name = best.cell.name
-        comparisons += online_comparisons(name, summary, published, best.cell)
+    if compared is not None and summary is not None:
+        name = compared.cell.name
+        comparisons += online_comparisons(name, summary, published, compared.cell)
         if shown.chosen:
             published_trials = list(published.trials.values())
             extra["trials"] = trial_delays_table(name, shown.chosen, published_trials)
-            comparisons += trial_comparisons(name, shown.chosen, published, best.cell)
+            comparisons += trial_comparisons(name, shown.chosen, published, compared.cell)
     paper = {"paper_headline": headline_table(comparisons, published), **paper_tables(comparisons)}
     return extra, paper

@@ -9,10 +9,12 @@
    input form (Table 5 and the appendix's test table);
 4. ``test_wrong`` — wrongly classified test windows (%), input forms × models (Table 8, there for
    the final model only);
-5. ``simulation`` — the selected cell's trial simulations: mean IA / wIA / IP / cIP, median delay
-   per transition, share within the 0.64 s budget (Table 9 and the text around it), and beyond
-   the paper the share within ±0.64 s, the false switches per trial and the per-frame mAP;
-6. ``rules`` — beyond the paper: the same cell's online results per decision rule (raw, the
+5. ``simulation`` — the trial simulations of the study's selected cell and, when it is another
+   cell, of the paper's selected cell (approach 2, ADD, crop, at its place in the study's grid),
+   one column each: mean IA / wIA / IP / cIP, median delay per transition, share within the
+   0.64 s budget (Table 9 and the text around it), and beyond the paper the share within
+   ±0.64 s, the false switches per trial and the per-frame mAP;
+6. ``rules`` — beyond the paper: the same cells' online results per decision rule (raw, the
    paper's, the filter, re-applied to the same probabilities: the summary's ``by_rule``);
 7. ``trials`` — the delays of the representative trials A and B in the paper's layout (Walk,
    Turn, Walk, Stop), the paper's rows beside (:func:`trial_delays_table`).
@@ -53,8 +55,10 @@ __all__ = [
     "focus_table",
     "rule_text",
     "rules_table",
+    "rules_tables",
     "segmentation_table",
     "simulation_table",
+    "simulations_table",
     "test_wrong_table",
     "trial_delays_table",
     "validation_table",
@@ -337,6 +341,33 @@ def simulation_table(cell: str, summary: dict[str, Any]) -> Table:
     return Table(f"Trial simulations ({cell})", ["Measure", "Value"], rows, [record], notes)
 
 
+#: A simulated cell for the tables: (cell name, its role in words or "", its summary).
+Simulation = tuple[str, str, dict[str, Any]]
+
+
+def _titled(cell: str, role: str) -> str:
+    return f"{cell} ({role})" if role else cell
+
+
+def simulations_table(simulations: Sequence[Simulation]) -> Table:
+    """:func:`simulation_table` of several cells side by side: one value column per cell, one
+    CSV record per cell (with its ``role``)."""
+    singles = [simulation_table(cell, summary) for cell, _, summary in simulations]
+    if len(singles) == 1:
+        singles[0].records[0]["role"] = simulations[0][1]
+        return singles[0]
+    measures = list(dict.fromkeys(row[0] for t in singles for row in t.rows))
+    values = [dict(t.rows) for t in singles]
+    rows = [[m, *(v.get(m, MISSING) for v in values)] for m in measures]
+    records = []
+    for (_, role, _), table in zip(simulations, singles, strict=True):
+        records.append({**table.records[0], "role": role})
+    names = [_titled(cell, role) for cell, role, _ in simulations]
+    title = "Trial simulations (" + "; ".join(cell for cell, _, _ in simulations) + ")"
+    notes = [note for t in singles for note in t.notes]
+    return Table(title, ["Measure", *names], rows, records, notes)
+
+
 def _number(value: float | None, digits: int = 2) -> str:
     return MISSING if value is None else f"{value:.{digits}f}"
 
@@ -378,6 +409,23 @@ def rules_table(cell: str, summary: dict[str, Any]) -> Table:
         "transitions never detected; median delays over the detected ones (negative = early)."
     ]
     return Table(f"Online results per decision rule ({cell})", columns, rows, records, notes)
+
+
+def rules_tables(simulations: Sequence[Simulation]) -> Table | None:
+    """:func:`rules_table` of every simulation that has ``by_rule``; with several, one table
+    with a leading Cell column (None when none has)."""
+    singles = [(c, role, rules_table(c, s)) for c, role, s in simulations if s.get("by_rule")]
+    if not singles:
+        return None
+    if len(singles) == 1:
+        return singles[0][2]
+    first = singles[0][2]
+    rows = [[_titled(c, role), *row] for c, role, t in singles for row in t.rows]
+    records = [{**r, "role": role} for _, role, t in singles for r in t.records]
+    cells = "; ".join(c for c, _, _ in singles)
+    notes = [note for _, _, t in singles for note in t.notes]
+    return Table(f"Online results per decision rule ({cells})", ["Cell", *first.columns], rows,
+                 records, notes)  # fmt: skip
 
 
 def _csv_delay(row: dict[str, str], name: str) -> float | None:
@@ -433,11 +481,15 @@ def theirs_text(trial: PaperTrial) -> str:
 def write_study_tables(
     results: Sequence[CellResult],
     folder: Path,
-    simulation: tuple[str, dict[str, Any]] | None = None,
+    simulation: tuple[str, dict[str, Any]] | Sequence[Simulation] | None = None,
     extra: Mapping[str, Table] | None = None,
 ) -> dict[str, tuple[Path, Path, Table]]:
     """Write every table that has rows, then ``extra`` (e.g. ``trials`` and the ``paper_*``
-    comparisons); returns ``stem -> (md path, csv path, table)``."""
+    comparisons); returns ``stem -> (md path, csv path, table)``.
+
+    ``simulation``: one ``(cell, summary)``, or several ``(cell, role, summary)`` (the study's
+    selected cell and the paper's cell), side by side in the ``simulation`` and ``rules``
+    tables."""
     tables: dict[str, Table] = {
         "validation": validation_table(results),
         "focus": focus_table(results),
@@ -445,10 +497,14 @@ def write_study_tables(
         "segmentation": segmentation_table(results),
         "test_wrong": test_wrong_table(results),
     }
-    if simulation is not None:
-        tables["simulation"] = simulation_table(*simulation)
-        if simulation[1].get("by_rule"):
-            tables["rules"] = rules_table(*simulation)
+    if simulation is not None and len(simulation) == 2 and isinstance(simulation[0], str):
+        simulation = [(simulation[0], "", simulation[1])]  # type: ignore[list-item]
+    sims: list[Simulation] = list(simulation or [])  # type: ignore[arg-type]
+    if sims:
+        tables["simulation"] = simulations_table(sims)
+        rules = rules_tables(sims)
+        if rules is not None:
+            tables["rules"] = rules
     tables.update(extra or {})
     return {
         stem: (*write_table(table, folder, stem), table)
