@@ -52,6 +52,11 @@ class RunResult:
 # --------------------------------------------------------------------------- trainers
 
 
+#: The best classifier checkpoint: the validation F1 of Keras' thresholded precision and recall,
+#: the F1 the paper's tables print (docs/fidelity.md, §2 and "Best checkpoint"); until issue 23
+#: the macro ``val/f1``.
+CLASSIFIER_MONITOR = "val/f1_keras"
+
 def _trainer(
     config: dict[str, Any],
     stage_dir: Path,
@@ -327,7 +332,8 @@ def _train_classifier_stage(
     progress: bool,
     callbacks: Sequence[L.Callback],
 ) -> dict[str, Any]:
-    """Train a classifier (best by val F1), export it, plot it; returns the metrics summary.
+    """Train a classifier (best by :data:`CLASSIFIER_MONITOR`), export it, plot it; returns the
+    metrics summary.
 
     The focus callback (``focus.every_n_epochs``) is added here, for every classifier stage.
     """
@@ -337,7 +343,7 @@ def _train_classifier_stage(
         module,
         dm,
         run.path,
-        monitor="val/f1",
+        monitor=CLASSIFIER_MONITOR,
         mode="max",
         max_epochs=config["trainer"]["max_epochs"],
         resume=resume,

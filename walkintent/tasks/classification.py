@@ -5,8 +5,9 @@ the training loss has not improved for 4 epochs, down to 1e-4, counted as Keras'
 ``ReduceLROnPlateau(patience=4)`` counts (:func:`keras_plateau`; the plateau scheduler is
 stepped at each epoch's last batch, before the epoch's checkpoints, so a resumed run keeps its
 learning rate: see :mod:`walkintent.tasks.base`). The best checkpoint is chosen by
-the validation F1 (the paper's: harmonic mean of macro precision and recall), which the training
-pipeline monitors as ``val/f1``.
+the validation F1 of Keras' thresholded precision and recall (``val/f1_keras``, the F1 column
+of the paper's tables), which the training pipeline monitors
+(:data:`walkintent.training.CLASSIFIER_MONITOR`).
 """
 
 from __future__ import annotations
