@@ -1,21 +1,59 @@
-"""Turn user-input errors and OS errors into one line on stderr and a non-zero exit code."""
+"""How every command ends: one line on stderr and the exit status of the documented table.
+
+=====  =====================================================================================
+0      done
+1      ``data check`` found problems in the recordings; a bug (a traceback) is 1 too
+2      bad input: a ``WalkIntentError`` (a broken recording, a bad option or config, an
+       existing output, a run folder another fit holds) or an ``OSError`` (a missing file,
+       ``--out`` naming a file, a full disk, a read-only folder); Click's usage errors are 2 too
+130    interrupted by SIGINT (Ctrl-C)
+143    interrupted by SIGTERM (``docker stop``, Slurm, systemd)
+=====  =====================================================================================
+
+``--quiet`` is applied here too, for every command that has it: no library chatter
+(Lightning's info lines and tips, other packages' warnings) on top of the progress bars the
+command itself leaves out; errors and walkintent's own ``warning:`` lines still print.
+"""
 
 from __future__ import annotations
 
 import functools
+import logging
+import signal
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any, ParamSpec, TypeVar
 
 import typer
 
 from walkintent.errors import WalkIntentError
+from walkintent.interrupt import Interrupted, signals_raise
 
 P = ParamSpec("P")
 R = TypeVar("R")
 
-#: The exit code of an ``OSError`` (a full disk, a read-only folder, a missing file ...).
-OS_ERROR_EXIT_CODE = 1
+#: The exit code of bad input: a ``WalkIntentError`` (its ``exit_code``) or an ``OSError``.
+BAD_INPUT_EXIT_CODE = 2
+#: The exit code of an ``OSError`` (a full disk, a read-only folder, a missing file ...): the
+#: input (a path the user gave, the space they gave it) is what is wrong.
+OS_ERROR_EXIT_CODE = BAD_INPUT_EXIT_CODE
+
+#: What an interrupted command leaves, said in its one line (by the command's function name),
+#: where the library does not say it more precisely (``fit`` does: its checkpoint).
+INTERRUPTED_DETAIL = {
+    "simulate_trials": "the simulation is unfinished (no summary.json); run the command again",
+    "study": "finished cells are kept; run the same walkintent study command again to continue "
+    "(the interrupted cell resumes from its last checkpoint)",
+    "cv": "finished folds are kept; run the same walkintent cv command again to continue (the "
+    "interrupted fold resumes from its last checkpoint)",
+    "bag": "OUT_DIR keeps only complete trials and no dataset.json yet",
+    "video": "OUT_DIR keeps only complete trials and no dataset.json yet",
+    "synth": "OUT_DIR has no dataset.json: run the command again with --force",
+}
+
+#: Loggers whose INFO lines (devices, tips, checkpoint restores) ``--quiet`` hides.
+CHATTY_LOGGERS = ("lightning", "lightning.pytorch", "lightning.fabric")
 
 
 def os_error_message(exc: OSError) -> str:
@@ -28,28 +66,65 @@ def os_error_message(exc: OSError) -> str:
     return f"{exc.filename}: {reason}"
 
 
-def _warning_lines(show: Callable[..., None]) -> Callable[..., None]:
-    """``showwarning`` that prints walkintent's own warning classes as ``warning: ...``."""
+def _is_ours(category: type[Warning]) -> bool:
+    return category.__module__.split(".")[0] == "walkintent"
+
+
+def _warning_lines(show: Callable[..., None], quiet: bool = False) -> Callable[..., None]:
+    """``showwarning`` that prints walkintent's own warning classes as ``warning: ...``, and
+    drops every other package's warning when ``quiet``."""
 
     def show_warning(message: Any, category: type[Warning], *args: Any, **kwargs: Any) -> None:
-        if category.__module__.split(".")[0] == "walkintent":
+        if _is_ours(category):
             typer.echo(f"warning: {message}", err=True)
-        else:
+        elif not quiet:
             show(message, category, *args, **kwargs)
 
     return show_warning
 
 
+@contextmanager
+def _quiet_loggers(quiet: bool) -> Iterator[None]:
+    """Raise the chatty loggers to WARNING while the block runs (restored after)."""
+    if not quiet:
+        yield
+        return
+    loggers = [logging.getLogger(name) for name in CHATTY_LOGGERS]
+    levels = [logger.level for logger in loggers]
+    for logger in loggers:
+        logger.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        for logger, level in zip(loggers, levels, strict=True):
+            logger.setLevel(level)
+
+
+def _interrupted_line(exc: Interrupted, command: str) -> str:
+    detail = exc.detail or INTERRUPTED_DETAIL.get(command, "")
+    return f"interrupted by {exc.signal_name}" + (f": {detail}" if detail else "")
+
+
 def user_errors(command: Callable[P, R]) -> Callable[P, R]:
     """Wrap a command so a ``WalkIntentError`` or an ``OSError`` prints ``error: ...`` instead
-    of a traceback (and walkintent's warnings, e.g. a skipped checkpoint, ``warning: ...``)."""
+    of a traceback (and walkintent's warnings, e.g. a skipped checkpoint, ``warning: ...``), a
+    SIGTERM or SIGINT prints one ``interrupted by ...`` line, each with the exit status of the
+    table above; ``quiet=True`` also silences the libraries."""
 
     @functools.wraps(command)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
+        quiet = bool(kwargs.get("quiet", False))
         try:
-            with warnings.catch_warnings():
-                warnings.showwarning = _warning_lines(warnings.showwarning)
-                return command(*args, **kwargs)
+            with signals_raise():
+                try:
+                    with warnings.catch_warnings(), _quiet_loggers(quiet):
+                        warnings.showwarning = _warning_lines(warnings.showwarning, quiet)
+                        return command(*args, **kwargs)
+                except KeyboardInterrupt:  # a Ctrl-C outside the block (Python's own handler)
+                    raise Interrupted(signal.SIGINT) from None
+        except Interrupted as exc:
+            typer.echo(_interrupted_line(exc, command.__name__), err=True)
+            raise typer.Exit(code=exc.exit_code) from None
         except WalkIntentError as exc:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(code=exc.exit_code) from None

@@ -110,6 +110,8 @@ def simulate_trials(
         device=device,
         threads=threads,
     )
+    who = ", ".join(map(str, s["participants"]))
+    typer.echo(f"participants {who} ({s['participants_from']})")
     medians = ", ".join(
         f"{name} {'—' if d['median_s'] is None else format(d['median_s'], '+.2f')} s"
         for name, d in s["delays"].items()

@@ -27,6 +27,7 @@ from typer.testing import CliRunner
 from walkintent_cli.main import app
 
 from walkintent import atomic
+from walkintent.errors import ConfigError
 from walkintent.callbacks.checkpoint_io import (
     RESUME_KEYS,
     AtomicCheckpointIO,
@@ -294,10 +295,11 @@ def test_unreadable_checkpoints_are_skipped_newest_first(tmp_path: Path) -> None
     assert message.endswith(f"resuming from {newest} instead")
 
 
-def test_no_loadable_checkpoint_means_a_fresh_start_with_a_warning(tmp_path: Path) -> None:
+def test_no_loadable_checkpoint_is_an_error_naming_each(tmp_path: Path) -> None:
     (tmp_path / "last.ckpt").write_bytes(b"")
-    with pytest.warns(ResumeWarning, match="training starts from scratch"):
-        assert resumable_checkpoint(tmp_path) is None
+    with pytest.raises(ConfigError, match="no checkpoint in .* can be resumed from") as caught:
+        resumable_checkpoint(tmp_path)
+    assert f"{tmp_path / 'last.ckpt'} does not load" in str(caught.value)
 
 
 # --------------------------------------------------------------------------- stale temporaries
@@ -482,7 +484,7 @@ def test_user_errors_print_one_line_per_os_error_and_walkintent_warnings() -> No
         (denied, "error: /runs/a/config.yaml: Permission denied"),
     ]:
         result = CliRunner().invoke(failing(error), [])
-        assert result.exit_code == 1
+        assert result.exit_code == 2  # bad input, as docs/commands.md's table says
         assert result.output.splitlines() == [
             "warning: last.ckpt does not load; resuming from best-001.ckpt",
             line,

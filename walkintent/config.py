@@ -30,6 +30,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from walkintent.errors import ConfigError
+from walkintent.yaml_errors import yaml_problem
 
 INPUT_FORMS = ("dif", "add")
 MASK_SOURCES = ("depth", "silhouette")
@@ -429,8 +430,7 @@ def _load_yaml(name: str | Path) -> tuple[dict[str, Any], str]:
         # OmegaConf's YAML loader: the same as PyYAML's, but 1e-3 is a float.
         node = OmegaConf.create(text)
     except (yaml.YAMLError, OmegaConfBaseException) as exc:
-        first = str(exc).splitlines()[0]
-        raise ConfigError(f"{label}: not valid YAML ({first})") from None
+        raise ConfigError(f"{label}: not valid YAML: {yaml_problem(exc)}") from None
     if not isinstance(node, DictConfig):
         raise ConfigError(f"{label}: must hold a mapping at the top level")
     return OmegaConf.to_container(node), label  # type: ignore[return-value]
@@ -460,8 +460,9 @@ def parse_override(text: str) -> tuple[str, Any]:
     try:
         # OmegaConf parses the value with its YAML loader (1e-3 is a float there).
         value = OmegaConf.to_container(OmegaConf.from_dotlist([f"value={raw}"]))["value"]
-    except (yaml.YAMLError, OmegaConfBaseException):
-        raise ConfigError(f"override {text!r}: value is not valid YAML") from None
+    except (yaml.YAMLError, OmegaConfBaseException) as exc:
+        what = yaml_problem(exc, position=False)  # one line: a position would add nothing
+        raise ConfigError(f"override {text!r}: value is not valid YAML: {what}") from None
     return key, value
 
 

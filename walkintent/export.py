@@ -158,6 +158,12 @@ class PreprocessingContract:
     in_channels: int = 3
     #: walkintent version that produced the export.
     walkintent_version: str = __version__
+    #: The run's split, participant ids per part (``{"train": [...], "val": [...], "test":
+    #: [...]}``), so ``simulate-trials`` on the file alone replays its test participants.
+    split: dict[str, list[int]] | None = None
+    #: The dataset the run was trained on: ``{"name": ..., "fingerprint": ...}``
+    #: (:meth:`walkintent.data.format.Recordings.fingerprint`), to notice another dataset.
+    dataset: dict[str, str] | None = None
     #: Any other key the caller supplied, kept verbatim (written at the top level of the JSON).
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -181,6 +187,10 @@ class PreprocessingContract:
         self.fps = float(self.fps)
         self.classes = [str(c) for c in self.classes]
         self.crop = bool(self.crop)
+        if self.split is not None:
+            self.split = {str(k): [int(i) for i in v] for k, v in dict(self.split).items()}
+        if self.dataset is not None:
+            self.dataset = {str(k): str(v) for k, v in dict(self.dataset).items()}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> PreprocessingContract:
@@ -576,6 +586,7 @@ def _stage_onnx(
         input_names=["input"],
         output_names=["logits"],
         external_data=False,
+        verbose=False,  # no [torch.onnx] progress lines
     )
     embed_onnx_contract(tmp, extra)
     if importlib.util.find_spec("onnxruntime") is None:

@@ -136,6 +136,7 @@ def _stage(
         input_names=["window", "state"],
         output_names=["logits", "state_out"],
         external_data=False,
+        verbose=False,  # no [torch.onnx] progress lines
     )
     embed_onnx_contract(tmp, extra)
     return "dynamo (static batch 1)"

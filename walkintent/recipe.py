@@ -149,6 +149,9 @@ def preprocessing_contract(config: dict[str, Any], dm: WalkIntentDataModule) -> 
         "approach": config["approach"],
         **_temporal_contract(config),
         "walkintent_version": __version__,
+        # the run's split and dataset travel with the model (simulate-trials needs no --test)
+        "split": {part: list(dm.split.ids(part)) for part in ("train", "val", "test")},
+        "dataset": {"name": info.name, "fingerprint": dm.recordings.fingerprint()},
     }
 
 

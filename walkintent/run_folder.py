@@ -13,6 +13,7 @@
       model.ts, model.pt2, model.onnx, contract.json    the exports
       segmentation/      approach 3's first stage, laid out the same way
       simulation/, focus.json, focus.png                 what later commands add
+      run.lock           while a fit runs: its flock (walkintent.run_lock)
 
 Every command that reads a run (``test``, ``export``, ``focus``, ``simulate-trials``,
 ``stream``, ``bench``, ``study``) goes through :class:`RunFolder`, so the layout is known in one
@@ -172,8 +173,8 @@ class RunFolder:
             return "finished"
         record = self.record()
         state = record.get("state")
-        if state == "failed":
-            return "failed"
+        if state in ("failed", "interrupted"):
+            return state
         if state == "running":
             same_host = record.get("host") == socket.gethostname()
             pid = int(record.get("pid") or 0)
@@ -241,10 +242,18 @@ class RunFolder:
 
     # -- lifecycle (fit) -----------------------------------------------------------------------
 
+    def contents(self) -> list[Path]:
+        """What the folder holds, less the lock file of a fit (``[]`` when it does not exist)."""
+        from walkintent.run_lock import LOCK_NAME
+
+        if not self.path.is_dir():
+            return []
+        return sorted(p for p in self.path.iterdir() if p.name != LOCK_NAME)
+
     def replaceable(self) -> bool:
         """True when the folder holds nothing worth keeping: empty, or a run that failed or was
         interrupted before its first checkpoint."""
-        if not self.path.exists() or not any(self.path.iterdir()):
+        if not self.contents():
             return True
         return self.state() in ("failed", "interrupted", "new") and not self.checkpoints()
 
@@ -287,12 +296,51 @@ class RunFolder:
         self._mark("finished")
 
     def fail(self, error: BaseException) -> None:
-        interrupted = isinstance(error, KeyboardInterrupt)
+        from walkintent.interrupt import Interrupted
+
         message = str(error).splitlines()[0] if str(error) else type(error).__name__
-        if interrupted:
-            self._mark("interrupted")
+        if isinstance(error, Interrupted):
+            self.interrupt(error.signal_name)
+        elif isinstance(error, KeyboardInterrupt):
+            self.interrupt("SIGINT")
         else:
             self._mark("failed", error=f"{type(error).__name__}: {message}")
+
+    def resume_point(self) -> tuple[Path, int] | None:
+        """The checkpoint ``--resume`` would start from and its epoch (``None``: none yet).
+
+        ``last.ckpt`` of the stage trained last (approach 3's classifier after its segmentation
+        stage), else the newest checkpoint; the epoch is read without loading the weights.
+        """
+        import torch
+
+        checkpoints = self.checkpoints()
+        if not checkpoints:
+            return None
+        lasts = [p for p in checkpoints if p.name == "last.ckpt"] or checkpoints
+        newest = max(lasts, key=lambda p: p.stat().st_mtime_ns)
+        try:
+            state = torch.load(newest, map_location="cpu", weights_only=True, mmap=True)
+            return newest, int(state["epoch"])
+        except Exception:  # an unreadable one: --resume says which and falls back
+            return newest, -1
+
+    def interrupt(self, signal_name: str) -> str:
+        """Mark the run interrupted (by ``signal_name``); returns what was kept, in words."""
+        point = self.resume_point()
+        if point is None:
+            self._mark("interrupted", signal=signal_name, resume_from=None)
+            return (
+                f"{self.path} was stopped before its first checkpoint: nothing to resume; run "
+                "the same command again to start it over"
+            )
+        path, epoch = point
+        self._mark("interrupted", signal=signal_name, resume_from=str(path))
+        at = f" (end of epoch {epoch})" if epoch >= 0 else ""
+        return (
+            f"{self.path} keeps {path.relative_to(self.path)}{at}; continue with: walkintent "
+            f"fit --resume --out {self.path}"
+        )
 
     # -- the trained network -------------------------------------------------------------------
 

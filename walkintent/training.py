@@ -256,16 +256,28 @@ def run_directory(config: dict[str, Any], out: str | Path | None) -> Path:
     return Path(out) if out is not None else Path("runs") / str(config["name"])
 
 
+def _check_out(run: RunFolder, resume: bool) -> None:
+    """What can be refused before the folder is locked (or created)."""
+    if run.path.exists() and not run.path.is_dir():
+        raise ConfigError(f"{run.path}: the run folder (--out) is a file, not a folder")
+    if resume and not run.config_file.is_file():
+        raise ConfigError(f"{run.path}: nothing to resume (no config.yaml there)")
+
+
 def _open_run(run: RunFolder, resume: bool, force: bool) -> None:
-    """Refuse to overwrite a run worth keeping; clear one that holds nothing worth keeping."""
-    if resume:
-        if not run.config_file.is_file():
-            raise ConfigError(f"{run.path}: nothing to resume (no config.yaml there)")
-        if run.state() == "running":
-            raise OutputExistsError(f"{run.path}: the run is still running (pid "
-                                    f"{run.record().get('pid')})")
+    """Refuse to overwrite a run worth keeping; clear one that holds nothing worth keeping.
+
+    Called with the folder's lock held, so no other fit is inside it.
+    """
+    if resume:  # the lock, not run.json's pid (a pid can be reused), says no one else runs
+        if not run.checkpoints():
+            raise ConfigError(
+                f"{run.path}: nothing to resume: the run has no checkpoint (it was stopped "
+                "before its first epoch ended); run it again without --resume"
+            )
         return
-    if run.path.exists() and any(run.path.iterdir()):
+    contents = run.contents()
+    if contents:
         if not (force or run.replaceable()):
             raise OutputExistsError(
                 f"{run.path} already holds a run (use --resume to continue it, --force to "
@@ -273,7 +285,11 @@ def _open_run(run: RunFolder, resume: bool, force: bool) -> None:
             )
         import shutil
 
-        shutil.rmtree(run.path)
+        for path in contents:  # everything but the lock this fit holds
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            else:
+                path.unlink()
 
 
 def fit(
@@ -289,38 +305,61 @@ def fit(
     """Train the approach a config describes; returns the run folder and metrics.
 
     The dataset and the split are checked before the run folder is touched, so a bad
-    ``--data`` or split leaves nothing behind. ``callbacks`` are added to every training
-    stage's Trainer (e.g. for custom logging).
+    ``--data`` or split leaves nothing behind. The folder is locked for the whole fit
+    (:mod:`walkintent.run_lock`): a second fit into it is refused. SIGTERM and SIGINT end the
+    fit with :class:`~walkintent.interrupt.Interrupted`, the run marked interrupted and its
+    last checkpoint kept (the exception's ``detail`` says which, and how to resume).
+    ``callbacks`` are added to every training stage's Trainer (e.g. for custom logging).
     """
-    run = RunFolder(run_directory(config, out))
-    if resume and run.config_file.is_file():
-        config = run.config()
-        data_dir = run.dataset(data_dir)
-    else:
-        config = validate(config)
-    recordings = open_recordings(data_dir)
-    split = config_split(config, recordings)
-    _open_run(run, resume, force)
-    run.begin(config, recordings=recordings, split=split, resume=resume)
-    try:
-        L.seed_everything(config["seed"], workers=True, verbose=False)
-        if config["approach"] in CLASSIFICATION_APPROACHES:
-            metrics = _fit_classifier(config, recordings, run, resume, progress, callbacks)
-        elif config["approach"] == TEMPORAL_APPROACH:
-            metrics = _fit_temporal(config, recordings, run, resume, progress, callbacks)
+    from walkintent.interrupt import Interrupted, signals_raise
+    from walkintent.run_lock import hold_run_lock
+
+    with signals_raise():
+        run = RunFolder(run_directory(config, out))
+        _check_out(run, resume)
+        if resume:
+            config = run.config()
+            data_dir = run.dataset(data_dir)
         else:
-            metrics = _fit_segmentation_then_classifier(
-                config, recordings, run, resume, progress, callbacks
-            )
-    except BaseException as error:
-        try:
-            run.fail(error)
-        except OSError:  # e.g. the same full disk: the original error is the one to report
-            pass
-        raise
-    metrics = {"approach": config["approach"], "model": config["model"]["name"], **metrics}
-    run.finish(metrics)
+            config = validate(config)
+        recordings = open_recordings(data_dir)
+        split = config_split(config, recordings)
+        with hold_run_lock(run.path):
+            _open_run(run, resume, force)
+            run.begin(config, recordings=recordings, split=split, resume=resume)
+            try:
+                metrics = _fit_run(config, recordings, run, resume, progress, callbacks)
+            except Interrupted as interrupted:
+                try:
+                    interrupted.detail = run.interrupt(interrupted.signal_name)
+                except OSError:
+                    pass
+                raise
+            except BaseException as error:
+                try:
+                    run.fail(error)
+                except OSError:  # e.g. the same full disk: the original error is the one to say
+                    pass
+                raise
+            metrics = {"approach": config["approach"], "model": config["model"]["name"], **metrics}
+            run.finish(metrics)
     return RunResult(run.path, metrics)
+
+
+def _fit_run(
+    config: dict[str, Any],
+    recordings: Recordings,
+    run: RunFolder,
+    resume: bool,
+    progress: bool,
+    callbacks: Sequence[L.Callback],
+) -> dict[str, Any]:
+    L.seed_everything(config["seed"], workers=True, verbose=False)
+    if config["approach"] in CLASSIFICATION_APPROACHES:
+        return _fit_classifier(config, recordings, run, resume, progress, callbacks)
+    if config["approach"] == TEMPORAL_APPROACH:
+        return _fit_temporal(config, recordings, run, resume, progress, callbacks)
+    return _fit_segmentation_then_classifier(config, recordings, run, resume, progress, callbacks)
 
 
 def _train_classifier_stage(

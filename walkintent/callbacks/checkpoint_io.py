@@ -28,6 +28,7 @@ from lightning.fabric.plugins.io.torch_io import TorchCheckpointIO
 from lightning.fabric.utilities.cloud_io import _is_local_file_protocol
 
 from walkintent import atomic
+from walkintent.errors import ConfigError
 
 __all__ = [
     "RESUME_KEYS",
@@ -134,9 +135,10 @@ def resumable_checkpoint(checkpoints_dir: Path) -> Path | None:
 
     ``last.ckpt`` when it loads; otherwise the most recently written ``*.ckpt`` that loads
     (a best checkpoint holds the full training state too), with a :class:`ResumeWarning` that
-    names each unreadable file and the one used. With none that loads, the warning says the
-    fit starts from scratch. A folder without checkpoints (a run killed before its first one)
-    starts from scratch silently.
+    names each unreadable file and the one used. With none that loads it is a
+    :class:`~walkintent.errors.ConfigError` naming each. A folder without checkpoints (a stage
+    that had not started: approach 3's classifier after its segmentation) starts from scratch;
+    a run with no checkpoint at all is refused earlier, by ``fit``.
     """
     folder = Path(checkpoints_dir)
     if not folder.is_dir():
@@ -158,10 +160,8 @@ def resumable_checkpoint(checkpoints_dir: Path) -> Path | None:
             return path
         skipped.append(f"{path} {problem}")
     if skipped:
-        warnings.warn(
-            f"{'; '.join(skipped)}; no checkpoint in {folder} can be resumed from: "
-            "training starts from scratch",
-            ResumeWarning,
-            stacklevel=2,
+        raise ConfigError(
+            f"{'; '.join(skipped)}: no checkpoint in {folder} can be resumed from (run again "
+            "without --resume, with --force, to start over)"
         )
     return None

@@ -424,7 +424,9 @@ def load_map(name: str | Path) -> ImportMap:
     try:
         node = OmegaConf.create(text) if text.strip() else OmegaConf.create({})
     except (YAMLError, OmegaConfBaseException) as exc:
-        raise MapError(label, "", f"not valid YAML ({str(exc).splitlines()[0]})") from None
+        from walkintent.yaml_errors import yaml_problem
+
+        raise MapError(label, "", f"not valid YAML: {yaml_problem(exc)}") from None
     if not isinstance(node, DictConfig):
         raise MapError(label, "", "must hold a mapping at the top level")
     return parse_map(OmegaConf.to_container(node), path, label)

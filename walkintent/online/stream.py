@@ -6,6 +6,7 @@ any sink for the records.
 
 from __future__ import annotations
 
+import signal
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
@@ -13,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from walkintent.interrupt import Interrupted
 from walkintent.online.decoder import Decision, StreamingDecoder
 from walkintent.online.postprocess import PostProcessor
 from walkintent.online.rules import DecisionRule, decision_rule, resolve_rule
@@ -120,8 +122,9 @@ def run_stream(
 ) -> StreamSummary:
     """Decode ``source`` until it ends, ``max_decisions`` are out, or Ctrl-C; always release it.
 
-    Ctrl-C is the normal way to stop a camera, so ``KeyboardInterrupt`` ends the stream
-    cleanly (``stopped == "interrupted"``) instead of propagating.
+    Ctrl-C is the normal way to stop a camera, so ``KeyboardInterrupt`` (or the CLI's
+    :class:`~walkintent.interrupt.Interrupted` of a SIGINT) ends the stream cleanly
+    (``stopped == "interrupted"``) instead of propagating.
     """
     summary = StreamSummary(source.name)
     start = time.perf_counter()
@@ -131,7 +134,9 @@ def run_stream(
                 emit(decision_record(decision, decoder.classes))
                 summary.add(decision)
         summary.stopped = "max decisions" if summary.decisions == max_decisions else "end of stream"
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Interrupted) as stop:
+        if isinstance(stop, Interrupted) and stop.signum != signal.SIGINT:
+            raise  # SIGTERM ends the command with 143, not as a finished stream
         summary.stopped = "interrupted"
     summary.wall_s = time.perf_counter() - start
     return summary

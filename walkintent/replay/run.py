@@ -3,7 +3,9 @@
 The model is a run folder (its export, else its best checkpoint; its config names the split and
 the cache), an export folder, or a model file alone (``model.ts`` / ``model.pt2`` /
 ``model.onnx``, which carries its preprocessing contract).  The trials are those of the test
-participants: the run's test split, ``test`` when given, else the paper's (8, 11, 15).
+participants: ``test`` when given, else the run's test split, else the split a model file's
+contract carries (a warning when the dataset's fingerprint is not the contract's), else the
+paper's (8, 11, 15); ``summary.json``'s ``participants_from`` says which.
 
 Writes into ``out`` (default ``<run>/simulation``, or ``simulation/`` beside a model file):
 ``summary.json``, ``trials.csv``, ``decisions.csv``, ``rules.csv``, ``delays.png`` and
@@ -79,25 +81,57 @@ def _cache_options(run_config: dict[str, Any] | None) -> tuple[str | None, PrepP
     return data.get("cache_dir"), params
 
 
+class OtherDatasetWarning(UserWarning):
+    """A model file is simulated on another dataset than the one its contract names."""
+
+
 def _participants(
-    recordings: Recordings, test: str | None, run_config: dict[str, Any] | None
-) -> tuple[int, ...]:
+    recordings: Recordings,
+    test: str | None,
+    run_config: dict[str, Any] | None,
+    contract: PreprocessingContract | None = None,
+) -> tuple[tuple[int, ...], str]:
+    """The participants to simulate and where they come from (``summary.json``'s
+    ``participants_from``): ``--test``, the run's split, the model's contract, or the paper's."""
     if test is not None:
-        ids = parse_ids(test)
+        ids, origin = parse_ids(test), "--test"
     elif run_config is not None:
         from walkintent.recipe import config_split
 
-        ids = tuple(config_split(run_config, recordings).test)
+        ids, origin = tuple(config_split(run_config, recordings).test), "the run's test split"
+    elif contract is not None and (contract.split or {}).get("test"):
+        ids, origin = tuple(contract.split["test"]), "the test split in the model's contract"
+        _check_contract_dataset(recordings, contract)
     else:
-        ids = PAPER_SPLIT.test
+        ids, origin = PAPER_SPLIT.test, "the paper's test split"
     missing = sorted(set(ids) - set(recordings.participant_ids()))
     if missing:
         have = ", ".join(map(str, recordings.participant_ids()))
         raise ConfigError(
             f"{recordings.root}: no participant {', '.join(map(str, missing))} to simulate "
-            f"(the dataset has {have}); choose them with --test"
+            f"({origin}; the dataset has {have}); choose them with --test"
         )
-    return ids
+    return ids, origin
+
+
+def _check_contract_dataset(recordings: Recordings, contract: PreprocessingContract) -> None:
+    """Warn when the model's contract names another dataset than ``recordings``: its test ids
+    may then be other people, or people it was trained on."""
+    import warnings
+
+    recorded = (contract.dataset or {}).get("fingerprint")
+    if not recorded:
+        return
+    now = recordings.fingerprint()
+    if now != recorded:
+        ids = ", ".join(map(str, contract.split["test"]))  # type: ignore[index]
+        warnings.warn(
+            f"{recordings.root} is not the dataset the model was trained on (fingerprint "
+            f"{recorded} in its contract, {now} here); simulating the test participants of its "
+            f"contract ({ids}) anyway: pass --test to choose others",
+            OtherDatasetWarning,
+            stacklevel=3,
+        )
 
 
 def trial_streams(
@@ -230,7 +264,7 @@ def _run_simulation(
         data_dir = run.dataset(data_dir)  # the run's own recordings unless --data is given
     decoder = StreamingDecoder.from_path(source, rule, device=device)
     recordings = load_recordings(data_dir, progress=progress is not None)
-    participants = _participants(recordings, test, run_config)
+    participants, participants_from = _participants(recordings, test, run_config, decoder.contract)
     cache = FrameCache(*_cache_options(run_config))
     streams = trial_streams(recordings, participants, decoder, cache)
     results = simulate_trials(decoder, streams, progress)
@@ -240,6 +274,7 @@ def _run_simulation(
         "source": str(source),
         "data": str(recordings.root),
         "participants": list(participants),
+        "participants_from": participants_from,
         "model": decoder.contract.model,
         "input_form": decoder.contract.input_form,
         "crop": decoder.contract.crop,
