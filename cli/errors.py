@@ -39,21 +39,20 @@ BAD_INPUT_EXIT_CODE = 2
 #: input (a path the user gave, the space they gave it) is what is wrong.
 OS_ERROR_EXIT_CODE = BAD_INPUT_EXIT_CODE
 
-#: What an interrupted command leaves, said in its one line (by the command's function name),
-#: where the library does not say it more precisely (``fit`` does: its checkpoint).
+#: What an interrupted command leaves, said in its one line (by the command's function name);
+#: ``fit`` has none here: the library says which checkpoint it kept.
 INTERRUPTED_DETAIL = {
     "simulate_trials": "the simulation is unfinished (no summary.json); run the command again",
     "study": "finished cells are kept; run the same walkintent study command again to continue "
     "(the interrupted cell resumes from its last checkpoint)",
     "cv": "finished folds are kept; run the same walkintent cv command again to continue (the "
     "interrupted fold resumes from its last checkpoint)",
-    "bag": "OUT_DIR keeps only complete trials and no dataset.json yet",
-    "video": "OUT_DIR keeps only complete trials and no dataset.json yet",
+    "bag": "OUT_DIR keeps only complete trials (no dataset.json yet); run the same command "
+    "again to import the rest",
+    "video": "OUT_DIR keeps only complete trials (no dataset.json yet); run the same command "
+    "again to import the rest",
     "synth": "OUT_DIR has no dataset.json: run the command again with --force",
 }
-
-#: Loggers whose INFO lines (devices, tips, checkpoint restores) ``--quiet`` hides.
-CHATTY_LOGGERS = ("lightning", "lightning.pytorch", "lightning.fabric")
 
 
 def os_error_message(exc: OSError) -> str:
@@ -85,23 +84,25 @@ def _warning_lines(show: Callable[..., None], quiet: bool = False) -> Callable[.
 
 @contextmanager
 def _quiet_loggers(quiet: bool) -> Iterator[None]:
-    """Raise the chatty loggers to WARNING while the block runs (restored after)."""
+    """No INFO (or DEBUG) record of any logger while the block runs (restored after).
+
+    ``logging.disable``, not the loggers' levels: Lightning sets its loggers' level when it is
+    first imported, which happens inside the commands, after this block began.
+    """
     if not quiet:
         yield
         return
-    loggers = [logging.getLogger(name) for name in CHATTY_LOGGERS]
-    levels = [logger.level for logger in loggers]
-    for logger in loggers:
-        logger.setLevel(logging.WARNING)
+    before = logging.root.manager.disable
+    logging.disable(logging.INFO)
     try:
         yield
     finally:
-        for logger, level in zip(loggers, levels, strict=True):
-            logger.setLevel(level)
+        logging.disable(before)
 
 
 def _interrupted_line(exc: Interrupted, command: str) -> str:
-    detail = exc.detail or INTERRUPTED_DETAIL.get(command, "")
+    """The command's own words first: a study continues by its own rerun, not its cell's."""
+    detail = INTERRUPTED_DETAIL.get(command) or exc.detail
     return f"interrupted by {exc.signal_name}" + (f": {detail}" if detail else "")
 
 

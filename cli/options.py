@@ -48,7 +48,12 @@ DataArgument = Annotated[
     ),
 ]
 AsJson = Annotated[bool, typer.Option("--json", help="Print one JSON object instead.")]
-Quiet = Annotated[bool, typer.Option("--quiet", help="No progress bars.")]
+Quiet = Annotated[
+    bool,
+    typer.Option(
+        "--quiet", help="No progress bars or library messages (errors and warnings still print)."
+    ),
+]
 Threads = Annotated[
     int | None,
     typer.Option(min=1, help="torch threads (default: torch's; 1 is steadiest on a busy CPU)."),

@@ -58,14 +58,14 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def _describe(holder: dict[str, Any]) -> str:
+def _describe(holder: dict[str, Any], *, since: bool = True) -> str:
     pid = holder.get("pid")
     if not pid:
         return "another process"
     host = holder.get("host")
     where = f" on {host}" if host and host != socket.gethostname() else ""
-    since = f", since {holder['started']}" if holder.get("started") else ""
-    return f"pid {pid}{where}{since}"
+    started = f", since {holder['started']}" if since and holder.get("started") else ""
+    return f"pid {pid}{where}{started}"
 
 
 def _open_locked(path: Path) -> int:
@@ -114,7 +114,7 @@ def hold_run_lock(folder: str | Path) -> Iterator[Path]:
         same_host = before.get("host") in (None, socket.gethostname())
         if pid and pid != os.getpid() and not (same_host and _alive(pid)):
             warnings.warn(
-                f"{path}: taking over the lock of {_describe(before)}, which is no longer "
+                f"{path}: taking over the lock of {_describe(before, since=False)}, which is no longer "
                 "running (it was killed before it could remove the lock)",
                 StaleLockWarning,
                 stacklevel=3,
