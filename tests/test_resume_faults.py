@@ -27,13 +27,13 @@ from typer.testing import CliRunner
 from walkintent_cli.main import app
 
 from walkintent import atomic
-from walkintent.errors import ConfigError
 from walkintent.callbacks.checkpoint_io import (
     RESUME_KEYS,
     AtomicCheckpointIO,
     ResumeWarning,
     resumable_checkpoint,
 )
+from walkintent.errors import ConfigError
 
 TESTS = Path(__file__).resolve().parent
 EPOCHS = 4
@@ -404,7 +404,7 @@ def test_full_disk_during_fit_is_one_error_line(
     run = tmp_path / "run"
     args = ["fit", *TINY_FIT, "--data", str(tiny_synthetic), "--out", str(run)]
     result = CliRunner().invoke(app, args)
-    assert result.exit_code != 0
+    assert result.exit_code == 2  # an OS error is bad input (docs/commands.md's exit table)
     line = _one_error_line(result.output)
     assert line.startswith(f"error: {run / 'checkpoints'}") and line.endswith(
         ".ckpt: " + os.strerror(errno.ENOSPC)
@@ -454,7 +454,7 @@ def test_read_only_run_folder_is_one_error_line(
 ) -> None:
     args = ["fit", *TINY_FIT, "--data", str(tiny_synthetic), "--out", str(read_only_folder)]
     result = CliRunner().invoke(app, args)
-    assert result.exit_code != 0
+    assert result.exit_code == 2
     line = _one_error_line(result.output)
     assert line.startswith(f"error: {read_only_folder}")
     assert line.endswith(("Permission denied", "Read-only file system")), line

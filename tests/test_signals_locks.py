@@ -83,7 +83,8 @@ app(args["argv"], prog_name="walkintent")
 
 
 def _child(argv: list[str], **pause: Any) -> subprocess.Popen[str]:
-    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    # warnings as a user has them: --quiet, not the environment, keeps stderr to our lines
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONWARNINGS"}
     return subprocess.Popen(
         [sys.executable, "-c", CHILD, json.dumps({"argv": argv, **pause})],
         stdout=subprocess.PIPE,
@@ -507,7 +508,7 @@ def test_an_exported_model_carries_its_split_and_dataset(
         contract = read_contract(run / model)  # from the file itself (ONNX: its metadata)
         assert contract.split == {"train": [1], "val": [2], "test": [3]}
         assert contract.dataset == {"name": contract.dataset["name"], "fingerprint": fingerprint}
-    on_disk = json.loads((run / "contract.json").read_text())
+    on_disk = json.loads((run / "contract.json").read_text())["contract"]
     assert on_disk["split"]["test"] == [3] and on_disk["dataset"]["fingerprint"] == fingerprint
 
 

@@ -114,8 +114,8 @@ def hold_run_lock(folder: str | Path) -> Iterator[Path]:
         same_host = before.get("host") in (None, socket.gethostname())
         if pid and pid != os.getpid() and not (same_host and _alive(pid)):
             warnings.warn(
-                f"{path}: taking over the lock of {_describe(before, since=False)}, which is no longer "
-                "running (it was killed before it could remove the lock)",
+                f"{path}: taking over the lock of {_describe(before, since=False)}, which is no "
+                "longer running (it was killed before it could remove the lock)",
                 StaleLockWarning,
                 stacklevel=3,
             )
