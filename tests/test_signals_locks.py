@@ -195,6 +195,23 @@ def test_exit_status_follows_the_documented_table(action: str, code: int, line: 
     assert _lines(result.output) == [line]
 
 
+def test_each_interruption_detail_belongs_to_a_command() -> None:
+    from walkintent_cli.errors import INTERRUPTED_DETAIL
+
+    def callbacks(group: Any) -> set[str]:
+        names = set()
+        for command in group.commands.values():
+            if hasattr(command, "commands"):
+                names |= callbacks(command)
+            else:
+                names.add(command.callback.__name__)
+        return names
+
+    known = callbacks(typer.main.get_command(app))
+    assert set(INTERRUPTED_DETAIL) <= known, set(INTERRUPTED_DETAIL) - known
+    assert {"simulate_trials", "study", "bag", "video"} <= set(INTERRUPTED_DETAIL)
+
+
 # --------------------------------------------------------------------------- the run lock
 
 
@@ -238,6 +255,19 @@ def test_a_lock_of_a_killed_process_is_taken_over(tmp_path: Path) -> None:
     with pytest.warns(StaleLockWarning, match=f"pid {holder.pid}, which is no longer running"):
         with hold_run_lock(tmp_path / "run"):
             pass
+
+
+def test_the_other_ranks_of_a_distributed_fit_take_no_lock(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    with hold_run_lock(tmp_path / "run"):  # rank 0
+        monkeypatch.setenv("LOCAL_RANK", "1")  # what Lightning's DDP launcher gives rank 1
+        with hold_run_lock(tmp_path / "run"):
+            pass
+        monkeypatch.setenv("LOCAL_RANK", "0")
+        with pytest.raises(RunLockedError):
+            with hold_run_lock(tmp_path / "run"):
+                pass
 
 
 def test_a_clean_lock_gives_no_note(tmp_path: Path) -> None:

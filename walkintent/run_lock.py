@@ -25,7 +25,7 @@ from typing import Any
 
 from walkintent.errors import OutputExistsError
 
-__all__ = ["LOCK_NAME", "RunLockedError", "StaleLockWarning", "hold_run_lock"]
+__all__ = ["LOCK_NAME", "RunLockedError", "StaleLockWarning", "hold_run_lock", "is_rank_zero"]
 
 LOCK_NAME = "run.lock"
 
@@ -95,18 +95,38 @@ def _open_locked(path: Path) -> int:
         os.close(fd)
 
 
+#: Environment variables by which launchers (Lightning's DDP script launcher, torchrun, Slurm)
+#: give each process of one distributed fit its rank.
+RANK_VARIABLES = ("RANK", "LOCAL_RANK", "NODE_RANK", "SLURM_PROCID")
+
+
+def is_rank_zero() -> bool:
+    """Whether this process is the first of its distributed fit (or not distributed at all):
+    the other ranks run the same command into the same folder and must not be refused."""
+    for name in RANK_VARIABLES:
+        value = os.environ.get(name, "0").strip() or "0"
+        if value.isdigit() and int(value) != 0:
+            return False
+    return True
+
+
 @contextmanager
 def hold_run_lock(folder: str | Path) -> Iterator[Path]:
     """Hold ``folder``'s lock for the block (creating the folder); yields the lock file's path.
 
     Refuses with :class:`RunLockedError` when another process holds it; warns
-    (:class:`StaleLockWarning`) when the lock file names a process that is gone.
+    (:class:`StaleLockWarning`) when the lock file names a process that is gone. A process of
+    a distributed fit other than rank 0 (:func:`is_rank_zero`) takes no lock: rank 0 holds it
+    for them all.
     """
     import warnings
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / LOCK_NAME
+    if not is_rank_zero():
+        yield path
+        return
     fd = _open_locked(path)
     try:
         before = _holder(fd)
