@@ -13,6 +13,8 @@ import pytest
 from walkintent.data.cache import FrameCache, PrepParams
 from walkintent.data.format import open_dataset
 from walkintent.data.schema import (
+    CameraInfo,
+    Circuit,
     DatasetInfo,
     Participant,
     TrialData,
@@ -290,3 +292,19 @@ def test_depth_stream_of_a_format_1_1_trial_with_a_gap(tmp_path: Path) -> None:
     expected = stream.valid[1:, :n] & stream.valid[:-1, :n] & step
     np.testing.assert_array_equal(stream.valid[1:, n:], expected)
     assert not stream.valid[0, n:].any() and not step.all()
+
+
+def test_a_trial_without_floor_or_geometry_is_one_clear_error(tmp_path: Path) -> None:
+    from walkintent.errors import ConfigError
+
+    camera = CameraInfo(fps=30.0, width=16, height=16, fx=12.0, fy=12.0, cx=8.0, cy=8.0)
+    root = tmp_path / "data"
+    write_dataset_info(root, DatasetInfo("dark", camera, (0, 0, 16, 16), (Participant(1),)))
+    labels = np.zeros(30, dtype=np.int64)
+    meta = TrialMeta("P01_T01", 1, Circuit("right", "wide"), 0.7, "indoor", 30, 0)
+    trial = TrialData(
+        meta, np.zeros((30, 16, 16, 3), np.uint8), np.zeros((30, 16, 16), np.uint16), labels, labels
+    )
+    write_trial(root, trial, rgb_format="png")
+    with pytest.raises(ConfigError, match="P01_T01.*height_m"):
+        depth_stream(open_dataset(root).trials[0], cache=False)

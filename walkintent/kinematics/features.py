@@ -454,7 +454,13 @@ def measure_depth_stream(
 
     selection = _selection(trial, params)
     depth = trial.read_depth_stream(selection.depth)
-    plane = floor_plane(depth, trial.camera, DepthMaskConfig())
+    try:
+        plane = floor_plane(depth, trial.camera, DepthMaskConfig())
+    except ValueError as exc:  # no camera geometry and no floor to fit it to
+        raise ConfigError(
+            f"{trial.path}: {exc}; give camera.height_m and camera.pitch_deg in "
+            f"{trial.dataset_file.name} to use the known floor"
+        ) from None
     extractor = LegKinematics(trial.camera, plane, target_fps=selection.target_fps)
     times = trial.frame_times(selection.rgb)
     values = np.full((len(depth), len(LEG_FEATURES)), np.nan)
