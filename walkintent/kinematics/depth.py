@@ -290,13 +290,20 @@ class LegGeometry:
         # A lifted shoe (swing) shows too little of itself below that height to tell.
         if shoe.sum() < max(self.min_px, self.config.min_shoe_fraction * len(rows)):
             return float("nan")
-        uv = np.stack([cols[shoe], rows[shoe]], axis=1).astype(np.float64) + 0.5
-        centre = uv.mean(axis=0)
-        cov = np.cov(uv - centre, rowvar=False)
-        values, vectors = np.linalg.eigh(cov)
-        if values[-1] < self.config.min_elongation**2 * max(values[0], 1e-9):
+        u = cols[shoe].astype(np.float64) + 0.5
+        v = rows[shoe].astype(np.float64) + 0.5
+        centre = np.array([u.mean(), v.mean()])
+        du, dv = u - centre[0], v - centre[1]
+        # The 2x2 covariance's eigen-decomposition in closed form (np.cov + eigh cost more than
+        # the rest of the yaw): eigenvalues mean ± radius, major axis at half the angle.
+        n1 = max(len(u) - 1, 1)
+        suu, svv, suv = du @ du / n1, dv @ dv / n1, du @ dv / n1
+        mean, radius = 0.5 * (suu + svv), float(np.hypot(0.5 * (suu - svv), suv))
+        major, minor = mean + radius, mean - radius
+        if major < self.config.min_elongation**2 * max(minor, 1e-9):
             return float("nan")  # a compact outline has no direction to speak of
-        axis = vectors[:, -1] * np.sqrt(max(values[-1], 1e-9))
+        angle = 0.5 * np.arctan2(2 * suv, suu - svv)
+        axis = np.array([np.cos(angle), np.sin(angle)]) * np.sqrt(max(major, 1e-9))
         cam = self.camera
         ends = []
         for point in (centre - axis, centre + axis):
