@@ -303,3 +303,16 @@ def test_plateau_state_round_trips_mid_plateau() -> None:
         whole.step(loss)
         second.step(loss)
         assert second.optimizer.param_groups[0]["lr"] == whole.optimizer.param_groups[0]["lr"]
+
+
+@pytest.mark.slow
+def test_best_checkpoint_is_chosen_by_the_keras_f1(finished_run: Path) -> None:
+    """The paper selected by "the validation F1-score", the Keras F1 its tables print."""
+    ckpt = torch.load(finished_run / "checkpoints" / "last.ckpt", map_location="cpu",
+                      weights_only=True)  # fmt: skip
+    monitors = [k for k in ckpt["callbacks"] if k.startswith("ModelCheckpoint")]
+    best = [ckpt["callbacks"][k] for k in monitors if "'monitor': 'val/f1_keras'" in k]
+    assert len(best) == 1, monitors
+    with (finished_run / "logs" / "metrics.csv").open() as handle:
+        logged = [float(r["val/f1_keras"]) for r in csv.DictReader(handle) if r.get("val/f1_keras")]
+    assert logged and float(best[0]["best_model_score"]) == pytest.approx(max(logged))
