@@ -55,6 +55,10 @@ except ImportError:  # pragma: no cover - typing_extensions ships with Lightning
         return func
 
 
+class Int8RefusedWarning(UserWarning):
+    """The int8 file of a fit's export was refused (its accuracy fell beyond the tolerance)."""
+
+
 __all__ = ["ExportCallback", "load_net_state_dict"]
 
 _CONTRACT_FIELDS = {
@@ -241,6 +245,6 @@ class ExportCallback(L.Callback):
                 tolerance_points=self.int8_tolerance,
             )
         except Int8Refused as exc:
-            rank_zero_warn(str(exc))
+            rank_zero_warn(str(exc), category=Int8RefusedWarning)  # a warning: line, even --quiet
             return {"skipped": str(exc)}
         return record
