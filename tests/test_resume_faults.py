@@ -250,6 +250,10 @@ def test_resume_falls_back_when_last_checkpoint_is_truncated(killed_twice: dict[
     result = CliRunner().invoke(app, ["fit", "--resume", "--out", str(run), "--quiet"])
     assert result.exit_code == 0, result.output
     warned = [line for line in result.output.splitlines() if line.startswith("warning:")]
+    # the folder is a kill -9's: its run.lock names the dead pid, taken over with a note
+    stale = [line for line in warned if "taking over the lock of pid" in line]
+    assert len(stale) == 1, result.output
+    warned = [line for line in warned if line not in stale]
     assert len(warned) == 1, result.output
     assert re.search(r"last\.ckpt does not load \(.*\); resuming from .*/best-\d+\.ckpt", warned[0])
     assert "test acc" in result.output
