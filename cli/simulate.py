@@ -80,6 +80,27 @@ def simulate_trials(
     ] = False,
     device: Annotated[str, typer.Option(help="Torch device of the model: cpu, cuda.")] = "cpu",
     threads: Threads = None,
+    stream: Annotated[
+        bool,
+        typer.Option(
+            "--stream",
+            help="Push the frames one at a time through the streaming decoder (the reference, "
+            "with per-decision latencies) instead of classifying each trial's windows in "
+            "batches (the default: the same decisions, many times faster, no latencies).",
+        ),
+    ] = False,
+    workers: Annotated[
+        int,
+        typer.Option(
+            min=0,
+            help="Replay the trials in this many processes (batched replay only; each with "
+            "--threads torch threads, default 1). 0 or 1: in this process. The results do not "
+            "depend on it.",
+        ),
+    ] = 0,
+    batch_size: Annotated[
+        int, typer.Option(min=1, help="Windows per network call of the batched replay.")
+    ] = 64,
     quiet: Quiet = False,
 ) -> None:
     """Decide an intention at every new window of every test trial, as the walker would.
@@ -109,6 +130,9 @@ def simulate_trials(
         progress=None if quiet else bar,
         device=device,
         threads=threads,
+        stream=stream,
+        workers=workers,
+        batch_size=batch_size,
     )
     who = ", ".join(map(str, s["participants"]))
     typer.echo(f"participants {who} ({s['participants_from']})")
@@ -124,7 +148,17 @@ def simulate_trials(
         f"within ±{s['budget_s']:g} s: {_pct(s['within_window'])}; "
         f"{_num(s['false_switches_per_trial'], '.2f')} false switches per trial; "
         f"frame mAP {_num(s['frame_map'], '.4f')}\n"
+        f"{_replay_line(s['replay'])}\n"
         f"the rules on the same probabilities:\n{rules_text(s['by_rule'], s['budget_s'])}"
+    )
+
+
+def _replay_line(replay: dict) -> str:  # type: ignore[type-arg]
+    """How long the replay took against the recordings' duration."""
+    return (
+        f"replay ({replay['mode']}): {replay['wall_s']:.1f} s for "
+        f"{replay['recording_s'] / 60:.1f} min of recording, {replay['seconds_per_minute']:.2f} "
+        f"s per minute, {replay['real_time_factor']:.1f}x real time"
     )
 
 

@@ -125,7 +125,7 @@ def test_run_simulation_writes_every_file(tiny_synthetic: Path, model_file: Path
         assert 0.0 <= summary[key] <= 1.0
     assert set(summary["delays"]) == {"walk", "turn", "walk_after_turn", "stop"}
     assert "onset" in summary and summary["by_speed"]
-    assert summary["latency_ms"]["median"] > 0
+    assert summary["replay"]["mode"] == "batched" and summary["latency_ms"]["median"] is None
     with open(out / "trials.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 12 and {"acc_post", "delay_turn_s", "onset_delay_stop_s"} <= set(rows[0])

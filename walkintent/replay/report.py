@@ -30,7 +30,15 @@
   with ``params``, ``acc``, ``ia, wia, ip, cip``, ``delays``, ``within_window``,
   ``within_budget``, ``missed``, ``false_switches`` and ``false_switches_per_trial``
   (:func:`rule_summary`; also ``rules.csv``, one row per rule);
-* ``latency_ms`` — median, p95 and max per-decision latency of this run.
+* ``latency_ms`` — median, p95 and max per-decision latency of this run (a streaming replay,
+  ``--stream``; ``null`` for a batched one, which times no decision alone);
+* ``replay`` — how the trials were replayed: ``mode`` (``batched`` or ``stream``), ``network``
+  (how the network was called, in words), ``batch_size``, ``workers``, and its timing:
+  ``wall_s`` (the replay alone, without loading or writing), ``recording_s`` (the trials'
+  duration), ``seconds_per_minute`` of recording and ``real_time_factor``.
+
+``latency_ms`` and ``replay`` are the only fields that differ between a batched and a streaming
+replay of the same trials (the tests check it).
 
 Files are written to a temporary name and renamed, so an interrupted run leaves no half file.
 """
@@ -201,6 +209,7 @@ def summarize_results(
         f"{s:g}": _group([r for r in results if r.meta.speed_mps == s]) for s in speeds
     }
     lat = np.concatenate([r.latency_ms for r in results]) if results else np.zeros(0)
+    lat = lat[~np.isnan(lat)]  # a batched replay times no decision alone: all NaN
     summary["latency_ms"] = {
         "median": float(np.median(lat)) if lat.size else None,
         "p95": float(np.percentile(lat, 95)) if lat.size else None,

@@ -23,7 +23,9 @@ very same network outputs.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -42,6 +44,14 @@ from walkintent.online.rules import (
     rule_defaults,
     rule_name,
 )
+from walkintent.replay.batched import (
+    DEFAULT_BATCH,
+    InputCache,
+    ReplayTiming,
+    Stopwatch,
+    recording_seconds,
+    replay_trials,
+)
 from walkintent.replay.plots import plot_delays, plot_trial
 from walkintent.replay.report import (
     rule_summary,
@@ -58,6 +68,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "BY_RULE",
+    "ReplayCache",
     "compare_rules",
     "run_simulation",
     "simulation_rule",
@@ -69,6 +80,25 @@ Progress = Callable[[Sequence[Any]], Iterable[Any]]
 
 #: The rules ``by_rule`` and ``rules.csv`` compare, in their order: raw, the paper's, the filter.
 BY_RULE: tuple[str, ...] = ("none", "paper", "filter")
+
+
+@dataclass
+class ReplayCache:
+    """What several simulations in one process share (the study replays several cells of the
+    same dataset): the loaded recordings, and the prepared network inputs of every trial whose
+    contract prepares windows alike (input form, size, crop, window), up to ``inputs.max_bytes``.
+    A worker process (``workers`` > 1) prepares its own inputs."""
+
+    inputs: InputCache = field(default_factory=InputCache)
+    _recordings: dict[str, Recordings] = field(default_factory=dict)
+
+    def recordings(self, data_dir: str | Path | None, progress: bool) -> Recordings:
+        from walkintent.data.api import load_recordings
+
+        key = str(Path(data_dir).resolve()) if data_dir is not None else ""
+        if key not in self._recordings:
+            self._recordings[key] = load_recordings(data_dir, progress=progress)
+        return self._recordings[key]
 
 
 def _cache_options(run_config: dict[str, Any] | None) -> tuple[str | None, PrepParams]:
@@ -177,8 +207,20 @@ def run_simulation(
     progress: Progress | None = None,
     device: str = "cpu",
     threads: int | None = None,
+    stream: bool = False,
+    workers: int = 0,
+    batch_size: int = DEFAULT_BATCH,
+    cache: ReplayCache | None = None,
 ) -> dict[str, Any]:
     """Simulate every test trial and write the files (see the module doc); returns the summary.
+
+    By default each trial's windows are classified in batches of ``batch_size``
+    (:mod:`walkintent.replay.batched`): the streaming decoder's decisions, much faster, without
+    per-decision latencies. ``stream``: push the frames one at a time through the
+    :class:`~walkintent.online.StreamingDecoder` instead (the reference; it times every
+    decision). ``workers`` > 1 replays the trials in that many processes (batched only), each
+    with ``threads`` torch threads (default 1). ``cache``: what simulations in one process
+    share (:class:`ReplayCache`).
 
     ``threads`` sets torch's intra-op threads for the run (restored after): one decision is a
     batch of one, and on a busy CPU torch's default pool thrashed (p95 latency of hundreds of
@@ -193,7 +235,7 @@ def run_simulation(
     with torch_threads(threads):
         return _run_simulation(
             source, data_dir, out, test, (rule, rule_params, min_duration_s), plots, force,
-            progress, device,
+            progress, device, _Replay(stream, workers, batch_size, threads, cache),
         )  # fmt: skip
 
 
@@ -234,6 +276,43 @@ def compare_rules(
     return out
 
 
+@dataclass(frozen=True)
+class _Replay:
+    """How the trials are replayed (see :func:`run_simulation`)."""
+
+    stream: bool
+    workers: int
+    batch_size: int
+    threads: int | None
+    cache: ReplayCache | None
+
+    def run(
+        self, source: Path, rule: DecisionRule, device: str, decoder: StreamingDecoder,
+        streams: Sequence[TrialWindowDataset], progress: Progress | None,
+    ) -> tuple[list[TrialResult], dict[str, Any]]:  # fmt: skip
+        """The results and ``summary.json``'s ``replay`` record (mode, network, timing)."""
+        with Stopwatch() as watch:
+            if self.stream:
+                results = simulate_trials(decoder, streams, progress)
+                network = "one window per pushed frame (the streaming decoder)"
+            else:
+                factory = functools.partial(StreamingDecoder.from_path, source, rule, device)
+                results, network = replay_trials(
+                    decoder, streams, progress, batch_size=self.batch_size,
+                    workers=self.workers, factory=factory, threads=self.threads,
+                    inputs=self.cache.inputs if self.cache is not None else None,
+                )  # fmt: skip
+        timing = ReplayTiming(watch.seconds, recording_seconds(streams))
+        record = {
+            "mode": "stream" if self.stream else "batched",
+            "network": network,
+            "batch_size": None if self.stream else self.batch_size,
+            "workers": 0 if self.stream or self.workers <= 1 else self.workers,
+            **timing.to_dict(),
+        }
+        return results, record
+
+
 def _run_simulation(
     source: str | Path,
     data_dir: str | Path | None,
@@ -244,6 +323,7 @@ def _run_simulation(
     force: bool,
     progress: Progress | None,
     device: str,
+    replay: _Replay,
 ) -> dict[str, Any]:
     from walkintent.data.api import load_recordings
     from walkintent.run_folder import RunFolder
@@ -263,11 +343,16 @@ def _run_simulation(
     if run is not None:
         data_dir = run.dataset(data_dir)  # the run's own recordings unless --data is given
     decoder = StreamingDecoder.from_path(source, rule, device=device)
-    recordings = load_recordings(data_dir, progress=progress is not None)
+    if replay.workers < 0 or replay.batch_size < 1:
+        raise ConfigError("workers must be >= 0 and batch_size >= 1")
+    if replay.cache is not None:
+        recordings = replay.cache.recordings(data_dir, progress is not None)
+    else:
+        recordings = load_recordings(data_dir, progress=progress is not None)
     participants, participants_from = _participants(recordings, test, run_config, decoder.contract)
     cache = FrameCache(*_cache_options(run_config))
     streams = trial_streams(recordings, participants, decoder, cache)
-    results = simulate_trials(decoder, streams, progress)
+    results, replay_record = replay.run(source, rule, device, decoder, streams, progress)
     classes = decoder.classes
     name, params = rule_name(rule), rule_config(rule)
     info = {
@@ -286,6 +371,7 @@ def _run_simulation(
     }
     summary = summarize_results(results, info, classes)
     summary["by_rule"] = compare_rules(results, rule, online)
+    summary["replay"] = replay_record
     write_trials_csv(out_dir / "trials.csv", results)
     write_decisions_csv(out_dir / "decisions.csv", results, classes)
     write_rules_csv(out_dir / "rules.csv", summary["by_rule"])

@@ -49,10 +49,12 @@ __all__ = [
     "METRIC_KEYS",
     "TrialResult",
     "apply_rule",
+    "check_frames",
     "online_figures",
     "reapply_rule",
     "simulate_trial",
     "simulate_trials",
+    "trial_result",
 ]
 
 Delays = dict[str, float | None]
@@ -126,7 +128,7 @@ class TrialResult:
         return row
 
 
-def _check_frames(stream: TrialWindowDataset, decoder: StreamingDecoder) -> None:
+def check_frames(stream: TrialWindowDataset, decoder: StreamingDecoder) -> None:
     """The recording must have the frame size and rate the model was trained on."""
     extra = decoder.contract.extra
     height, width = stream.cached.shape[1:3]
@@ -162,7 +164,7 @@ def _post_figures(
 
 def simulate_trial(decoder: StreamingDecoder, stream: TrialWindowDataset) -> TrialResult:
     """Replay one trial (all its target-rate frames) through ``decoder`` (reset first)."""
-    _check_frames(stream, decoder)
+    check_frames(stream, decoder)
     frames = stream.cached.frames()
     times = stream.frame_times_s
     ticks = stream.cached.ticks  # format 1.1 timestamps: a tick jump is a gap
@@ -178,13 +180,61 @@ def simulate_trial(decoder: StreamingDecoder, stream: TrialWindowDataset) -> Tri
         raise WalkIntentError(
             f"{stream.meta.trial_id}: {len(decisions)} decisions for {len(stream)} windows"
         )
+    return _result(
+        stream,
+        raw=np.array([d.raw_class for d in decisions], dtype=np.int64),
+        post=np.array([d.label for d in decisions], dtype=np.int64),
+        probabilities=np.array([d.probabilities for d in decisions], dtype=np.float32),
+        times_s=np.array([d.time_s for d in decisions], dtype=np.float64),
+        latency_ms=np.array([d.latency_ms for d in decisions], dtype=np.float64),
+        num_classes=len(decoder.classes),
+    )
+
+
+def trial_result(
+    stream: TrialWindowDataset,
+    probabilities: np.ndarray,
+    rule: DecisionRule,
+    classes: Sequence[str],
+    latency_ms: np.ndarray | None = None,
+) -> TrialResult:
+    """The :class:`TrialResult` of one trial from its per-window ``probabilities [N, K]`` (in
+    the order of ``stream``'s windows, at ``stream.times_s``): the raw argmax, ``rule`` (reset
+    first) over the sequence, and every figure, as :func:`simulate_trial` computes them from the
+    streamed decisions. ``latency_ms``: per decision, NaN when not given (no decision was
+    timed alone). Any source of probabilities (a batched network, another decoder) ends here."""
+    probabilities = np.asarray(probabilities, dtype=np.float32)
+    if probabilities.shape != (len(stream), len(classes)):
+        raise WalkIntentError(
+            f"{stream.meta.trial_id}: probabilities of shape {probabilities.shape} for "
+            f"{len(stream)} windows and {len(classes)} classes"
+        )
+    times = np.asarray(stream.times_s, dtype=np.float64)
+    n = len(stream)
+    return _result(
+        stream,
+        raw=probabilities.argmax(axis=1).astype(np.int64) if n else np.zeros(0, np.int64),
+        post=apply_rule(rule, probabilities, times),
+        probabilities=probabilities,
+        times_s=times,
+        latency_ms=np.full(n, np.nan) if latency_ms is None else np.asarray(latency_ms, float),
+        num_classes=len(classes),
+    )
+
+
+def _result(
+    stream: TrialWindowDataset,
+    *,
+    raw: np.ndarray,
+    post: np.ndarray,
+    probabilities: np.ndarray,
+    times_s: np.ndarray,
+    latency_ms: np.ndarray,
+    num_classes: int,
+) -> TrialResult:
     target = np.asarray(stream.labels, dtype=np.int64)
-    raw = np.array([d.raw_class for d in decisions], dtype=np.int64)
-    post = np.array([d.label for d in decisions], dtype=np.int64)
-    dtimes = np.array([d.time_s for d in decisions], dtype=np.float64)
-    n_classes = len(decoder.classes)
-    raw_means = online_figures(raw, target, n_classes)["means"]
-    gt = ground_truth_transitions(target, dtimes)
+    raw_means = online_figures(raw, target, num_classes)["means"]
+    gt = ground_truth_transitions(target, times_s)
     onsets: Transitions | None = None
     if stream.meta.true_onsets:
         onsets = onset_transitions(
@@ -192,15 +242,15 @@ def simulate_trial(decoder: StreamingDecoder, stream: TrialWindowDataset) -> Tri
         )
     return TrialResult(
         meta=stream.meta,
-        times_s=dtimes,
+        times_s=times_s,
         target=target,
         raw=raw,
-        probabilities=np.array([d.probabilities for d in decisions], dtype=np.float32),
-        latency_ms=np.array([d.latency_ms for d in decisions], dtype=np.float64),
+        probabilities=probabilities,
+        latency_ms=latency_ms,
         raw_means=raw_means,
         transitions=gt,
         onset_transitions=onsets,
-        **_post_figures(post, target, dtimes, gt, onsets, n_classes),
+        **_post_figures(post, target, times_s, gt, onsets, num_classes),
     )
 
 
