@@ -153,3 +153,22 @@ def test_init_from_an_approach2_run(tiny_synthetic: Path, tmp_path: Path) -> Non
     for key, value in source.items():
         assert torch.equal(module.net.encoder.state_dict()[key], value), key
     assert module.hparams.model_spec["encoder_from"].endswith(".ckpt")
+
+
+def test_batched_replay_of_a_run_runs_the_clip_forward_of_its_checkpoint(
+    run4: Path, tmp_path: Path
+) -> None:
+    """The run's export is per-step: the batched replay takes the best checkpoint's clip forward
+    instead, and decides as the streamed export does."""
+    from test_replay_batched import assert_same_summary
+
+    from walkintent.replay.run import run_simulation
+
+    common = {"rule": "filter", "plots": False, "threads": 1}
+    streamed = run_simulation(run4, out=tmp_path / "s", stream=True, **common)
+    batched = run_simulation(run4, out=tmp_path / "b", **common)
+    assert batched["replay"]["network"].startswith("clip forward")
+    assert "best checkpoint" in batched["replay"]["network"]
+    assert_same_summary(batched, streamed)
+    for name in ("trials.csv", "rules.csv"):
+        assert (tmp_path / "b" / name).read_text() == (tmp_path / "s" / name).read_text()

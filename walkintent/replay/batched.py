@@ -68,6 +68,7 @@ __all__ = [
     "recording_seconds",
     "replay_trial",
     "replay_trials",
+    "steps_only",
     "window_inputs",
 ]
 
@@ -122,6 +123,13 @@ class InputCache:
         if self._arrays is not None and self.nbytes + inputs.nbytes <= self.max_bytes:
             inputs.setflags(write=False)
             self._arrays[key] = inputs
+
+
+def steps_only(decoder: StreamingDecoder) -> bool:
+    """Whether ``decoder``'s network is an exported per-step file (approach 4), which a batched
+    replay can only step window by window (an eager one runs its clip forward)."""
+    model = decoder.model
+    return isinstance(model, StatefulModel) and not isinstance(model.step, TemporalStep)
 
 
 def _check_logits(logits: Any, n: int, classes: int) -> Tensor:

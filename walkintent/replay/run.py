@@ -51,6 +51,7 @@ from walkintent.replay.batched import (
     Stopwatch,
     recording_seconds,
     replay_trials,
+    steps_only,
 )
 from walkintent.replay.plots import plot_delays, plot_trial
 from walkintent.replay.report import (
@@ -69,6 +70,7 @@ if TYPE_CHECKING:
 __all__ = [
     "BY_RULE",
     "ReplayCache",
+    "replay_decoder",
     "compare_rules",
     "run_simulation",
     "simulation_rule",
@@ -276,6 +278,33 @@ def compare_rules(
     return out
 
 
+def replay_decoder(
+    source: Path, rule: DecisionRule, device: str = "cpu", *, stream: bool = False
+) -> tuple[StreamingDecoder, Callable[[], StreamingDecoder], str]:
+    """The decoder a simulation of ``source`` replays with, a picklable factory of it (for
+    worker processes), and a note for ``replay.network``.
+
+    A run folder's export is preferred (what the walker runs), but an approach-4 export is a
+    per-step file that a batched replay could only step window by window: the batched replay
+    (not ``stream``) of such a run takes its best checkpoint instead, whose eager network runs
+    the clip forward (the per-step export was verified against it; the tests compare the two
+    replays' decisions)."""
+    from walkintent.run_folder import RunFolder
+
+    factory = functools.partial(StreamingDecoder.from_path, source, rule, device)
+    decoder = factory()
+    is_run = source.is_dir() and RunFolder.is_run(source)
+    if stream or not is_run or not steps_only(decoder):
+        return decoder, factory, ""
+    try:
+        RunFolder(source).best_checkpoint()
+    except ConfigError:
+        return decoder, factory, ""  # no checkpoint: step the export
+    factory = functools.partial(StreamingDecoder.from_run, source, rule, device)
+    note = " (the run's best checkpoint: its per-step export can only be stepped)"
+    return factory(), factory, note
+
+
 @dataclass(frozen=True)
 class _Replay:
     """How the trials are replayed (see :func:`run_simulation`)."""
@@ -287,7 +316,7 @@ class _Replay:
     cache: ReplayCache | None
 
     def run(
-        self, source: Path, rule: DecisionRule, device: str, decoder: StreamingDecoder,
+        self, decoder: StreamingDecoder, factory: Callable[[], StreamingDecoder],
         streams: Sequence[TrialWindowDataset], progress: Progress | None,
     ) -> tuple[list[TrialResult], dict[str, Any]]:  # fmt: skip
         """The results and ``summary.json``'s ``replay`` record (mode, network, timing)."""
@@ -296,7 +325,6 @@ class _Replay:
                 results = simulate_trials(decoder, streams, progress)
                 network = "one window per pushed frame (the streaming decoder)"
             else:
-                factory = functools.partial(StreamingDecoder.from_path, source, rule, device)
                 results, network = replay_trials(
                     decoder, streams, progress, batch_size=self.batch_size,
                     workers=self.workers, factory=factory, threads=self.threads,
@@ -342,9 +370,9 @@ def _run_simulation(
     rule = simulation_rule(*rule_request, online)
     if run is not None:
         data_dir = run.dataset(data_dir)  # the run's own recordings unless --data is given
-    decoder = StreamingDecoder.from_path(source, rule, device=device)
     if replay.workers < 0 or replay.batch_size < 1:
         raise ConfigError("workers must be >= 0 and batch_size >= 1")
+    decoder, factory, note = replay_decoder(source, rule, device, stream=replay.stream)
     if replay.cache is not None:
         recordings = replay.cache.recordings(data_dir, progress is not None)
     else:
@@ -352,7 +380,8 @@ def _run_simulation(
     participants, participants_from = _participants(recordings, test, run_config, decoder.contract)
     cache = FrameCache(*_cache_options(run_config))
     streams = trial_streams(recordings, participants, decoder, cache)
-    results, replay_record = replay.run(source, rule, device, decoder, streams, progress)
+    results, replay_record = replay.run(decoder, factory, streams, progress)
+    replay_record["network"] += note
     classes = decoder.classes
     name, params = rule_name(rule), rule_config(rule)
     info = {

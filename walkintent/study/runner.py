@@ -7,7 +7,8 @@ Everything lands in one folder (default ``runs/study-<preset>``)::
                          of the last invocation; the cells' own folders are the state)
       runs/<cell>/       one ``walkintent fit`` run per cell, plus focus.json / focus.png
                          (validation) and focus-test/ (the same on the test split)
-      simulation/        ``walkintent simulate-trials`` of the selected cell
+      simulation/        ``walkintent simulate-trials`` of the selected cell (batched replay;
+                         the simulations of one invocation share a ReplayCache)
       simulation-<cell>/ the same of the paper's selected cell (approach 2, ADD, crop) when it
                          is not the selected one, and of each beyond-the-paper cell
       figures/           the Grad-CAM sequences of trials A and B (gradcam-trial-<label>.png)
@@ -57,7 +58,7 @@ import lightning as L
 from walkintent import atomic
 from walkintent.errors import ConfigError
 from walkintent.focus import evaluate_focus
-from walkintent.replay.run import run_simulation
+from walkintent.replay.run import ReplayCache, run_simulation
 from walkintent.run_folder import RunFolder
 from walkintent.study.compare import (
     cell_comparisons,
@@ -240,10 +241,17 @@ def _check_encoders(out: Path, chosen: Sequence[Cell]) -> None:
 
 
 def _simulate(
-    best: CellResult, sim_dir: Path, *, data_dir: str | Path | None, run: bool, say: Echo
+    best: CellResult,
+    sim_dir: Path,
+    *,
+    data_dir: str | Path | None,
+    run: bool,
+    say: Echo,
+    cache: ReplayCache | None = None,
 ) -> dict[str, Any] | None:
     """A cell's simulation summary (the selected cell's, or a beyond cell's): reused when it is
-    of that very run, else (when ``run``) simulated afresh."""
+    of that very run, else (when ``run``) simulated afresh by the batched replay; ``cache``:
+    what the study's simulations share (the recordings, the prepared inputs)."""
     summary_file = sim_dir / "summary.json"
     if summary_file.is_file():
         summary = json.loads(summary_file.read_text(encoding="utf-8"))
@@ -253,9 +261,17 @@ def _simulate(
             return summary
     if not run:
         return None
-    say(f"simulation of {best.cell.name}: started (every test trial, decision by decision)")
-    summary = run_simulation(best.run_dir.resolve(), data_dir=data_dir, out=sim_dir, force=True)
-    say(f"simulation of {best.cell.name}: finished (IA {100 * summary['ia']:.2f} %)")
+    say(f"simulation of {best.cell.name}: started (every test trial, batched replay)")
+    summary = run_simulation(
+        best.run_dir.resolve(), data_dir=data_dir, out=sim_dir, force=True, cache=cache
+    )
+    replay = summary.get("replay") or {}
+    speed = (
+        f"; replay {replay['wall_s']:.0f} s, {replay['real_time_factor']:.1f}x real time"
+        if "wall_s" in replay
+        else ""
+    )
+    say(f"simulation of {best.cell.name}: finished (IA {100 * summary['ia']:.2f} %{speed})")
     return summary
 
 
@@ -354,8 +370,10 @@ def run_study(
     best = best_cell(results)
     sim_dir = out / "simulation"
     summary = None
+    replays = ReplayCache()  # the simulations below share the recordings and prepared inputs
     if best is not None:
-        summary = _simulate(best, sim_dir, data_dir=data_dir, run=simulate, say=echo)
+        summary = _simulate(best, sim_dir, data_dir=data_dir, run=simulate, say=echo,
+                            cache=replays)  # fmt: skip
     simulation = (best.cell.name, summary) if best is not None and summary is not None else None
     # the paper's selected cell (approach 2, ADD, crop) is simulated too: only its simulation
     # stands beside the paper's online range and trials A and B
@@ -363,7 +381,9 @@ def run_study(
     papers_dir = None if papers is None else out / f"simulation-{papers.cell.name}"
     papers_summary = None
     if papers is not None and papers_dir is not None:
-        papers_summary = _simulate(papers, papers_dir, data_dir=data_dir, run=simulate, say=echo)
+        papers_summary = _simulate(
+            papers, papers_dir, data_dir=data_dir, run=simulate, say=echo, cache=replays
+        )
     beside, beside_dir, beside_summary = best, sim_dir, summary
     if papers is not None and papers_summary is not None:
         beside, beside_dir, beside_summary = papers, papers_dir, papers_summary
@@ -379,7 +399,9 @@ def run_study(
     beyond_sims: dict[str, dict[str, Any]] = {}
     for r in beyond_results:
         sim = out / f"simulation-{r.cell.name}"
-        found = _simulate(r, sim, data_dir=data_dir, run=simulate and beyond, say=echo)
+        found = _simulate(
+            r, sim, data_dir=data_dir, run=simulate and beyond, say=echo, cache=replays
+        )
         if found is not None:
             beyond_sims[r.cell.name] = found
     compared = [simulation] if simulation is not None and beyond_sims else []
