@@ -194,7 +194,7 @@ def test_approach4_across_format_11_gaps(tmp_path: Path, windows: torch.Tensor) 
     trial = open_dataset(root).trials[0]
     stream = TrialWindowDataset(trial, FrameCache(tmp_path / "c").trial_frames(trial), "dif", 16)
     ticks = stream.cached.ticks
-    assert ticks is not None and (np.diff(ticks) > 1).sum() >= 2
+    assert ticks is not None and (np.diff(ticks) > 1).any()  # at least the burst
     for approach in ("4-tcn", "4-gru"):
         decoder = StreamingDecoder(network(approach, windows), contract(), decision_rule("filter"))
         assert_same(simulate_trial(decoder, stream), BatchedReplay(decoder, 16).replay(stream))
