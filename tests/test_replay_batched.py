@@ -145,7 +145,7 @@ def assert_same(streamed: TrialResult, batched: TrialResult) -> None:
 
 @pytest.mark.parametrize(("form", "crop"), [("dif", False), ("add", True)])
 def test_window_inputs_are_the_streaming_decoders_bytes(
-    tiny_synthetic: Path, form: str, crop: bool
+    tiny_synthetic: Path, form: str, crop: bool, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     c = contract(form, 16, crop=crop, crop_roi=[4, 2, 24, 28] if crop else None)
     decoder = StreamingDecoder(backbone(False), c)
@@ -157,6 +157,8 @@ def test_window_inputs_are_the_streaming_decoders_bytes(
         want = make_input(frames[end - 3 : end + 1], form, 16, roi).transpose(2, 0, 1)
         assert np.array_equal(got[i], want)
         assert np.array_equal(got[i], stream[5 + i][0].numpy())  # the training windows too
+    monkeypatch.setattr("walkintent.replay.batched.GATHER_BYTES", 1)  # one window at a time
+    assert np.array_equal(window_inputs(decoder, stream, 5, 30), got)
 
 
 @pytest.mark.parametrize("approach", ["1", "2", "3", "4-tcn", "4-gru"])

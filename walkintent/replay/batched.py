@@ -76,6 +76,9 @@ __all__ = [
 #: thread of the shared 2-core machine).
 DEFAULT_BATCH = 64
 
+#: Bytes of camera frames gathered at once while building inputs.
+GATHER_BYTES = 64 << 20
+
 Progress = Callable[[Sequence[TrialWindowDataset]], Iterable[TrialWindowDataset]]
 
 
@@ -87,10 +90,16 @@ def window_inputs(
     c = decoder.contract
     ends = stream.ends[start:stop]
     offsets = np.arange(1 - c.window, 1, dtype=np.int64)
-    windows = stream.cached.frames()[ends[:, None] + offsets]  # uint8 [n, k, H, W, 3]
+    frames = stream.cached.frames()
     roi = c.crop_roi if c.crop else None
-    images = make_inputs(windows, c.input_form, c.image_size, roi)
-    return np.ascontiguousarray(images.transpose(0, 3, 1, 2))
+    out = np.empty((len(ends), 3, c.image_size, c.image_size), dtype=np.float32)
+    # gather at most ~64 MB of frames at once (640x480 camera frames: 54 windows of 4)
+    step = max(1, GATHER_BYTES // max(1, c.window * int(np.prod(frames.shape[1:]))))
+    for i in range(0, len(ends), step):
+        windows = frames[ends[i : i + step, None] + offsets]  # uint8 [n, k, H, W, 3]
+        images = make_inputs(windows, c.input_form, c.image_size, roi)
+        out[i : i + step] = images.transpose(0, 3, 1, 2)
+    return out
 
 
 @dataclass
@@ -283,10 +292,10 @@ def _worker_init(factory: Callable[[], StreamingDecoder], batch_size: int, threa
     _WORKER.update(factory=factory, batch_size=batch_size, replay=None)
 
 
-def _worker_replay(stream: TrialWindowDataset) -> TrialResult:
+def _worker_replay(stream: TrialWindowDataset) -> tuple[TrialResult, str]:
     if _WORKER["replay"] is None:
         _WORKER["replay"] = BatchedReplay(_WORKER["factory"](), _WORKER["batch_size"])
-    return _WORKER["replay"].replay(stream)
+    return _WORKER["replay"].replay(stream), _WORKER["replay"].network
 
 
 def replay_trials(
@@ -320,8 +329,8 @@ def replay_trials(
     count = min(workers, len(streams))
     init = (factory, batch_size, threads or 1)
     with context.Pool(count, initializer=_worker_init, initargs=init) as pool:
-        results = [r for _, r in zip(shown, pool.imap(_worker_replay, streams), strict=True)]
-    return results, replay.network
+        done = [r for _, r in zip(shown, pool.imap(_worker_replay, streams), strict=True)]
+    return [r for r, _ in done], done[-1][1]
 
 
 # -- timing ------------------------------------------------------------------------------------
