@@ -91,7 +91,7 @@ def main() -> None:
     decoder = StreamingDecoder.from_path(args.source, rule)  # what --stream replays
     batch_decoder, factory, note = replay_decoder(args.source, rule)  # and the batched replay
     recordings = load_recordings(data_dir, progress=False)
-    participants = _participants(recordings, args.test, config)
+    participants, _ = _participants(recordings, args.test, config, decoder.contract)
     streams = _spread(trial_streams(recordings, participants, decoder, FrameCache(
         *_cache_options(config))), args.trials)  # fmt: skip
     for s in streams:  # fill the frame cache and map the frames before timing
