@@ -98,7 +98,18 @@ def latency(
     """
     from walkintent.atomic import write_json
     from walkintent.bench import bench_latency
+    from walkintent.bench.kinematic import bench_kinematic_latency, is_kinematic_target
 
+    if model_file is not None and is_kinematic_target(model_file):
+        # approach 4 on kinematics: depth geometry + decoder step + rule per decision
+        report = bench_kinematic_latency(
+            model_file, decisions=decisions, warmup=warmup, threads=threads
+        )
+        _print_report(report)
+        if json_path is not None:
+            write_json(json_path, report.to_dict())
+            typer.echo(f"wrote {json_path}")
+        return
     report = bench_latency(
         model_file,
         model=model,
@@ -166,7 +177,12 @@ def _print_report(report: LatencyReport) -> None:
         f"{report.matmul_repeats} before and after the rows: {report.matmul_gflops_per_s:.1f} "
         "GFLOP/s\n"
         f"fp32 compute floor = GFLOPs / (GFLOP/s): {floor}\n"
-        f"preprocessing alone (make_input of one window): {report.preprocess_median_ms:.2f} ms"
+        + (
+            "geometry alone (depth leg mask, leg geometry, rates): "
+            if report.input_form == "kinematics"
+            else "preprocessing alone (make_input of one window): "
+        )
+        + f"{report.preprocess_median_ms:.2f} ms"
     )
     for note in report.notes:
         typer.echo(f"note: {note}")

@@ -80,6 +80,22 @@ def simulate_trials(
     ] = False,
     device: Annotated[str, typer.Option(help="Torch device of the model: cpu, cuda.")] = "cpu",
     threads: Threads = None,
+    ceiling: Annotated[
+        bool,
+        typer.Option(
+            "--ceiling/--no-ceiling",
+            help="On synthetic data with the generator's truth: train (or reuse) the kinematic "
+            "ceiling in <out>/ceiling and report it beside the rules (absent on real data).",
+        ),
+    ] = False,
+    ceiling_run: Annotated[
+        Path | None,
+        typer.Option(
+            help="A finished ceiling run folder (a kinematic decoder on the truth whose train and "
+            "validation splits leave the simulated participants out) to score instead of "
+            "training one."
+        ),
+    ] = None,
     quiet: Quiet = False,
 ) -> None:
     """Decide an intention at every new window of every test trial, as the walker would.
@@ -90,7 +106,7 @@ def simulate_trials(
     from rich.progress import track
 
     from walkintent.online.rules import parse_rule_params
-    from walkintent.replay.report import rules_text
+    from walkintent.replay.report import rules_text, rules_with_ceiling
     from walkintent.replay.run import run_simulation
 
     def bar(streams):  # type: ignore[no-untyped-def]
@@ -109,6 +125,8 @@ def simulate_trials(
         progress=None if quiet else bar,
         device=device,
         threads=threads,
+        ceiling=ceiling,
+        ceiling_run=ceiling_run,
     )
     who = ", ".join(map(str, s["participants"]))
     typer.echo(f"participants {who} ({s['participants_from']})")
@@ -124,7 +142,9 @@ def simulate_trials(
         f"within ±{s['budget_s']:g} s: {_pct(s['within_window'])}; "
         f"{_num(s['false_switches_per_trial'], '.2f')} false switches per trial; "
         f"frame mAP {_num(s['frame_map'], '.4f')}\n"
-        f"the rules on the same probabilities:\n{rules_text(s['by_rule'], s['budget_s'])}"
+        f"the rules on the same probabilities"
+        f"{' (and the kinematic ceiling: synthetic only)' if 'ceiling' in s else ''}:\n"
+        f"{rules_text(rules_with_ceiling(s), s['budget_s'])}"
     )
 
 

@@ -23,6 +23,7 @@ from walkintent.training import fit
 
 TINY4 = {
     "seed": 2,
+    "temporal.inputs": "frames",  # the window encoder (the default decodes kinematics)
     "split.val": [2],
     "split.test": [3],
     "data.image_size": 32,

@@ -44,6 +44,7 @@ TINY = {
 }
 TINY4 = {
     **TINY,
+    "temporal.inputs": "frames",  # the window encoder (the default decodes kinematics)
     "data.batch_size": 2,
     "temporal.hidden": 16,
     "temporal.layers": 2,

@@ -623,19 +623,32 @@ def test_beyond_table_from_hand_made_summaries(tmp_path: Path) -> None:
         "Cell", "Rule", "ACC (%)", "IA (%)", "Within ±0.64 s (%)", "Missed",
         "False switches/trial", "Median delay, stop → walk (s)", "Median delay, walk → turn (s)",
         "Median delay, turn → walk (s)", "Median delay, walk → stop (s)", "Frame mAP (%)",
+        "Within ±0.64 s of the true onsets (%)", "Within ±0.64 s at 0.5 m/s (%)",
+        "Within ±0.64 s at 0.7 m/s (%)", "Within ±0.64 s at 1 m/s (%)",
     ]  # fmt: skip
     assert [row[:2] for row in table.rows] == [
         [A2, "none"], [A2, "paper *"], [A2, "filter"],
         [A4, "none"], [A4, "paper"], [A4, "filter *"],
     ]  # fmt: skip
-    assert table.rows[5][2:] == [
+    assert table.rows[5][2:12] == [
         "95.00", "95.00", "75.00", "1", "0.25", "+0.10", "+0.30", "-0.05", "+0.10", "91.25"
     ]  # fmt: skip
+    assert table.rows[5][12:] == ["—"] * 4  # no onsets, no per-speed figures in these summaries
     assert table.rows[1][7:11] == ["+0.10", "—", "—", "+0.10"]  # not detected / no such type
     assert [r["live"] for r in table.records] == [False, True, False, False, False, True]
     assert table.records[5]["walk_after_turn_median_s"] == -0.05
     assert table.records[0]["frame_map"] == 0.8 and table.records[3]["frame_map"] == 0.9125
     assert json.loads(table.records[5]["params"])["dwell_s"] == 2.0
+    # the kinematic ceiling (synthetic data): its rules once, after the cells
+    ceiling = {k: dict(v) for k, v in _by_rule().items()}
+    ceiling["paper"]["onsets"] = {"within_window": 0.99}
+    ceiling["paper"]["by_speed"] = {"0.5": {"within_window": 0.98, "onsets": {}}}
+    with_ceiling = beyond_table([(A2, {**best, "ceiling": {"by_rule": ceiling}}), (A4, a4)])
+    assert [row[:2] for row in with_ceiling.rows[6:]] == [
+        ["kinematic ceiling (synthetic only)", name] for name in ("none", "paper *", "filter")
+    ]
+    assert with_ceiling.rows[7][12:14] == ["99.00", "98.00"]
+    assert "absent on real recordings" in with_ceiling.notes[0]
     # a summary from before by_rule: its own rule's top-level figures, one row
     older = beyond_table([("old", _summary("paper", {"min_duration_s": 2.0}))])
     assert [row[:3] for row in older.rows] == [["old", "paper *", "90.00"]]

@@ -212,6 +212,10 @@ RULE_NAMES = ("paper", "filter", "none")
 TEMPORAL_HEADS = ("tcn", "gru")
 LABEL_SOURCES = ("joy_snapped", "vel", "later", "onsets")
 TEMPORAL_LOSSES = ("ce", "anticipation")
+#: What approach 4 decodes: the frames through a window encoder, or a kinematic stream alone.
+TEMPORAL_INPUTS = ("frames", "kinematics")
+#: Where approach 4's kinematic stream comes from: measured from depth, or the generator's truth.
+KINEMATIC_SOURCES = ("depth", "truth")
 
 
 @dataclass
@@ -274,8 +278,28 @@ class TemporalConfig:
     loss: str = "ce"  # ce, or anticipation (a wrong class costs more as the action goes on)
     anticipation_ramp_s: float = 0.64  # anticipation loss: full weight this long after a change
     init_from: str | None = None  # an approach 1/2 run folder or checkpoint for the encoder
+    inputs: str = (
+        "frames"  # frames (window encoder + head) or kinematics (no CNN: docs/training.md)
+    )
+    kinematics: str = "depth"  # inputs kinematics: depth (measured) or truth (synthetic only)
+    odometry: bool = False  # inputs kinematics: add the walker's wheel speed and yaw rate
+    pelvis: bool = False  # kinematics truth only: add the pelvis (the kinematic ceiling's input)
 
     def __post_init__(self) -> None:
+        _choice("temporal.inputs", self.inputs, TEMPORAL_INPUTS)
+        _choice("temporal.kinematics", self.kinematics, KINEMATIC_SOURCES)
+        if self.pelvis and self.kinematics != "truth":
+            raise ConfigError(
+                "temporal.pelvis: the pelvis exists only in the generator's truth "
+                "(temporal.kinematics: truth)"
+            )
+        if self.inputs == "kinematics" and self.init_from:
+            raise ConfigError(
+                "temporal.init_from initialises the window encoder; a "
+                "kinematics-only decoder (temporal.inputs: kinematics) has none "
+                "(for the window encoder: --preset quick-frames, or --set "
+                "temporal.inputs=frames)"
+            )
         _choice("temporal.head", self.head, TEMPORAL_HEADS)
         _choice("temporal.label_source", self.label_source, LABEL_SOURCES)
         _choice("temporal.loss", self.loss, TEMPORAL_LOSSES)

@@ -56,7 +56,12 @@ from walkintent.export import (
     ort_session,
     silence_torchscript_deprecation,
 )
-from walkintent.models.temporal import StatefulModel, TemporalDecoder, TemporalStep
+from walkintent.models.temporal import (
+    StatefulModel,
+    TemporalDecoder,
+    TemporalStep,
+    is_kinematic,
+)
 
 __all__ = ["export_step_model", "onnx_step", "stateful_contract", "wrap_stateful"]
 
@@ -64,11 +69,13 @@ StepFn = Callable[[Tensor, Tensor], Any]
 
 
 def stateful_contract(
-    decoder: TemporalDecoder, contract: Mapping[str, Any] | PreprocessingContract
+    decoder: TemporalDecoder | torch.nn.Module, contract: Mapping[str, Any] | PreprocessingContract
 ) -> PreprocessingContract:
     """``contract`` plus what a per-step client needs: ``stateful``, ``state_shape``, the
     head and its receptive field."""
     data = PreprocessingContract.from_dict(contract).to_dict()
+    if is_kinematic(decoder):
+        data.update(num_features=decoder.num_features)
     data.update(
         stateful=True,
         state_shape=list(decoder.head.state_shape(1)),
@@ -153,7 +160,7 @@ def _reload(fmt: str, tmp: Path) -> StepFn | None:
 
 
 def export_step_model(
-    decoder: TemporalDecoder,
+    decoder: TemporalDecoder | torch.nn.Module,
     out_dir: Path | str,
     contract: Mapping[str, Any] | PreprocessingContract,
     formats: Sequence[str] = ("torchscript", "export", "onnx"),
@@ -173,7 +180,12 @@ def export_step_model(
     decoder = copy.deepcopy(decoder).cpu().eval()
     step = TemporalStep(decoder).eval()
     generator = torch.Generator().manual_seed(0)
-    clip = torch.rand((1, verify_steps, channels, size, size), generator=generator)
+    if is_kinematic(decoder):  # features per tick, some missing (NaN)
+        clip = decoder.example_clip(verify_steps, generator)
+        input_shape = [1, decoder.num_features]
+    else:
+        clip = torch.rand((1, verify_steps, channels, size, size), generator=generator)
+        input_shape = [1, channels, size, size]
     with torch.no_grad():
         want = decoder(clip)[0]
     state0 = decoder.initial_state(1)
@@ -215,7 +227,7 @@ def export_step_model(
         out / CONTRACT_FILE,
         {
             "contract": spec.to_dict(),
-            "input_shape": [1, channels, size, size],
+            "input_shape": input_shape,
             "state_shape": spec.extra["state_shape"],
             "atol": atol,
             "exports": export_record(results, out),

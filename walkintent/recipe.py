@@ -93,6 +93,13 @@ def build_datamodule(
 
         module_class = ClipDataModule
         extra.update(clip_options(config))
+        if kinematic_inputs(config):
+            from walkintent.data.kinematic_clips import KinematicClipDataModule
+
+            module_class = KinematicClipDataModule
+            temporal = config["temporal"]
+            extra.update({k: temporal[k] for k in ("kinematics", "odometry", "pelvis")})
+            data["augment"] = False  # features are measurements: no image augmentation
     return module_class(
         data_dir=str(recordings.root),
         split=config_split(config, recordings),
@@ -100,6 +107,12 @@ def build_datamodule(
         **data,
         **extra,
     )
+
+
+def kinematic_inputs(config: dict[str, Any]) -> bool:
+    """Whether the config is approach 4 decoding a kinematic stream (no window encoder)."""
+    temporal = config.get("temporal") or {}
+    return config.get("approach") == 4 and temporal.get("inputs", "frames") == "kinematics"
 
 
 def clip_warmup(config: dict[str, Any]) -> int:
@@ -148,11 +161,24 @@ def preprocessing_contract(config: dict[str, Any], dm: WalkIntentDataModule) -> 
         "model": config["model"]["name"],
         "approach": config["approach"],
         **_temporal_contract(config),
+        **_kinematic_contract(config, dm),
         "walkintent_version": __version__,
         # the run's split and dataset travel with the model (simulate-trials needs no --test)
         "split": {part: list(dm.split.ids(part)) for part in ("train", "val", "test")},
         "dataset": {"name": info.name, "fingerprint": dm.recordings.fingerprint()},
     }
+
+
+def _kinematic_contract(config: dict[str, Any], dm: WalkIntentDataModule) -> dict[str, Any]:
+    """What a kinematic decoder's input is: the stream's source and its feature names."""
+    if not kinematic_inputs(config):
+        return {}
+    from walkintent.data.kinematic_clips import stream_info
+
+    dm.num_features()  # type: ignore[attr-defined]  # reads a trial: the names are known
+    temporal = config["temporal"]
+    return dict(stream_info(dm.feature_names, temporal["kinematics"], temporal["odometry"],
+                            temporal["pelvis"]))  # fmt: skip
 
 
 def _temporal_contract(config: dict[str, Any]) -> dict[str, Any]:
@@ -170,14 +196,17 @@ def _temporal_contract(config: dict[str, Any]) -> dict[str, Any]:
 # --------------------------------------------------------------------------- networks
 
 
-def model_spec(config: dict[str, Any]) -> dict[str, Any]:
+def model_spec(config: dict[str, Any], num_features: int | None = None) -> dict[str, Any]:
     """The registry call that builds the config's network (kept in checkpoints); approach 4's
-    is the ``temporal_decoder`` around the config's backbone."""
+    is the ``temporal_decoder`` around the config's backbone, or the ``kinematic_decoder`` over
+    ``num_features`` features per tick (``temporal.inputs: kinematics``)."""
     model = config["model"]
     if config["approach"] == 4:
         temporal = config["temporal"]
         head = {k: temporal[k] for k in ("head", "hidden", "layers", "kernel", "dropout",
                                          "tbptt_steps")}  # fmt: skip
+        if kinematic_inputs(config):
+            return {"name": "kinematic_decoder", "num_features": num_features, **head}
         return {
             "name": "temporal_decoder",
             "backbone": model["name"],
@@ -206,15 +235,25 @@ def classifier_module(config: dict[str, Any], contract: dict[str, Any]) -> Inten
     return IntentClassifier(build_net(spec), contract=contract, model_spec=spec, **config["optim"])
 
 
-def temporal_module(config: dict[str, Any], contract: dict[str, Any]) -> TemporalClassifier:
+def temporal_module(
+    config: dict[str, Any], contract: dict[str, Any], dm: WalkIntentDataModule | None = None
+) -> TemporalClassifier:
     """Approach 4: the temporal decoder in the paper's optimiser recipe, its encoder initialised
-    from ``temporal.init_from`` (an approach-1/2 run) when given."""
+    from ``temporal.init_from`` (an approach-1/2 run) when given; a kinematic decoder takes its
+    feature count and standardisation from ``dm``'s training split."""
     from walkintent.models.temporal import load_encoder_from_run
     from walkintent.tasks import TemporalClassifier
 
-    spec = model_spec(config)
-    net = build_net(spec)
     temporal = config["temporal"]
+    if kinematic_inputs(config):
+        if dm is None:
+            raise ConfigError("a kinematic decoder needs its DataModule (feature statistics)")
+        spec = model_spec(config, dm.num_features())  # type: ignore[attr-defined]
+        net = build_net(spec)
+        net.set_normalisation(*dm.feature_stats())  # type: ignore[attr-defined,operator]
+    else:
+        spec = model_spec(config)
+        net = build_net(spec)
     if temporal["init_from"]:
         spec["encoder_from"] = str(load_encoder_from_run(net, temporal["init_from"]))
     return TemporalClassifier(
@@ -370,6 +409,7 @@ __all__: Sequence[str] = [
     "segmenter_module",
     "stage_callbacks",
     "temporal_module",
+    "kinematic_inputs",
     "trainer_options",
     "unet_spec",
 ]

@@ -357,7 +357,8 @@ class RunFolder:
         spec.pop("unet_weights", None)
         spec.pop("encoder_from", None)  # a record of where approach 4's encoder started
         spec["weights"] = "none"  # the checkpoint holds every weight
-        task = TemporalClassifier if spec["name"] == "temporal_decoder" else IntentClassifier
+        temporal = spec["name"] in ("temporal_decoder", "kinematic_decoder")
+        task = TemporalClassifier if temporal else IntentClassifier
         module = task(build_net(spec), **hparams)
         module.load_state_dict(checkpoint["state_dict"])
         return module.eval()

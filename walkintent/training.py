@@ -421,7 +421,7 @@ def _fit_temporal(
         raise ConfigError("focus.every_n_epochs: the Grad-CAM focus is not computed for "
                           "approach 4 (clips); set it to 0")
     dm = build_datamodule(config, None, recordings=recordings)
-    module = temporal_module(config, preprocessing_contract(config, dm))
+    module = temporal_module(config, preprocessing_contract(config, dm), dm)
     summary = _train_classifier_stage(config, module, dm, run, resume, progress, callbacks)
     temporal = dict(config["temporal"])
     temporal["warmup"] = clip_warmup(config)

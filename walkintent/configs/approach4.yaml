@@ -1,26 +1,32 @@
-# Approach 4 (beyond the paper): a per-window encoder (any registered backbone) and a causal
-# temporal head trained on clips of whole trials, transitions included, with a loss at every
-# window. No look-ahead: the head sees only the current and past windows, so streaming costs one
-# encoder pass and one head update per new frame. See docs/training.md, "Approach 4".
+# Approach 4 (beyond the paper): a causal temporal head trained on clips of whole trials,
+# transitions included, with a loss at every window, over either the leg kinematics of each
+# 15 Hz tick (temporal.inputs: kinematics, the default: no CNN) or a per-window encoder (any
+# registered backbone; temporal.inputs: frames). No look-ahead: the head sees only the current
+# and past windows, so streaming costs one head update (and one encoder pass) per new frame.
+# See docs/training.md, "Approach 4".
 extends: base
 approach: 4
 name: approach4
 data:
   input_form: dif
   crop: false
-  batch_size: 4           # clips per batch (each temporal.clip_len windows)
+  batch_size: 32          # clips per batch (each temporal.clip_len windows)
 model:
   name: resnet18_ca
   weights: none
   options:
     reduction: 16
 temporal:
+  inputs: kinematics      # kinematics: leg kinematics per tick, no CNN (docs/training.md);
+                          # frames: the window encoder (model.*) and the head
+  kinematics: depth       # the stream: depth (measured, as a real walker) or truth (synthetic)
+  odometry: false         # add the walker's wheel speed and yaw rate (the paper's confound)
   head: tcn               # tcn (causal dilated convolution) or gru (carries its state)
-  hidden: 128
-  layers: 3               # tcn: dilations 1, 2, 4 (receptive field 15 windows = 1 s)
+  hidden: 64
+  layers: 4               # tcn: dilations 1, 2, 4, 8 (receptive field 31 windows = 2 s)
   kernel: 3
   dropout: 0.1
-  clip_len: 40            # windows per training clip (2.7 s at 15 Hz)
+  clip_len: 64            # windows per training clip (4.3 s at 15 Hz)
   clip_stride: 8
   eval_clip_len: 96
   warmup: null            # null: the head's receptive field - 1 (tcn), 8 (gru)
@@ -28,19 +34,40 @@ temporal:
   label_source: joy_snapped   # joy_snapped, vel, later, onsets (synthetic only)
   anticipation_s: 0.0     # > 0: train to announce the class this many seconds ahead
   balanced: true          # class-balanced clip sampling
-  loss: ce                # ce or anticipation
+  loss: anticipation      # ce or anticipation
   anticipation_ramp_s: 0.64
-  init_from: null         # an approach 1/2 run folder (its best checkpoint) for the encoder
+  init_from: null         # frames: an approach 1/2 run folder (its best checkpoint) for the encoder
 online:
-  rule: filter
+  rule: paper             # kinematics: the paper rule, best on the validation participant
+                          # (docs/training.md); the frames presets keep the filter
 presets:
-  quick:                  # a 2-core CPU: fine-tune an approach-2 quick run's encoder
-    data.image_size: 64   # (--set temporal.init_from=runs/approach2; see docs/training.md)
+  quick:                  # a 2-core CPU: the kinematics-only decoder, trained from scratch
+    data.batch_size: 32   # clips per batch
+    data.image_size: 64
+    trainer.limit_train_batches: 60
+    trainer.limit_val_batches: null
+    trainer.max_epochs: 6
+    trainer.gradient_clip_val: 1.0
+    optim.lr: 0.01
+  quick-frames:           # a 2-core CPU: fine-tune an approach-2 quick run's encoder
+    temporal.inputs: frames   # (--set temporal.init_from=runs/approach2; see docs/training.md)
+    data.batch_size: 4
+    data.image_size: 64
+    temporal.hidden: 128
     temporal.layers: 2    # receptive field 7 windows (0.47 s), warm-up 6 of 24 per clip
     temporal.clip_len: 24
+    temporal.loss: ce
+    online.rule: filter
     trainer.limit_train_batches: 120   # 120 batches of 4 clips x 24 windows per epoch
     trainer.limit_val_batches: 40
     trainer.max_epochs: 2
     optim.lr: 0.005
-  paper:
+  paper:                  # the window encoder on a GPU (the former defaults)
+    temporal.inputs: frames
     model.weights: imagenet
+    data.batch_size: 4
+    temporal.hidden: 128
+    temporal.layers: 3
+    temporal.clip_len: 40
+    temporal.loss: ce
+    online.rule: filter

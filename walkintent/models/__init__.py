@@ -3,11 +3,17 @@
 >>> from walkintent.models import get_model, list_models
 >>> model = get_model("resnet50_ca", num_classes=4, weights="none")
 
-Importing this package registers every builder (``backbones``, ``probe``, ``temporal`` and
-``unet``).
+Importing this package registers every builder (``backbones``, ``kinematic``, ``probe``,
+``temporal`` and ``unet``).
 """
 
-from walkintent.models import backbones, probe, temporal, unet  # noqa: F401  (registers the builders)
+from walkintent.models import (  # noqa: F401  (registers the builders)
+    backbones,
+    kinematic,
+    probe,
+    temporal,
+    unet,
+)
 from walkintent.models.attention import ChannelAttention
 from walkintent.models.backbones import (
     mobilenet_v3_small,
@@ -19,6 +25,7 @@ from walkintent.models.backbones import (
     vgg16_bn,
 )
 from walkintent.models.classifier import BackboneClassifier
+from walkintent.models.kinematic import KinematicDecoder, kinematic_decoder
 from walkintent.models.registry import get_model, get_model_builder, list_models, register_model
 from walkintent.models.temporal import (
     StatefulModel,
@@ -39,6 +46,7 @@ from walkintent.models.weights import adapt_input_conv, imagenet_cache_file
 __all__ = [
     "ChannelAttention",
     "BackboneClassifier",
+    "KinematicDecoder",
     "StatefulModel",
     "TemporalDecoder",
     "TemporalStep",
@@ -49,6 +57,7 @@ __all__ = [
     "get_model",
     "get_model_builder",
     "imagenet_cache_file",
+    "kinematic_decoder",
     "list_models",
     "load_encoder_from_unet",
     "mobilenet_v3_small",

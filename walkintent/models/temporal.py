@@ -39,6 +39,7 @@ __all__ = [
     "StatefulModel",
     "TemporalDecoder",
     "TemporalStep",
+    "is_kinematic",
     "is_stateful",
     "load_encoder_from_run",
     "stateful_model",
@@ -209,9 +210,9 @@ class TemporalStep(nn.Module):
     zero state of the shape the contract gives and feeds each returned state back in.
     """
 
-    def __init__(self, decoder: TemporalDecoder) -> None:
+    def __init__(self, decoder: nn.Module) -> None:
         super().__init__()
-        self.decoder = decoder
+        self.decoder = decoder  # a TemporalDecoder or a KinematicDecoder (same step)
 
     def forward(self, window: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
         return self.decoder.step(window, state)
@@ -256,11 +257,21 @@ class StatefulModel:
 
 
 def is_stateful(net: Any) -> bool:
-    """Whether ``net`` decodes with a state (approach 4) rather than from one window."""
-    return isinstance(net, TemporalDecoder)
+    """Whether ``net`` decodes with a state (approach 4: the window encoder's
+    :class:`TemporalDecoder` or the kinematic decoder) rather than from one window."""
+    from walkintent.models.kinematic import KinematicDecoder
+
+    return isinstance(net, TemporalDecoder | KinematicDecoder)
 
 
-def stateful_model(decoder: TemporalDecoder) -> StatefulModel:
+def is_kinematic(net: Any) -> bool:
+    """Whether ``net`` decodes a kinematic stream (features per tick) instead of frames."""
+    from walkintent.models.kinematic import KinematicDecoder
+
+    return isinstance(net, KinematicDecoder)
+
+
+def stateful_model(decoder: nn.Module) -> StatefulModel:
     """An eager decoder streamed step by step, from the start-of-stream state."""
     return StatefulModel(TemporalStep(decoder), decoder.initial_state(1))
 

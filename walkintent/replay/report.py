@@ -59,6 +59,7 @@ __all__ = [
     "rule_summary",
     "rules_rows",
     "rules_text",
+    "rules_with_ceiling",
     "summarize_results",
     "write_decisions_csv",
     "write_rules_csv",
@@ -135,18 +136,12 @@ def _group(results: Sequence[TrialResult]) -> dict[str, Any]:
 
 
 def rule_summary(results: Sequence[TrialResult]) -> dict[str, Any]:
-    """One ``by_rule`` entry: the headline figures of the results' accepted decisions."""
-    delays = delay_summary([r.delays for r in results])
-    keys = ("median_s", "detected", "missed", "within_window", "within_budget")
-    return {
-        "acc": _nanmean([r.acc_post for r in results]),
-        **{k: _nanmean([r.means[k] for r in results]) for k in METRICS},
-        "delays": {n: {k: d[k] for k in keys} for n, d in delays["transitions"].items()},
-        "within_window": delays["within_window"],
-        "within_budget": delays["within_budget"],
-        "missed": delays["missed"],
-        **_switches(results),
-    }
+    """One ``by_rule`` entry: the headline figures of the results' accepted decisions against
+    JOY, ``onsets`` against the true onsets (synthetic data), both per speed (``by_speed``):
+    :func:`walkintent.replay.scoring.rule_report`."""
+    from walkintent.replay.scoring import rule_report
+
+    return rule_report(results)
 
 
 def _none_if_nan(value: float) -> float | None:
@@ -209,35 +204,73 @@ def summarize_results(
     return summary
 
 
+def _median(entry: dict[str, Any], name: str) -> float | None:
+    return (entry.get("delays", {}).get(name) or {}).get("median_s")
+
+
 def rules_rows(by_rule: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
-    """The ``rules.csv`` rows: one per rule, its headline figures and median delays."""
+    """The ``rules.csv`` rows: one per rule, its headline figures and median delays against
+    JOY, the same against the true onsets (``onset_*``, synthetic data) and the share within
+    ±0.64 s per speed (``within_window_<speed>``, ``onset_within_window_<speed>``)."""
     rows = []
+    heads = ("acc", *METRICS, "within_window", "within_budget", "missed", "false_switches",
+             "false_switches_per_trial", "frame_map")  # fmt: skip
     for name, r in by_rule.items():
         row: dict[str, Any] = {"rule": name, "params": json.dumps(r.get("params", {}))}
-        row.update({k: r.get(k) for k in ("acc", *METRICS, "within_window", "within_budget")})
-        row.update({k: r.get(k) for k in ("missed", "false_switches", "false_switches_per_trial")})
+        row.update({k: r.get(k) for k in heads})
         for t in TRANSITIONS:
-            row[f"median_delay_{t}_s"] = (r.get("delays", {}).get(t) or {}).get("median_s")
+            row[f"median_delay_{t}_s"] = _median(r, t)
+            row[f"within_window_{t}"] = (r.get("delays", {}).get(t) or {}).get("within_window")
+        onsets = r.get("onsets") or {}
+        row.update({f"onset_{k}": onsets.get(k) for k in heads})
+        for t in TRANSITIONS:
+            row[f"onset_median_delay_{t}_s"] = _median(onsets, t)
+            row[f"onset_within_window_{t}"] = (onsets.get("delays", {}).get(t) or {}).get(
+                "within_window"
+            )
+        for speed, group in (r.get("by_speed") or {}).items():
+            row[f"within_window_{speed}"] = group.get("within_window")
+            row[f"onset_within_window_{speed}"] = (group.get("onsets") or {}).get("within_window")
         rows.append(row)
     return rows
 
 
+def _num(value: float | None, spec: str) -> str:
+    return "—" if value is None else format(value, spec)
+
+
+def _rule_line(name: str, r: dict[str, Any], budget_s: float) -> str:
+    medians = "/".join(_num(_median(r, t), "+.2f") for t in TRANSITIONS if t in r["delays"])
+    onsets = r.get("onsets") or {}
+    return (
+        f"{name:<15}{_num(r['acc'], '.3f'):>7}{_num(r['ia'], '.3f'):>7}"
+        f"{_num(r['within_window'], '.1%'):>9}{_num(onsets.get('within_window'), '.1%'):>9}"
+        f"{r['missed']:>8}{_num(r['false_switches_per_trial'], '.2f'):>12}"
+        f"{_num(r.get('frame_map'), '.3f'):>7}  {medians}"
+    )
+
+
 def rules_text(by_rule: dict[str, dict[str, Any]], budget_s: float = DELAY_BUDGET_S) -> str:
-    """The rules side by side, one line each, for the end of ``simulate-trials``."""
-
-    def num(value: float | None, spec: str) -> str:
-        return "—" if value is None else format(value, spec)
-
-    head = f"{'rule':<7}{'acc':>7}{'IA':>7}{f'±{budget_s:g} s':>9}{'missed':>8}{'false/trial':>12}"
+    """The rules side by side, one line each, for the end of ``simulate-trials``: against JOY
+    (and the share within the window against the true onsets, synthetic data), then the share
+    within the window per speed (JOY / onsets)."""
+    window = f"±{budget_s:g} s"
+    head = (f"{'rule':<15}{'acc':>7}{'IA':>7}{window:>9}{'onsets':>9}{'missed':>8}"
+            f"{'false/trial':>12}{'mAP':>7}")  # fmt: skip
     lines = [head + "  median delays " + "/".join(TRANSITIONS) + " (s)"]
-    for name, r in by_rule.items():
-        medians = "/".join(num((r["delays"].get(t) or {}).get("median_s"), "+.2f")
-                           for t in TRANSITIONS if t in r["delays"])  # fmt: skip
-        lines.append(
-            f"{name:<7}{num(r['acc'], '.3f'):>7}{num(r['ia'], '.3f'):>7}"
-            f"{num(r['within_window'], '.1%'):>9}{r['missed']:>8}"
-            f"{num(r['false_switches_per_trial'], '.2f'):>12}  {medians}"
-        )
+    lines += [_rule_line(name, r, budget_s) for name, r in by_rule.items()]
+    speeds = list(dict.fromkeys(s for r in by_rule.values() for s in (r.get("by_speed") or {})))
+    if speeds:
+        lines.append(f"within {window} per speed (JOY / onsets):")
+        lines.append(f"{'rule':<15}" + "".join(f"{s + ' m/s':>16}" for s in speeds))
+        for name, r in by_rule.items():
+            cells = []
+            for s in speeds:
+                group = (r.get("by_speed") or {}).get(s) or {}
+                joy = _num(group.get("within_window"), ".1%")
+                onset = _num((group.get("onsets") or {}).get("within_window"), ".1%")
+                cells.append(f"{joy + ' / ' + onset:>16}")
+            lines.append(f"{name:<15}" + "".join(cells))
     return "\n".join(lines)
 
 
@@ -259,9 +292,50 @@ def _csv_text(rows: Sequence[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
-def write_trials_csv(path: Path, results: Sequence[TrialResult]) -> None:
-    """One row per trial (empty cell: a missed transition, or no onset on real data)."""
-    write_text(path, _csv_text([r.row() for r in results]))
+def _rule_columns(name: str, result: TrialResult) -> dict[str, Any]:
+    """A trial's figures under one rule, against JOY and (synthetic data) the true onsets."""
+    from walkintent.replay.delays import within_window
+    from walkintent.replay.scoring import trial_figures
+
+    row: dict[str, Any] = {}
+    for against, prefix in (("joy", f"{name}_"), ("onsets", f"{name}_onset_")):
+        fig = trial_figures(result, against)
+        if fig is None:
+            continue
+        row[f"{prefix}acc"] = fig["acc"]
+        row[f"{prefix}ia"] = fig["means"]["ia"]
+        row[f"{prefix}false_switches"] = fig["false_switches"]
+        row[f"{prefix}within_window"] = within_window(fig["delays"])
+        for t in TRANSITIONS:
+            row[f"{prefix}delay_{t}_s"] = fig["delays"].get(t)
+    return row
+
+
+def write_trials_csv(
+    path: Path,
+    results: Sequence[TrialResult],
+    by_rule: dict[str, Sequence[TrialResult]] | None = None,
+) -> None:
+    """One row per trial (empty cell: a missed transition, or no onset on real data); with
+    ``by_rule`` (the same trials under each rule) also each rule's ACC, IA, false switches,
+    share within ±0.64 s and delays, against JOY (``<rule>_…``) and the true onsets
+    (``<rule>_onset_…``)."""
+    rows = []
+    for i, r in enumerate(results):
+        row = r.row()
+        for name, rescored in (by_rule or {}).items():
+            row.update(_rule_columns(name, rescored[i]))
+        rows.append(row)
+    write_text(path, _csv_text(rows))
+
+
+def rules_with_ceiling(summary: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """``by_rule`` followed by the ceiling's rules as ``ceiling <rule>`` (when it has one): the
+    rows of ``rules.csv`` and of the CLI's rules table."""
+    rows = dict(summary.get("by_rule") or {})
+    for name, entry in ((summary.get("ceiling") or {}).get("by_rule") or {}).items():
+        rows[f"ceiling {name}"] = entry
+    return rows
 
 
 def write_decisions_csv(path: Path, results: Sequence[TrialResult], classes: Sequence[str]) -> None:

@@ -24,6 +24,7 @@ very same network outputs.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -42,9 +43,16 @@ from walkintent.online.rules import (
     rule_defaults,
     rule_name,
 )
+from walkintent.replay.kinematic import (
+    KinematicModel,
+    is_kinematic_contract,
+    load_kinematic_model,
+    simulate_kinematic_trials,
+)
 from walkintent.replay.plots import plot_delays, plot_trial
 from walkintent.replay.report import (
     rule_summary,
+    rules_with_ceiling,
     summarize_results,
     write_decisions_csv,
     write_rules_csv,
@@ -59,6 +67,7 @@ if TYPE_CHECKING:
 __all__ = [
     "BY_RULE",
     "compare_rules",
+    "rescore_rules",
     "run_simulation",
     "simulation_rule",
     "trial_stream",
@@ -159,6 +168,21 @@ def trial_stream(
     )  # fmt: skip
 
 
+def _kinematic_model(source: Path, run_config: dict[str, Any] | None) -> KinematicModel | None:
+    """The source's kinematic decoder, or None when it decodes frames (told by the run's config
+    or by the model file's contract, before any network is loaded)."""
+    if run_config is not None:
+        temporal = run_config.get("temporal") or {}
+        if temporal.get("inputs", "frames") != "kinematics":
+            return None
+    elif source.is_file():
+        from walkintent.export import read_contract
+
+        if not is_kinematic_contract(read_contract(source)):
+            return None
+    return load_kinematic_model(source)
+
+
 def _default_out(source: Path) -> Path:
     return source / "simulation" if source.is_dir() else source.parent / "simulation"
 
@@ -177,8 +201,16 @@ def run_simulation(
     progress: Progress | None = None,
     device: str = "cpu",
     threads: int | None = None,
+    ceiling: bool = False,
+    ceiling_run: str | Path | None = None,
 ) -> dict[str, Any]:
     """Simulate every test trial and write the files (see the module doc); returns the summary.
+
+    ``ceiling``: on synthetic data with the generator's truth, train (or reuse) the kinematic
+    ceiling in ``<out>/ceiling`` and add its ``ceiling`` entry (:mod:`walkintent.replay.ceiling`;
+    ``walkintent simulate-trials`` and the study turn it on, a library call asks for it);
+    ``ceiling_run``: a finished ceiling run to score instead (its split must leave the simulated
+    participants out).
 
     ``threads`` sets torch's intra-op threads for the run (restored after): one decision is a
     batch of one, and on a busy CPU torch's default pool thrashed (p95 latency of hundreds of
@@ -193,7 +225,7 @@ def run_simulation(
     with torch_threads(threads):
         return _run_simulation(
             source, data_dir, out, test, (rule, rule_params, min_duration_s), plots, force,
-            progress, device,
+            progress, device, ceiling, ceiling_run,
         )  # fmt: skip
 
 
@@ -213,25 +245,84 @@ def simulation_rule(
     return decision_rule(name, **resolved)
 
 
+def rescore_rules(
+    results: Sequence[TrialResult],
+    live: DecisionRule,
+    online: dict[str, Any] | None = None,
+) -> dict[str, tuple[DecisionRule, list[TrialResult]]]:
+    """Every named rule of :data:`BY_RULE` and the results as if simulated with it (the
+    simulated rule keeps its own parameters and results; the others take the ``online``
+    section's defaults, re-applied to the same per-window probabilities)."""
+    defaults = rule_defaults(online)
+    out: dict[str, tuple[DecisionRule, list[TrialResult]]] = {}
+    for name in BY_RULE:
+        if rule_name(live) == name:
+            out[name] = (live, list(results))
+        else:
+            rule = decision_rule(name, **defaults[name])
+            out[name] = (rule, [reapply_rule(r, rule) for r in results])
+    return out
+
+
 def compare_rules(
     results: Sequence[TrialResult],
     live: DecisionRule,
     online: dict[str, Any] | None = None,
+    rescored: dict[str, tuple[DecisionRule, list[TrialResult]]] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """``by_rule``: every named rule re-applied to the results' per-window probabilities and
-    summarised (:func:`~walkintent.replay.report.rule_summary`). The simulated rule keeps its
-    own parameters (its entry equals the top-level figures); the others take the ``online``
-    section's defaults."""
-    defaults = rule_defaults(online)
-    out: dict[str, dict[str, Any]] = {}
-    for name in BY_RULE:
-        if rule_name(live) == name:
-            rule, rescored = live, list(results)
-        else:
-            rule = decision_rule(name, **defaults[name])
-            rescored = [reapply_rule(r, rule) for r in results]
-        out[name] = {"params": rule_config(rule), **rule_summary(rescored)}
-    return out
+    summarised (:func:`~walkintent.replay.report.rule_summary`: against JOY, the true onsets
+    and per speed). The simulated rule keeps its own parameters (its entry equals the
+    top-level figures); the others take the ``online`` section's defaults."""
+    rescored = rescored or rescore_rules(results, live, online)
+    return {name: {"params": rule_config(rule), **rule_summary(rs)}
+            for name, (rule, rs) in rescored.items()}  # fmt: skip
+
+
+def _ceiling(
+    out_dir: Path,
+    run_config: dict[str, Any] | None,
+    recordings: Any,
+    participants: Sequence[int],
+    live: DecisionRule,
+    online: dict[str, Any] | None,
+    prep: Any,
+    ceiling_run: str | Path | None = None,
+) -> dict[str, Any] | None:
+    """The ``ceiling`` entry (:mod:`walkintent.replay.ceiling`), None without truth;
+    ``ceiling_run``: a finished ceiling run folder to use instead of training one."""
+    from walkintent.replay.ceiling import (
+        CEILING_LABEL,
+        check_ceiling_run,
+        has_truth,
+        train_ceiling,
+    )
+
+    trials = recordings.trials_of(list(participants))
+    if not has_truth(trials):
+        return None
+    if ceiling_run is None:
+        run_dir = train_ceiling(out_dir, run_config, recordings, participants)
+    else:
+        run_dir = check_ceiling_run(Path(ceiling_run), participants)
+    model = load_kinematic_model(run_dir)
+    if model is None:
+        raise ConfigError(f"{run_dir}: not a kinematic decoder; a ceiling run decodes the truth")
+    results = simulate_kinematic_trials(model, trials, live, params=prep)
+    write_decisions_csv(run_dir / "decisions.csv", results, model.classes)
+    from walkintent.run_folder import RunFolder
+
+    split = RunFolder(run_dir).config()["split"]
+    return {
+        "label": CEILING_LABEL,
+        "synthetic_only": True,
+        "run": str(run_dir),
+        "decisions": str(run_dir / "decisions.csv"),
+        "inputs": model.contract.extra.get("kinematic_features"),
+        "train_participants": split["train"],
+        "val_participants": split["val"],
+        "by_rule": compare_rules(results, live, online),
+    }
 
 
 def _run_simulation(
@@ -244,6 +335,8 @@ def _run_simulation(
     force: bool,
     progress: Progress | None,
     device: str,
+    ceiling: bool = False,
+    ceiling_run: str | Path | None = None,
 ) -> dict[str, Any]:
     from walkintent.data.api import load_recordings
     from walkintent.run_folder import RunFolder
@@ -262,22 +355,33 @@ def _run_simulation(
     rule = simulation_rule(*rule_request, online)
     if run is not None:
         data_dir = run.dataset(data_dir)  # the run's own recordings unless --data is given
-    decoder = StreamingDecoder.from_path(source, rule, device=device)
     recordings = load_recordings(data_dir, progress=progress is not None)
-    participants, participants_from = _participants(recordings, test, run_config, decoder.contract)
-    cache = FrameCache(*_cache_options(run_config))
-    streams = trial_streams(recordings, participants, decoder, cache)
-    results = simulate_trials(decoder, streams, progress)
-    classes = decoder.classes
+    cache_dir, prep = _cache_options(run_config)
+    kinematic = _kinematic_model(source, run_config)
+    if kinematic is not None:  # approach 4 on a kinematic stream: no frame is decoded
+        contract = kinematic.contract
+        participants, participants_from = _participants(recordings, test, run_config, contract)
+        trials = recordings.trials_of(list(participants))
+        prep = replace(prep, window=contract.window)
+        results = simulate_kinematic_trials(kinematic, trials, rule, params=prep,
+                                            progress=progress)  # fmt: skip
+    else:
+        decoder = StreamingDecoder.from_path(source, rule, device=device)
+        contract = decoder.contract
+        participants, participants_from = _participants(recordings, test, run_config, contract)
+        streams = trial_streams(recordings, participants, decoder, FrameCache(cache_dir, prep))
+        results = simulate_trials(decoder, streams, progress)
+    classes = contract.classes
     name, params = rule_name(rule), rule_config(rule)
     info = {
         "source": str(source),
         "data": str(recordings.root),
         "participants": list(participants),
         "participants_from": participants_from,
-        "model": decoder.contract.model,
-        "input_form": decoder.contract.input_form,
-        "crop": decoder.contract.crop,
+        "model": contract.model,
+        "input_form": contract.input_form,
+        "inputs": contract.extra.get("input_stream", "frames"),
+        "crop": contract.crop,
         "rule": name,
         "rule_params": params,
         # the paper rule's minimum duration (None for the other rules)
@@ -285,10 +389,17 @@ def _run_simulation(
         "ground_truth": "JOY labels snapped to the nearest foot contact (within 0.5 s)",
     }
     summary = summarize_results(results, info, classes)
-    summary["by_rule"] = compare_rules(results, rule, online)
-    write_trials_csv(out_dir / "trials.csv", results)
+    rescored = rescore_rules(results, rule, online)
+    summary["by_rule"] = compare_rules(results, rule, online, rescored)
+    ceiling_entry = (
+        _ceiling(out_dir, run_config, recordings, participants, rule, online, prep, ceiling_run)
+        if ceiling or ceiling_run is not None else None
+    )  # fmt: skip
+    if ceiling_entry is not None:
+        summary["ceiling"] = ceiling_entry
+    write_trials_csv(out_dir / "trials.csv", results, {n: rs for n, (_, rs) in rescored.items()})
     write_decisions_csv(out_dir / "decisions.csv", results, classes)
-    write_rules_csv(out_dir / "rules.csv", summary["by_rule"])
+    write_rules_csv(out_dir / "rules.csv", rules_with_ceiling(summary))
     if plots:
         _write_plots(out_dir, results, classes)
     write_summary(out_dir / "summary.json", summary)  # last: its presence marks a finished run

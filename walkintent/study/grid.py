@@ -202,6 +202,18 @@ def override_scope(
     return scope
 
 
+def frames_preset(preset: str) -> str:
+    """Approach 4's preset for a window-encoder cell: ``<preset>-frames`` when approach4.yaml
+    has one (``quick`` → ``quick-frames``: its ``quick`` is the kinematics-only recipe)."""
+    import yaml
+
+    from walkintent.resources import read_config_text
+
+    raw = yaml.safe_load(read_config_text("approach4")) or {}
+    candidate = f"{preset}-frames"
+    return candidate if candidate in (raw.get("presets") or {}) else preset
+
+
 def cell_config(
     cell: Cell,
     preset: str,
@@ -222,6 +234,8 @@ def cell_config(
     if approaches is None:
         approaches = tuple(dict.fromkeys((*APPROACHES, cell.approach)))
     scope = override_scope(preset, overrides, approaches)
+    if init_from is not None and cell.approach == BEYOND_APPROACH:
+        preset = frames_preset(preset)  # the window encoder's recipe of approach 4
     config = resolve_config(
         FitOptions(
             approach=cell.approach,

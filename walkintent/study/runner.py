@@ -240,10 +240,17 @@ def _check_encoders(out: Path, chosen: Sequence[Cell]) -> None:
 
 
 def _simulate(
-    best: CellResult, sim_dir: Path, *, data_dir: str | Path | None, run: bool, say: Echo
+    best: CellResult,
+    sim_dir: Path,
+    *,
+    data_dir: str | Path | None,
+    run: bool,
+    say: Echo,
+    ceiling: bool = False,
 ) -> dict[str, Any] | None:
     """A cell's simulation summary (the selected cell's, or a beyond cell's): reused when it is
-    of that very run, else (when ``run``) simulated afresh."""
+    of that very run, else (when ``run``) simulated afresh; ``ceiling``: with the kinematic
+    ceiling (synthetic data with the generator's truth)."""
     summary_file = sim_dir / "summary.json"
     if summary_file.is_file():
         summary = json.loads(summary_file.read_text(encoding="utf-8"))
@@ -254,7 +261,9 @@ def _simulate(
     if not run:
         return None
     say(f"simulation of {best.cell.name}: started (every test trial, decision by decision)")
-    summary = run_simulation(best.run_dir.resolve(), data_dir=data_dir, out=sim_dir, force=True)
+    summary = run_simulation(
+        best.run_dir.resolve(), data_dir=data_dir, out=sim_dir, force=True, ceiling=ceiling
+    )
     say(f"simulation of {best.cell.name}: finished (IA {100 * summary['ia']:.2f} %)")
     return summary
 
@@ -379,7 +388,8 @@ def run_study(
     beyond_sims: dict[str, dict[str, Any]] = {}
     for r in beyond_results:
         sim = out / f"simulation-{r.cell.name}"
-        found = _simulate(r, sim, data_dir=data_dir, run=simulate and beyond, say=echo)
+        found = _simulate(r, sim, data_dir=data_dir, run=simulate and beyond, say=echo,
+                          ceiling=True)  # fmt: skip
         if found is not None:
             beyond_sims[r.cell.name] = found
     compared = [simulation] if simulation is not None and beyond_sims else []

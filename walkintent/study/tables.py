@@ -529,51 +529,84 @@ def _rule_entries(summary: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return {summary.get("rule") or "paper": entry}
 
 
+SPEEDS = ("0.5", "0.7", "1")
+
+
+def _beyond_rows(
+    simulations: Sequence[tuple[str, dict[str, Any]]],
+) -> list[tuple[str, str, bool, dict[str, Any], float | None]]:
+    """(cell, rule, live, entry, frame mAP) for every cell's rules, then the kinematic ceiling's
+    rules once (from the first summary that has one: synthetic data only)."""
+    out = []
+    for cell, summary in simulations:
+        live = summary.get("rule") or "paper"
+        for name, r in _rule_entries(summary).items():
+            out.append((cell, name, name == live, r, r.get("frame_map", summary.get("frame_map"))))
+    ceiling = next((s["ceiling"] for _, s in simulations if s.get("ceiling")), None)
+    if ceiling:
+        live = simulations[0][1].get("rule") or "paper"
+        for name, r in (ceiling.get("by_rule") or {}).items():
+            out.append(("kinematic ceiling (synthetic only)", name, name == live, r,
+                        r.get("frame_map")))  # fmt: skip
+    return out
+
+
 def beyond_table(simulations: Sequence[tuple[str, dict[str, Any]]]) -> Table:
     """Beyond the paper: each simulated cell (the paper's best cell first, then the approach-4
-    cells) per decision rule, from its summary's ``by_rule``."""
+    cells) per decision rule, from its summary's ``by_rule``, against JOY and the true onsets
+    and per speed, then the kinematic ceiling (synthetic data) per rule."""
     budget = float(simulations[0][1].get("budget_s", 0.64)) if simulations else 0.64
     columns = ["Cell", "Rule", "ACC (%)", "IA (%)", f"Within ±{budget:g} s (%)", "Missed"]
     columns += [
         "False switches/trial",
         *[f"Median delay, {t} (s)" for t in TRANSITION_LABELS.values()],
         "Frame mAP (%)",
+        f"Within ±{budget:g} s of the true onsets (%)",
+        *[f"Within ±{budget:g} s at {v} m/s (%)" for v in SPEEDS],
     ]
     rows, records = [], []
-    for cell, summary in simulations:
-        live = summary.get("rule") or "paper"
-        frame_map = summary.get("frame_map")
-        for name, r in _rule_entries(summary).items():
-            delays = r.get("delays") or {}
-            medians = [(delays.get(t) or {}).get("median_s") for t in TRANSITION_LABELS]
-            missed = r.get("missed")
-            rows.append(
-                [
-                    cell,
-                    f"{name} *" if name == live else name,
-                    pct(r.get("acc")),
-                    pct(r.get("ia")),
-                    pct(r.get("within_window")),
-                    MISSING if missed is None else str(missed),
-                    _number(r.get("false_switches_per_trial")),
-                    *[MISSING if m is None else f"{m:+.2f}" for m in medians],
-                    pct(frame_map),
-                ]
-            )
-            record: dict[str, Any] = {
-                "cell": cell,
-                "rule": name,
-                "live": name == live,
-                "params": json.dumps(r.get("params") or {}),
-            }
-            for key in ("acc", "ia", "wia", "ip", "cip", "within_window", "within_budget"):
-                record[key] = r.get(key)
-            record["missed"] = missed
-            record["false_switches_per_trial"] = r.get("false_switches_per_trial")
-            for t, m in zip(TRANSITION_LABELS, medians, strict=True):
-                record[f"{t}_median_s"] = m
-            record["frame_map"] = frame_map
-            records.append(record)
+    for cell, name, live, r, frame_map in _beyond_rows(simulations):
+        delays = r.get("delays") or {}
+        medians = [(delays.get(t) or {}).get("median_s") for t in TRANSITION_LABELS]
+        missed = r.get("missed")
+        onsets = r.get("onsets") or {}
+        speeds = [((r.get("by_speed") or {}).get(v) or {}).get("within_window") for v in SPEEDS]
+        rows.append(
+            [
+                cell,
+                f"{name} *" if live else name,
+                pct(r.get("acc")),
+                pct(r.get("ia")),
+                pct(r.get("within_window")),
+                MISSING if missed is None else str(missed),
+                _number(r.get("false_switches_per_trial")),
+                *[MISSING if m is None else f"{m:+.2f}" for m in medians],
+                pct(frame_map),
+                pct(onsets.get("within_window")),
+                *[pct(v) for v in speeds],
+            ]
+        )
+        record: dict[str, Any] = {
+            "cell": cell,
+            "rule": name,
+            "live": live,
+            "params": json.dumps(r.get("params") or {}),
+        }
+        for key in ("acc", "ia", "wia", "ip", "cip", "within_window", "within_budget"):
+            record[key] = r.get(key)
+        record["missed"] = missed
+        record["false_switches_per_trial"] = r.get("false_switches_per_trial")
+        for t, m in zip(TRANSITION_LABELS, medians, strict=True):
+            record[f"{t}_median_s"] = m
+            record[f"{t}_within_window"] = (delays.get(t) or {}).get("within_window")
+        record["frame_map"] = frame_map
+        for key in ("acc", "ia", "within_window", "missed", "false_switches_per_trial"):
+            record[f"onset_{key}"] = onsets.get(key)
+        for v, w in zip(SPEEDS, speeds, strict=True):
+            record[f"within_window_{v}"] = w
+            onset_group = (((r.get("by_speed") or {}).get(v) or {}).get("onsets")) or {}
+            record[f"onset_within_window_{v}"] = onset_group.get("within_window")
+        records.append(record)
     notes = [
         "Each cell replayed on every test trial; each decision rule re-applied to that cell's "
         "own per-window probabilities (none: the raw argmax; paper: the paper's "
@@ -584,7 +617,12 @@ def beyond_table(simulations: Sequence[tuple[str, dict[str, Any]]]) -> Table:
         "accepted changes to a class the ground truth does not have there that detect no "
         "transition; median delays over the detected transitions (negative = early). Frame "
         "mAP: per-frame average precision of the probabilities, the same for every rule of a "
-        "cell. The rules' parameters are in the CSV (`params`)."
+        "cell. Figures are against JOY snapped to the foot contacts unless the column says the "
+        "true onsets (synthetic data only); per speed: the trials walked at that speed. The "
+        "kinematic ceiling (synthetic data only, absent on real recordings) is a causal "
+        "decoder trained on the generator's true kinematics of the same train split, replayed "
+        "with the same rules and scoring: the gap to it is what perception loses. The rules' "
+        "parameters, per-type shares and the onset figures per speed are in the CSV."
     ]
     title = "Beyond the paper: approach 4 beside the paper's best cell"
     return Table(title, columns, rows, records, notes)

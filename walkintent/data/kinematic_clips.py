@@ -1,0 +1,300 @@
+"""Approach 4 on kinematics: whole-trial clips of per-tick kinematic features instead of frames.
+
+The clips are planned exactly as :mod:`walkintent.data.clips` plans the window encoder's (the
+same windows, labels, label source, anticipation horizon, ``since_s``, warm-up, loss mask,
+class-balanced sampling), so a kinematic decoder and a frame decoder train and are scored on the
+very same decisions. Where a frame clip holds each window's image, a kinematic clip holds the
+kinematic feature vector of the window's last tick (``NaN`` where that tick is not valid):
+items are ``(features float32 [L, F], labels int64 [L], loss_mask bool [L], since_s float32
+[L])``.
+
+The stream of a trial comes from :func:`kinematic_stream`: ``depth`` (leg kinematics measured
+from the depth frames and leg masks, what a real walker has) or ``truth`` (the generator's
+ground truth, synthetic datasets only: the kinematic ceiling), optionally with the walker's
+odometry. No frame is decoded.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from walkintent.data.cache import PrepParams
+from walkintent.data.clip_datamodule import ClipDataModule
+from walkintent.data.clips import ClipPlan, plan_clips
+from walkintent.data.datasets import ItemKey
+from walkintent.data.format import TrialRecording
+from walkintent.data.sequences import FrameSelection
+from walkintent.data.splits import SPLIT_NAMES
+from walkintent.errors import ConfigError, WalkIntentError
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "KINEMATIC_SOURCES",
+    "KinematicClipDataModule",
+    "KinematicClipDataset",
+    "feature_stats",
+    "kinematic_stream",
+    "tick_features",
+]
+
+#: Where a kinematic stream comes from (the config's ``temporal.kinematics``).
+KINEMATIC_SOURCES: tuple[str, ...] = ("depth", "truth")
+
+
+def kinematic_stream(
+    trial: TrialRecording,
+    source: str = "depth",
+    odometry: bool = False,
+    params: PrepParams | None = None,
+    pelvis: bool = False,
+) -> Any:
+    """The trial's :class:`~walkintent.kinematics.features.KinematicStream` from ``source``
+    (``depth`` or ``truth``) at ``params``' 15 Hz frames, with the walker's odometry features
+    when ``odometry`` and (truth only) the pelvis when ``pelvis``. A trial without the source
+    (no truth on real data) is a one-line error naming it."""
+    from walkintent.kinematics import features
+
+    if source == "depth":
+        if pelvis:
+            raise ConfigError("the pelvis features exist only in the generator's truth")
+        return features.depth_stream(trial, params, odometry=odometry)
+    if source == "truth":
+        stream = features.truth_stream(trial, params, odometry=odometry, extras=pelvis)
+        if stream is None:
+            raise ConfigError(
+                f"{trial.path}: no truth/kinematics.npz (temporal.kinematics: truth needs a "
+                "synthetic dataset with the generator's truth; `walkintent data truth` adds it)"
+            )
+        return stream
+    raise ConfigError(f"unknown kinematic source {source!r}; choose one of depth, truth")
+
+
+def _module() -> Any:
+    """This module, looked up at call time (tests replace :func:`kinematic_stream`)."""
+    import sys
+
+    return sys.modules[__name__]
+
+
+def tick_features(stream: Any, selection: FrameSelection, where: str) -> np.ndarray:
+    """float32 ``[K, F]``: the stream's values at each of the trial's ``K`` kept 15 Hz frames
+    (the frame cache's whole-trial entry), ``NaN`` where not valid.
+
+    A stream has one row per kept frame, or one per tick from the first (gap ticks included);
+    anything else does not line up with the frames and is an error naming ``where``.
+    """
+    values = np.array(stream.values, dtype=np.float32, copy=True)
+    if values.ndim != 2:
+        raise WalkIntentError(f"{where}: kinematic values must be [T, F], got {values.shape}")
+    valid = np.asarray(stream.valid, dtype=bool)
+    if valid.shape == values.shape[:1]:
+        valid = np.repeat(valid[:, None], values.shape[1], axis=1)
+    if valid.shape != values.shape:
+        raise WalkIntentError(f"{where}: valid flags {valid.shape} for values {values.shape}")
+    values[~valid] = np.nan
+    kept = len(selection.rgb)
+    if len(values) == kept:
+        return values
+    if len(values) == selection.n_ticks:
+        return values[np.asarray(selection.ticks, dtype=np.int64)]
+    raise WalkIntentError(
+        f"{where}: {len(values)} kinematic ticks for {kept} kept 15 Hz frames "
+        f"({selection.n_ticks} ticks): the stream does not line up with the frames"
+    )
+
+
+def feature_stats(features: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Per-feature mean and standard deviation over every valid tick of ``features``
+    (float64; a feature never valid gets mean 0, std 1)."""
+    if not features:
+        raise ConfigError("no trial to compute the kinematic feature statistics on")
+    stack = np.concatenate([np.asarray(f, dtype=np.float64) for f in features])
+    count = np.isfinite(stack).sum(axis=0)
+    safe = np.where(np.isfinite(stack), stack, 0.0)
+    mean = np.divide(safe.sum(axis=0), count, out=np.zeros(stack.shape[1]), where=count > 0)
+    centred = np.where(np.isfinite(stack), stack - mean, 0.0)
+    var = np.divide((centred**2).sum(axis=0), count, out=np.ones(stack.shape[1]), where=count > 0)
+    std = np.sqrt(var)
+    return mean, np.where(std > 1e-8, std, 1.0)
+
+
+class KinematicClipDataset(Dataset):
+    """Clips of per-window kinematic features of whole trials (module docstring).
+
+    ``features[k]`` is trial ``k``'s :func:`tick_features`; ``selections[k]`` its 15 Hz frame
+    selection (``PrepParams.frames``); the other arguments are :func:`plan_clips`'.
+    """
+
+    def __init__(
+        self,
+        trials: Sequence[TrialRecording],
+        features: Sequence[np.ndarray],
+        selections: Sequence[FrameSelection],
+        window: int = 4,
+        clip_len: int = 24,
+        stride: int = 8,
+        warmup: int = 0,
+        label_source: str = "joy_snapped",
+        anticipation_s: float = 0.0,
+        max_snap_s: float = 0.5,
+        cover: bool = False,
+    ) -> None:
+        if not len(trials) == len(features) == len(selections):
+            raise ValueError("one feature array and one selection per trial")
+        self.trials = list(trials)
+        self.features = [np.asarray(f, dtype=np.float32) for f in features]
+        self.window = window
+        self.clip_len = clip_len
+        self.plan: ClipPlan = plan_clips(
+            self.trials,
+            [s.rgb for s in selections],
+            window,
+            clip_len,
+            stride,
+            warmup,
+            label_source,
+            anticipation_s,
+            max_snap_s,
+            cover,
+            [s.ticks if s.by_timestamp else None for s in selections],
+        )
+        self.clips = self.plan.clips
+        self.loss_mask = self.plan.loss_mask
+
+    def __len__(self) -> int:
+        return len(self.clips)
+
+    def clip_labels(self, i: int) -> np.ndarray:
+        return self.plan.clip_labels(i)
+
+    def class_counts(self) -> dict[str, int]:
+        return self.plan.class_counts()
+
+    def clip_weights(self, balanced: bool) -> np.ndarray:
+        """As :meth:`walkintent.data.clips.ClipDataset.clip_weights` (the same plan)."""
+        from walkintent.data.clips import ClipDataset
+
+        return ClipDataset.clip_weights(self, balanced)  # type: ignore[arg-type]
+
+    def window_ends(self, i: int) -> np.ndarray:
+        return self.plan.window_ends[int(self.clips[i, 0])][self.plan.clip_indices(i)]
+
+    @property
+    def num_features(self) -> int:
+        return int(self.features[0].shape[1]) if self.features else 0
+
+    def __getitem__(
+        self, key: ItemKey
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        index = int(key[1] if isinstance(key, tuple) else key)
+        if index < 0:
+            index += len(self)
+        trial = int(self.clips[index, 0])
+        values = self.features[trial][self.window_ends(index)]
+        return (
+            torch.from_numpy(np.ascontiguousarray(values, dtype=np.float32)),
+            torch.from_numpy(self.plan.clip_labels(index).astype(np.int64)),
+            torch.from_numpy(self.loss_mask[index].copy()),
+            torch.from_numpy(self.plan.clip_since(index).astype(np.float32)),
+        )
+
+
+class KinematicClipDataModule(ClipDataModule):
+    """:class:`ClipDataModule` with kinematic feature clips (module docstring); ``kinematics``
+    is the stream's source (``depth`` or ``truth``), ``odometry`` adds the walker's odometry.
+
+    No augmentation (the features are measurements, not images); ``input_form``, ``image_size``
+    and ``crop`` are kept only for the run's contract.
+    """
+
+    def __init__(
+        self,
+        *args: Any,
+        kinematics: str = "depth",
+        odometry: bool = False,
+        pelvis: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        if kinematics not in KINEMATIC_SOURCES:
+            raise ConfigError(
+                f"temporal.kinematics must be one of {', '.join(KINEMATIC_SOURCES)}; "
+                f"got {kinematics!r}"
+            )
+        super().__init__(*args, **kwargs)
+        self.num_workers = 0  # a clip is a slice of an array in memory: workers only cost
+        self.kinematics = kinematics
+        self.odometry = bool(odometry)
+        self.pelvis = bool(pelvis)
+        self.hparams.update(kinematics=kinematics, odometry=self.odometry, pelvis=self.pelvis)
+        self._features: dict[str, np.ndarray] = {}
+        self.feature_names: list[str] = []
+
+    def trial_features(self, trial: TrialRecording) -> np.ndarray:
+        """float32 ``[K, F]`` features of one trial at its kept 15 Hz frames (memoised)."""
+        trial_id = trial.meta.trial_id
+        if trial_id not in self._features:
+            stream = _module().kinematic_stream(
+                trial, self.kinematics, self.odometry, self.params, self.pelvis
+            )
+            names = list(stream.names)
+            if self.feature_names and names != self.feature_names:
+                raise WalkIntentError(f"trial {trial_id}: kinematic features {names} differ "
+                                      f"from the other trials' {self.feature_names}")  # fmt: skip
+            self.feature_names = names
+            where = f"{getattr(trial, 'path', trial_id)}"
+            self._features[trial_id] = tick_features(stream, self.params.frames(trial), where)
+        return self._features[trial_id]
+
+    def prepare_data(self) -> None:
+        """Compute (or read from their cache) every split's kinematic streams; no frame."""
+        for part in SPLIT_NAMES:
+            for trial in self._trials(part):
+                self.trial_features(trial)
+        log.info("kinematic streams ready: %d trials", len(self._features))
+
+    def feature_stats(self) -> tuple[np.ndarray, np.ndarray]:
+        """The training split's per-feature mean and standard deviation."""
+        return feature_stats([self.trial_features(t) for t in self._trials("train")])
+
+    def num_features(self) -> int:
+        trials = self._trials("train")
+        return int(self.trial_features(trials[0]).shape[1])
+
+    def setup(self, stage: str | None = None) -> None:
+        parts = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",),
+                 "predict": ("test",)}.get(stage or "", SPLIT_NAMES)  # fmt: skip
+        for part in parts:
+            if part in self.datasets:
+                continue
+            trials = self._trials(part)
+            self.datasets[part] = KinematicClipDataset(  # type: ignore[assignment]
+                trials,
+                [self.trial_features(t) for t in trials],
+                [self.params.frames(t) for t in trials],
+                **self._clip_args(part),
+            )
+
+    def summary(self) -> dict[str, Any]:
+        result = super().summary()
+        result["kinematics"] = {
+            "source": self.kinematics,
+            "odometry": self.odometry,
+            "pelvis": self.pelvis,
+            "features": list(self.feature_names),
+        }
+        return result
+
+
+def stream_info(
+    names: Sequence[str], source: str, odometry: bool, pelvis: bool = False
+) -> Mapping[str, Any]:
+    """What a kinematic model's contract records about its input stream."""
+    return {"input_stream": "kinematics", "kinematics": source, "odometry": bool(odometry),
+            "pelvis": bool(pelvis), "kinematic_features": list(names)}  # fmt: skip
