@@ -248,10 +248,12 @@ def _simulate(
     run: bool,
     say: Echo,
     cache: ReplayCache | None = None,
+    ceiling: bool = False,
 ) -> dict[str, Any] | None:
     """A cell's simulation summary (the selected cell's, or a beyond cell's): reused when it is
     of that very run, else (when ``run``) simulated afresh by the batched replay; ``cache``:
-    what the study's simulations share (the recordings, the prepared inputs)."""
+    what the study's simulations share (the recordings, the prepared inputs); ``ceiling``: with
+    the kinematic ceiling (synthetic data with the generator's truth)."""
     summary_file = sim_dir / "summary.json"
     if summary_file.is_file():
         summary = json.loads(summary_file.read_text(encoding="utf-8"))
@@ -263,7 +265,12 @@ def _simulate(
         return None
     say(f"simulation of {best.cell.name}: started (every test trial, batched replay)")
     summary = run_simulation(
-        best.run_dir.resolve(), data_dir=data_dir, out=sim_dir, force=True, cache=cache
+        best.run_dir.resolve(),
+        data_dir=data_dir,
+        out=sim_dir,
+        force=True,
+        cache=cache,
+        ceiling=ceiling,
     )
     replay = summary.get("replay") or {}
     speed = (
@@ -400,8 +407,9 @@ def run_study(
     for r in beyond_results:
         sim = out / f"simulation-{r.cell.name}"
         found = _simulate(
-            r, sim, data_dir=data_dir, run=simulate and beyond, say=echo, cache=replays
-        )
+            r, sim, data_dir=data_dir, run=simulate and beyond, say=echo, cache=replays,
+            ceiling=True,
+        )  # fmt: skip
         if found is not None:
             beyond_sims[r.cell.name] = found
     compared = [simulation] if simulation is not None and beyond_sims else []
