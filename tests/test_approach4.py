@@ -161,7 +161,7 @@ def test_batched_replay_of_a_run_runs_the_clip_forward_of_its_checkpoint(
 ) -> None:
     """The run's export is per-step: the batched replay takes the best checkpoint's clip forward
     instead, and decides as the streamed export does."""
-    from test_replay_batched import assert_same_summary
+    from test_replay_batched import assert_same_csv, assert_same_summary
 
     from walkintent.replay.run import run_simulation
 
@@ -172,4 +172,4 @@ def test_batched_replay_of_a_run_runs_the_clip_forward_of_its_checkpoint(
     assert "best checkpoint" in batched["replay"]["network"]
     assert_same_summary(batched, streamed)
     for name in ("trials.csv", "rules.csv"):
-        assert (tmp_path / "b" / name).read_text() == (tmp_path / "s" / name).read_text()
+        assert_same_csv(tmp_path / "b" / name, tmp_path / "s" / name)

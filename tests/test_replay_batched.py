@@ -293,16 +293,41 @@ def _without_timing(summary: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in summary.items() if k not in ("latency_ms", "replay")}
 
 
+RANKED = ("frame_map", "frame_ap")
+
+
+def _assert_same(a: Any, b: Any, path: str) -> None:
+    """``a == b``, except that the ranked fields at any depth are compared within 1e-5."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        assert a.keys() == b.keys(), path
+        for key in a:
+            if key in RANKED:
+                assert a[key] == pytest.approx(b[key], abs=1e-5, nan_ok=True), f"{path}.{key}"
+            else:
+                _assert_same(a[key], b[key], f"{path}.{key}")
+    else:
+        assert a == b, path
+
+
+def assert_same_csv(a: Path, b: Path) -> None:
+    """Two CSVs with the same rows, the ranked (frame AP) columns within 1e-5, as above."""
+    with a.open(newline="") as fa, b.open(newline="") as fb:
+        rows_a, rows_b = list(csv.DictReader(fa)), list(csv.DictReader(fb))
+    assert len(rows_a) == len(rows_b), a.name
+    for ra, rb in zip(rows_a, rows_b, strict=True):
+        assert ra.keys() == rb.keys(), a.name
+        for key in ra:
+            if any(r in key for r in RANKED) and ra[key] and rb[key]:
+                assert float(ra[key]) == pytest.approx(float(rb[key]), abs=1e-5), (a.name, key)
+            else:
+                assert ra[key] == rb[key], (a.name, key)
+
+
 def assert_same_summary(batched: dict[str, Any], streamed: dict[str, Any]) -> None:
     """Equal apart from the timing fields; the frame AP ranks the probabilities themselves, so
-    two windows within float rounding of a tie may swap: it is compared within 1e-5."""
-    a, b = _without_timing(batched), _without_timing(streamed)
-    ranked = ("frame_map", "frame_ap")
-    assert {k: v for k, v in a.items() if k not in ranked} == {
-        k: v for k, v in b.items() if k not in ranked
-    }
-    assert a["frame_map"] == pytest.approx(b["frame_map"], abs=1e-5)
-    assert a["frame_ap"] == pytest.approx(b["frame_ap"], abs=1e-5)
+    two windows within float rounding of a tie may swap: it is compared within 1e-5, at the
+    top level and in every per-rule, per-speed and onset group."""
+    _assert_same(_without_timing(batched), _without_timing(streamed), "summary")
 
 
 def _decisions(path: Path) -> list[dict[str, str]]:
@@ -337,10 +362,8 @@ def test_summary_is_the_streaming_one_apart_from_timing(
         assert r["wall_s"] > 0 and r["recording_s"] > 0
         assert r["real_time_factor"] == pytest.approx(r["recording_s"] / r["wall_s"])
         assert r["seconds_per_minute"] == pytest.approx(60 * r["wall_s"] / r["recording_s"])
-    assert (tmp_path / "s" / "trials.csv").read_text() == (
-        tmp_path / "b" / "trials.csv"
-    ).read_text()
-    assert (tmp_path / "s" / "rules.csv").read_text() == (tmp_path / "b" / "rules.csv").read_text()
+    for name in ("trials.csv", "rules.csv"):
+        assert_same_csv(tmp_path / "s" / name, tmp_path / "b" / name)
     _same_rows(_decisions(tmp_path / "s" / "decisions.csv"),
                _decisions(tmp_path / "b" / "decisions.csv"))  # fmt: skip
     saved = json.loads((tmp_path / "b" / "summary.json").read_text())

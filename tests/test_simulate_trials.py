@@ -360,8 +360,12 @@ def test_rule_params_on_the_command_line(
     assert saved["rule_params"]["class_prior"] == [0.4, 0.3, 0.15, 0.15]
     # the table of the three rules, one line each
     lines = result.output.splitlines()
-    table = lines[lines.index("the rules on the same probabilities:") + 1 :]
+    start = lines.index("the rules on the same probabilities:") + 1
+    table = lines[start : start + 4]
     assert [line.split()[0] for line in table] == ["rule", "none", "paper", "filter"]
+    # then the same rules' shares within the window per speed
+    assert lines[start + 4].startswith("within ±0.64 s per speed")
+    assert [line.split()[0] for line in lines[start + 6 : start + 9]] == ["none", "paper", "filter"]
     # --min-duration still sets the paper rule's minimum duration
     result = runner.invoke(app, [*args, "--min-duration", "0.5"])
     assert result.exit_code == 0, result.output

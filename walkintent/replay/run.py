@@ -479,7 +479,7 @@ def _run_simulation(
         with Stopwatch() as watch:
             results = simulate_kinematic_trials(kinematic, trials, rule, params=prep,
                                                 progress=progress)  # fmt: skip
-        timing = ReplayTiming(watch.seconds, sum(t.meta.n_frames / t.meta.fps for t in trials))
+        timing = ReplayTiming(watch.seconds, sum(t.meta.n_frames / t.fps for t in trials))
         replay_record = {
             "mode": "kinematic",
             "network": "the kinematic decoder over each trial's whole kinematic stream",
