@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from walkintent import atomic
 from walkintent.errors import ConfigError
+from walkintent.run_lock import pid_alive
 
 if TYPE_CHECKING:
     from walkintent.data.format import Recordings
@@ -74,16 +75,6 @@ def versions() -> dict[str, str]:
         "torch": torch.__version__,
         "lightning": lightning.__version__,
     }
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 class RunFolder:
@@ -178,7 +169,7 @@ class RunFolder:
         if state == "running":
             same_host = record.get("host") == socket.gethostname()
             pid = int(record.get("pid") or 0)
-            if same_host and pid and pid != os.getpid() and _pid_alive(pid):
+            if same_host and pid and pid != os.getpid() and pid_alive(pid):
                 return "running"
             return "interrupted"
         if self.config_file.is_file():

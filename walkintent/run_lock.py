@@ -48,7 +48,8 @@ def _holder(fd: int) -> dict[str, Any]:
     return data if isinstance(data, dict) else {}
 
 
-def _alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists on this host (one owned by another user counts)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -132,7 +133,7 @@ def hold_run_lock(folder: str | Path) -> Iterator[Path]:
         before = _holder(fd)
         pid = int(before.get("pid") or 0)
         same_host = before.get("host") in (None, socket.gethostname())
-        if pid and pid != os.getpid() and not (same_host and _alive(pid)):
+        if pid and pid != os.getpid() and not (same_host and pid_alive(pid)):
             warnings.warn(
                 f"{path}: taking over the lock of {_describe(before, since=False)}, which is no "
                 "longer running (it was killed before it could remove the lock)",
