@@ -94,8 +94,15 @@ def main() -> None:
             t0 = time.perf_counter()
             split = generate(data_dir)
             print(f"generated {data_dir} in {time.perf_counter() - t0:.1f} s")
-        common = dict(data_dir=data_dir, split=split, input_form=args.form, crop=args.crop,
-                      image_size=224, batch_size=args.batch_size, cache_dir=Path(tmp) / "cache")
+        common = dict(
+            data_dir=data_dir,
+            split=split,
+            input_form=args.form,
+            crop=args.crop,
+            image_size=224,
+            batch_size=args.batch_size,
+            cache_dir=Path(tmp) / "cache",
+        )
         t0 = time.perf_counter()
         WalkIntentDataModule(**common, num_workers=0).prepare_data()
         print(f"cache built in {time.perf_counter() - t0:.1f} s")

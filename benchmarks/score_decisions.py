@@ -43,16 +43,20 @@ def main() -> None:
     within = sum(1 for v in found.values() for d in v if d is not None and abs(d) <= 0.64 + 1e-9)
     missed = sum(1 for v in found.values() for d in v if d is None)
     print(f"{len(rows)} trials, {total} transitions (rule {summary['rule']})")
-    print(f"within ±0.64 s: {within / total:.4f} (summary {summary['within_window']:.4f}); "
-          f"missed {missed} (summary {summary['missed']}); false switches/trial "
-          f"{switches / len(rows):.3f} (summary {summary['false_switches_per_trial']:.3f}); "
-          f"ACC {np.mean(accs):.4f} (summary {summary['acc_post']:.4f})")
+    print(
+        f"within ±0.64 s: {within / total:.4f} (summary {summary['within_window']:.4f}); "
+        f"missed {missed} (summary {summary['missed']}); false switches/trial "
+        f"{switches / len(rows):.3f} (summary {summary['false_switches_per_trial']:.3f}); "
+        f"ACC {np.mean(accs):.4f} (summary {summary['acc_post']:.4f})"
+    )
     for name, delays in found.items():
         ok = [d for d in delays if d is not None]
         share = sum(1 for d in ok if abs(d) <= 0.64 + 1e-9) / len(delays)
-        print(f"  {name:<16} within {share:.3f} (summary "
-              f"{summary['delays'][name]['within_window']:.3f}), median "
-              f"{np.median(ok):+.3f} s, missed {len(delays) - len(ok)}")
+        print(
+            f"  {name:<16} within {share:.3f} (summary "
+            f"{summary['delays'][name]['within_window']:.3f}), median "
+            f"{np.median(ok):+.3f} s, missed {len(delays) - len(ok)}"
+        )
 
 
 if __name__ == "__main__":

@@ -53,6 +53,7 @@ def _private_cache_home(tmp_path_factory: pytest.TempPathFactory) -> Iterator[No
     yield
     mp.undo()
 
+
 SEG = 90  # camera frames per circuit phase (45 at 15 Hz, enough for 40-frame sequences)
 JOY_SHIFT = (0, -3, 4, -2, 3)  # JOY transition offsets vs VEL (observer leads/lags)
 

@@ -66,8 +66,9 @@ def test_late_by_three_decisions_is_0_2_s() -> None:
 
 def test_early_stop_is_negative() -> None:
     early = stream((0, 15), (1, 30), (2, 15), (1, 25), (0, 20))  # stop from decision 85
-    assert_delays(delays_of(early), {"walk": 0.0, "turn": 0.0, "walk_after_turn": 0.0,
-                                     "stop": 85 / HZ - 6.0})
+    assert_delays(
+        delays_of(early), {"walk": 0.0, "turn": 0.0, "walk_after_turn": 0.0, "stop": 85 / HZ - 6.0}
+    )
 
 
 def test_first_decision_counts_as_a_run_start() -> None:
@@ -80,22 +81,25 @@ def test_missed_turn_then_rule_for_walk_after_turn() -> None:
     missed = stream((0, 15), (1, 37), (0, 11), (1, 27), (0, 15))
     # turn: no run of 2. walk_after_turn: lo = the GT turn (3.0 s, not detected), hi = the GT
     # stop (6.0 s): the walk run starting at 4.2 s is the first start inside -> 0.2 s.
-    assert_delays(delays_of(missed), {"walk": 0.0, "turn": None, "walk_after_turn": 0.2,
-                                      "stop": 0.0})
+    assert_delays(
+        delays_of(missed), {"walk": 0.0, "turn": None, "walk_after_turn": 0.2, "stop": 0.0}
+    )
 
 
 def test_stale_walk_past_the_turn_is_not_a_detection() -> None:
     stale = stream((0, 15), (1, 75), (0, 15))  # the walk before the turn never stops
-    assert_delays(delays_of(stale), {"walk": 0.0, "turn": None, "walk_after_turn": None,
-                                     "stop": 0.0})
+    assert_delays(
+        delays_of(stale), {"walk": 0.0, "turn": None, "walk_after_turn": None, "stop": 0.0}
+    )
 
 
 def test_window_starts_at_the_previous_detection() -> None:
     # Turn detected on time; a wrong stop at 61-62 (4.07 s), walk detected at 63 (4.2 s).
     # The stop search starts after that detection, so the stray stop is not the stop's onset.
     decisions = stream((0, 15), (1, 30), (2, 16), (0, 2), (1, 27), (0, 15))
-    assert_delays(delays_of(decisions), {"walk": 0.0, "turn": 0.0, "walk_after_turn": 0.2,
-                                         "stop": 0.0})
+    assert_delays(
+        delays_of(decisions), {"walk": 0.0, "turn": 0.0, "walk_after_turn": 0.2, "stop": 0.0}
+    )
 
 
 def test_ground_truth_with_one_frame_glitches_finds_the_four_transitions() -> None:
@@ -192,8 +196,12 @@ def test_false_switches_of_hand_made_streams() -> None:
 def test_onset_transitions_from_camera_frames() -> None:
     onsets = {"walk": 30, "turn": 90, "walk_after_turn": 120, "stop": 180}
     found = onset_transitions(onsets, fps=30.0, turn_class=2)
-    assert found == {"walk": (1.0, 1), "turn": (3.0, 2), "walk_after_turn": (4.0, 1),
-                     "stop": (6.0, 0)}
+    assert found == {
+        "walk": (1.0, 1),
+        "turn": (3.0, 2),
+        "walk_after_turn": (4.0, 1),
+        "stop": (6.0, 0),
+    }
     assert onset_transitions(onsets, 30.0, ground_truth={"turn": (3.1, 3)})["turn"] == (3.0, 3)
     assert_delays(transition_delays(LABELS, TIMES, found), dict.fromkeys(TRANSITIONS, 0.0))
     with pytest.raises(ValueError, match="turn"):

@@ -358,9 +358,11 @@ def test_non_utf8_json_names_the_file(dataset: Path, name: str) -> None:
 def test_utf8_bom_is_accepted(dataset: Path) -> None:
     """Excel saves CSVs as UTF-8 with a byte-order mark; so do some JSON editors."""
     before = open_dataset(dataset)
-    for name in ("dataset.json", "participants.csv", *(f"{TRIAL}/{n}" for n in (
-        "trial.json", "labels.csv", "contacts.csv"
-    ))):
+    for name in (
+        "dataset.json",
+        "participants.csv",
+        *(f"{TRIAL}/{n}" for n in ("trial.json", "labels.csv", "contacts.csv")),
+    ):
         path = dataset / name
         path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
     after = open_dataset(dataset)
@@ -454,8 +456,20 @@ def test_trial_json_ranges_name_trial_json(
     [
         ("0.9,left,toe_off", ("line 2", "time_s 0.9 is camera frame 29", "outside", "0..23")),
         ("-0.1,left,toe_off", ("line 2", "camera frame -1", "sync_frame 2")),
-        ("nan,left,toe_off", ("line 2", "'time_s' must be finite",)),
-        ("soon,left,toe_off", ("line 2", "'time_s' is not a number",)),
+        (
+            "nan,left,toe_off",
+            (
+                "line 2",
+                "'time_s' must be finite",
+            ),
+        ),
+        (
+            "soon,left,toe_off",
+            (
+                "line 2",
+                "'time_s' is not a number",
+            ),
+        ),
     ],
 )
 def test_contact_times_inside_the_trial(

@@ -130,7 +130,7 @@ def test_unknown_name_lists_known_names() -> None:
 def test_vgg_last_activation_is_tanh() -> None:
     model = build("vgg16_bn")
     convs = [i for i, m in enumerate(model.features) if isinstance(m, nn.Conv2d)]
-    after_last = list(model.features)[convs[-1] + 1:]
+    after_last = list(model.features)[convs[-1] + 1 :]
     activations = [m for m in after_last if not isinstance(m, nn.BatchNorm2d | nn.MaxPool2d)]
     assert len(activations) == 1 and isinstance(activations[0], nn.Tanh)
     assert sum(isinstance(m, nn.ReLU) for m in model.features) == 12  # the 12 other convs
@@ -293,8 +293,9 @@ def test_load_encoder_from_unet_copies_exactly() -> None:
     # a module works too, and the decoder is not needed
     other = build("unet")
     load_encoder_from_unet(classifier, other)
-    assert torch.equal(classifier.encoder.stages[0][0].conv.weight,
-                       other.encoder.stages[0][0].conv.weight)
+    assert torch.equal(
+        classifier.encoder.stages[0][0].conv.weight, other.encoder.stages[0][0].conv.weight
+    )
 
 
 def test_load_encoder_mismatch_is_clear() -> None:
@@ -322,8 +323,11 @@ def test_imagenet_without_cache_is_one_clear_line(name: str, no_network: Path) -
         build(name, weights="imagenet")
     message = str(err.value)
     assert "\n" not in message
-    expected_file = {"resnet50": "resnet50-0676ba61.pth", "vgg16_bn": "vgg16_bn-6c64b313.pth",
-                     "mobilenet_v3_small": "mobilenet_v3_small-047dcff4.pth"}[name]
+    expected_file = {
+        "resnet50": "resnet50-0676ba61.pth",
+        "vgg16_bn": "vgg16_bn-6c64b313.pth",
+        "mobilenet_v3_small": "mobilenet_v3_small-047dcff4.pth",
+    }[name]
     assert expected_file in message
     assert str(no_network) in message
 
@@ -335,12 +339,14 @@ def test_imagenet_from_cache_and_first_conv_adaptation(no_network: Path) -> None
     target.parent.mkdir(parents=True)
     torch.save(reference.state_dict(), target)
     rgb = build("resnet18", weights="imagenet")
-    torch.testing.assert_close(rgb.features.layer3[0].conv1.weight,
-                               reference.layer3[0].conv1.weight)
+    torch.testing.assert_close(
+        rgb.features.layer3[0].conv1.weight, reference.layer3[0].conv1.weight
+    )
     torch.testing.assert_close(rgb.features.conv1.weight, reference.conv1.weight)
     grey = build("resnet18", in_channels=1, weights="imagenet")
-    torch.testing.assert_close(grey.features.conv1.weight,
-                               reference.conv1.weight.sum(dim=1, keepdim=True))
+    torch.testing.assert_close(
+        grey.features.conv1.weight, reference.conv1.weight.sum(dim=1, keepdim=True)
+    )
     five = build("resnet18", in_channels=5, weights="imagenet")
     assert five.features.conv1.weight.shape[1] == 5
     assert five.eval()(torch.rand(1, 5, 32, 32)).shape == (1, 4)

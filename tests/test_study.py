@@ -180,10 +180,14 @@ def _by_rule() -> dict[str, Any]:
 
     return {
         "none": {"params": {}, **entry(0.93, 0, 3.5, -0.4)},
-        "paper": {"params": {"min_duration_s": 2.0, "forbidden": [[2, 3], [3, 2]]},
-                  **entry(0.86, 3, 0.5, None)},  # fmt: skip
-        "filter": {"params": {"dwell_s": 2.0, "emission_floor": 0.1, "class_prior": None},
-                   **entry(0.95, 1, 0.25, 0.3)},  # fmt: skip
+        "paper": {
+            "params": {"min_duration_s": 2.0, "forbidden": [[2, 3], [3, 2]]},
+            **entry(0.86, 3, 0.5, None),
+        },  # fmt: skip
+        "filter": {
+            "params": {"dwell_s": 2.0, "emission_floor": 0.1, "class_prior": None},
+            **entry(0.95, 1, 0.25, 0.3),
+        },  # fmt: skip
     }
 
 
@@ -195,8 +199,8 @@ def test_simulation_table_names_the_rule_and_its_parameters() -> None:
     assert filt.records[0]["rule"] == "filter" and filt.records[0]["min_duration_s"] is None
     assert json.loads(filt.records[0]["rule_params"])["dwell_s"] == 1.5
     paper = simulation_table("c", _summary("paper", {"min_duration_s": 1.0, "forbidden": [[2, 3]]}))
-    assert "paper's post-processing (minimum action duration 1 s, TR↔TL forbidden)" in (
-        paper.notes[0]
+    assert (
+        "paper's post-processing (minimum action duration 1 s, TR↔TL forbidden)" in (paper.notes[0])
     )
     raw = simulation_table("c", _summary("none", {}))
     assert "raw argmax" in raw.notes[0] and "None" not in raw.notes[0]
@@ -270,8 +274,12 @@ def _fake_decisions(source: Path, out: Path) -> None:
         raw[len(raw) // 2] = (raw[len(raw) // 2] + 1) % 4
         delays = transition_delays(post, times, ground_truth_transitions(target, times))
         m = stream.meta
-        row = {"trial_id": trial_id, "participant": m.participant,
-               "circuit": f"{m.circuit.turn}-{m.circuit.radius}", "speed_mps": m.speed_mps}
+        row = {
+            "trial_id": trial_id,
+            "participant": m.participant,
+            "circuit": f"{m.circuit.turn}-{m.circuit.radius}",
+            "speed_mps": m.speed_mps,
+        }
         row.update({f"delay_{n}_s": "" if delays.get(n) is None else delays[n]
                     for n in TRANSITIONS})  # fmt: skip
         trial_rows.append(row)

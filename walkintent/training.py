@@ -57,6 +57,7 @@ class RunResult:
 #: the macro ``val/f1``.
 CLASSIFIER_MONITOR = "val/f1_keras"
 
+
 def _trainer(
     config: dict[str, Any],
     stage_dir: Path,
@@ -418,8 +419,10 @@ def _fit_temporal(
 ) -> dict[str, Any]:
     """Approach 4: whole-trial clips, a loss at every window, window-level val/test metrics."""
     if config["focus"]["every_n_epochs"] > 0:
-        raise ConfigError("focus.every_n_epochs: the Grad-CAM focus is not computed for "
-                          "approach 4 (clips); set it to 0")
+        raise ConfigError(
+            "focus.every_n_epochs: the Grad-CAM focus is not computed for "
+            "approach 4 (clips); set it to 0"
+        )
     dm = build_datamodule(config, None, recordings=recordings)
     module = temporal_module(config, preprocessing_contract(config, dm), dm)
     summary = _train_classifier_stage(config, module, dm, run, resume, progress, callbacks)

@@ -74,9 +74,7 @@ class Split:
         missing = [p for p in SPLIT_NAMES if p not in data]
         if missing:
             raise ConfigError(f"split: missing {', '.join(missing)}")
-        return cls(
-            *(parse_ids(data[p]) for p in SPLIT_NAMES), name=str(data.get("name", "custom"))
-        )
+        return cls(*(parse_ids(data[p]) for p in SPLIT_NAMES), name=str(data.get("name", "custom")))
 
 
 def parse_ids(value: str | int | Sequence[int | str]) -> tuple[int, ...]:

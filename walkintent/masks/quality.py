@@ -75,9 +75,7 @@ def repair_mask(mask: np.ndarray, config: QualityConfig = QualityConfig()) -> np
     ).astype(bool)
     # holes: 4-connected background regions that do not touch the border (as
     # scipy.ndimage.binary_fill_holes), labelled in one OpenCV pass with their sizes
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(
-        (~closed).view(np.uint8), connectivity=4
-    )
+    n, labels, stats, _ = cv2.connectedComponentsWithStats((~closed).view(np.uint8), connectivity=4)
     if n > 1:
         border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
         small = stats[:, cv2.CC_STAT_AREA] <= config.max_hole_fraction * closed.sum()

@@ -72,15 +72,38 @@ def _mobilenet_trunk(net: nn.Module) -> nn.Module:
 
 
 _BACKBONES: dict[str, _Backbone] = {
-    "vgg16_bn": _Backbone(tvm.vgg16_bn, tvm.VGG16_BN_Weights.IMAGENET1K_V1, "features.0",
-                          _vgg_trunk, 512, f"features.{_VGG_LAST_ACT}"),
-    "resnet50": _Backbone(tvm.resnet50, tvm.ResNet50_Weights.IMAGENET1K_V1, "conv1",
-                          _resnet_trunk, 2048, "features.layer4"),
-    "resnet18": _Backbone(tvm.resnet18, tvm.ResNet18_Weights.IMAGENET1K_V1, "conv1",
-                          _resnet_trunk, 512, "features.layer4"),
-    "mobilenet_v3_small": _Backbone(tvm.mobilenet_v3_small,
-                                    tvm.MobileNet_V3_Small_Weights.IMAGENET1K_V1, "features.0.0",
-                                    _mobilenet_trunk, 576, "features.12"),
+    "vgg16_bn": _Backbone(
+        tvm.vgg16_bn,
+        tvm.VGG16_BN_Weights.IMAGENET1K_V1,
+        "features.0",
+        _vgg_trunk,
+        512,
+        f"features.{_VGG_LAST_ACT}",
+    ),
+    "resnet50": _Backbone(
+        tvm.resnet50,
+        tvm.ResNet50_Weights.IMAGENET1K_V1,
+        "conv1",
+        _resnet_trunk,
+        2048,
+        "features.layer4",
+    ),
+    "resnet18": _Backbone(
+        tvm.resnet18,
+        tvm.ResNet18_Weights.IMAGENET1K_V1,
+        "conv1",
+        _resnet_trunk,
+        512,
+        "features.layer4",
+    ),
+    "mobilenet_v3_small": _Backbone(
+        tvm.mobilenet_v3_small,
+        tvm.MobileNet_V3_Small_Weights.IMAGENET1K_V1,
+        "features.0.0",
+        _mobilenet_trunk,
+        576,
+        "features.12",
+    ),
 }
 
 
@@ -99,8 +122,9 @@ def _build(
         source = str(imagenet_cache_file(spec.imagenet))
         load_weights_into(net, load_imagenet_state_dict(spec.imagenet, backbone), source)
     if in_channels != 3:
-        net.set_submodule(spec.first_conv,
-                          replace_input_conv(net.get_submodule(spec.first_conv), in_channels))
+        net.set_submodule(
+            spec.first_conv, replace_input_conv(net.get_submodule(spec.first_conv), in_channels)
+        )
     model = BackboneClassifier(
         spec.trunk(net),
         spec.num_features,

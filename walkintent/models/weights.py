@@ -79,12 +79,16 @@ def load_imagenet_state_dict(tv_weights: WeightsEnum, model_name: str) -> dict[s
 def load_state_dict_file(path: Path) -> dict[str, Tensor]:
     """Read a state dict from ``path`` (``weights_only=True``), with one-line errors."""
     if not path.is_file():
-        raise ConfigError(f"weights file {path} does not exist (weights must be 'none', "
-                          "'imagenet' or the path to a saved state dict)")
+        raise ConfigError(
+            f"weights file {path} does not exist (weights must be 'none', "
+            "'imagenet' or the path to a saved state dict)"
+        )
     state = _torch_load(path)
     if not isinstance(state, Mapping) or not all(isinstance(v, Tensor) for v in state.values()):
-        raise ConfigError(f"{path}: not a state dict (a mapping of names to tensors); save one "
-                          "with torch.save(model.state_dict(), path)")
+        raise ConfigError(
+            f"{path}: not a state dict (a mapping of names to tensors); save one "
+            "with torch.save(model.state_dict(), path)"
+        )
     return dict(state)
 
 
@@ -111,14 +115,19 @@ def load_weights_into(model: nn.Module, state_dict: Mapping[str, Tensor], source
         if k in state_dict and state_dict[k].shape != v.shape
     ]
     problems = []
-    for label, items in (("missing", missing), ("unexpected", unexpected),
-                         ("shape mismatch (file vs model)", mismatched)):
+    for label, items in (
+        ("missing", missing),
+        ("unexpected", unexpected),
+        ("shape mismatch (file vs model)", mismatched),
+    ):
         if items:
             shown = ", ".join(items[:3]) + (f" and {len(items) - 3} more" if len(items) > 3 else "")
             problems.append(f"{len(items)} {label}: {shown}")
     if problems:
-        raise ConfigError(f"{source} does not match this model ({'; '.join(problems)}); was it "
-                          "saved from the same model name with the same options?")
+        raise ConfigError(
+            f"{source} does not match this model ({'; '.join(problems)}); was it "
+            "saved from the same model name with the same options?"
+        )
     model.load_state_dict(state_dict)
 
 

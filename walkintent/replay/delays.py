@@ -147,8 +147,9 @@ def onset_transitions(
         if turn_class not in (TURN_RIGHT, TURN_LEFT):
             raise ValueError("unknown turn class: pass turn_class (2 or 3) or ground_truth")
         enters["turn"] = int(turn_class)
-    return {name: (true_onsets[name] / fps, enters[name]) for name in TRANSITIONS
-            if name in true_onsets}
+    return {
+        name: (true_onsets[name] / fps, enters[name]) for name in TRANSITIONS if name in true_onsets
+    }
 
 
 def _run_starts(decisions: np.ndarray) -> np.ndarray:
@@ -238,9 +239,7 @@ def false_switches(
     return sum(1 for i in changes.tolist() if decisions[i] != target[i] and i not in detections)
 
 
-def within_budget(
-    delays: Mapping[str, float | None], budget_s: float = DELAY_BUDGET_S
-) -> float:
+def within_budget(delays: Mapping[str, float | None], budget_s: float = DELAY_BUDGET_S) -> float:
     """Share of the transitions detected with ``delay <= budget_s`` (early ones count; missed
     ones do not); NaN when there is no transition."""
     if not delays:

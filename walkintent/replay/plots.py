@@ -34,8 +34,7 @@ def plot_trial(result: TrialResult, classes: Sequence[str], out_png: Path, dpi: 
     top.legend(loc="upper right", fontsize=8)
     top.grid(True, alpha=0.3)
     delays = ", ".join(
-        f"{name} {'missed' if d is None else f'{d:+.2f} s'}"
-        for name, d in result.delays.items()
+        f"{name} {'missed' if d is None else f'{d:+.2f} s'}" for name, d in result.delays.items()
     )
     top.set_title(
         f"{m.trial_id}: turn {m.circuit.turn}, {m.speed_mps:g} m/s, {m.light} — "
