@@ -41,8 +41,6 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "walkintent.run_lock",
             "walkintent.plots",
             "walkintent.vocab",
-            "walkintent.input_check",
-            "walkintent.__init__",
         ),
     ),
     ("config", ("walkintent.config",)),
@@ -50,13 +48,15 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("perception", ("walkintent.masks", "walkintent.kinematics")),
     ("metrics", ("walkintent.metrics",)),
     ("models", ("walkintent.models", "walkintent.gradcam")),
-    ("export", ("walkintent.export", "walkintent.quantize")),
+    ("export", ("walkintent.export", "walkintent.export_step", "walkintent.quantize")),
     ("tasks", ("walkintent.tasks", "walkintent.callbacks", "walkintent.online")),
     (
         "run",
         (
             "walkintent.run",
+            "walkintent.run_folder",
             "walkintent.recipe",
+            "walkintent.input_check",
             "walkintent.training",
             "walkintent.experiment",
             "walkintent.focus",
@@ -71,6 +71,8 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
 
 def layer_of(module: str) -> int:
     """Index of ``module``'s layer in :data:`LAYERS` (the longest matching prefix wins)."""
+    if module == "walkintent":  # the package's own __init__: a version and a docstring
+        return 0
     best, best_len = len(LAYERS), -1
     for index, (_, prefixes) in enumerate(LAYERS):
         for prefix in prefixes:
