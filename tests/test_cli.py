@@ -11,11 +11,24 @@ from walkintent_cli.main import app
 runner = CliRunner()
 
 
+def _command_paths(command, prefix=()):  # type: ignore[no-untyped-def]
+    """Every command and sub-command of the Typer app, as argv prefixes."""
+    for name, sub in sorted(getattr(command, "commands", {}).items()):
+        yield (*prefix, name), sub
+        yield from _command_paths(sub, (*prefix, name))
+
+
 def test_help_lists_every_command() -> None:
-    result = runner.invoke(app, ["--help"])
-    assert result.exit_code == 0
-    for command in ("synth", "data"):
-        assert command in result.output
+    import typer.main
+
+    group = typer.main.get_command(app)
+    paths = list(_command_paths(group))
+    assert len([p for p, _ in paths if len(p) == 1]) >= 13  # the top-level commands of the README
+    for path, command in [((), group), *paths]:
+        result = runner.invoke(app, [*path, "--help"], terminal_width=200)
+        assert result.exit_code == 0, f"walkintent {' '.join(path)} --help: {result.output}"
+        for name in getattr(command, "commands", {}):
+            assert name in result.output, f"walkintent {' '.join(path)} --help omits {name}"
 
 
 def test_every_option_has_help() -> None:
