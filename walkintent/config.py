@@ -30,12 +30,20 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from walkintent.errors import ConfigError
+from walkintent.vocab import (
+    EXPORT_FORMATS,
+    INPUT_FORMS,
+    INT8_FORMAT,
+    KINEMATIC_SOURCES,
+    LABEL_SOURCES,
+    MASK_REJECTION_RULES,
+    MASK_SOURCES,
+    RULES,
+    TEMPORAL_HEADS,
+    TEMPORAL_INPUTS,
+    TEMPORAL_LOSSES,
+)
 from walkintent.yaml_errors import yaml_problem
-
-INPUT_FORMS = ("dif", "add")
-MASK_SOURCES = ("depth", "silhouette")
-EXPORT_FORMATS = ("torchscript", "export", "onnx", "onnx-int8")  # onnx-int8: walkintent.quantize
-
 
 # --------------------------------------------------------------------------- the schema
 
@@ -74,7 +82,7 @@ class DataConfig:
 
     def __post_init__(self) -> None:
         _choice("data.input_form", self.input_form, INPUT_FORMS)
-        _choice("data.mask_rejection", self.mask_rejection, ("sequence", "window"))
+        _choice("data.mask_rejection", self.mask_rejection, MASK_REJECTION_RULES)
         if self.timestamp_tolerance_s is not None:
             from walkintent.data.sequences import check_tolerance
 
@@ -180,13 +188,13 @@ class FocusConfig:
 
 @dataclass
 class ExportConfig:
-    formats: list[str] = field(default_factory=lambda: list(EXPORT_FORMATS[:3]))
+    formats: list[str] = field(default_factory=lambda: list(EXPORT_FORMATS))  # or onnx-int8
     int8_calibration: int = 256  # class-balanced training windows calibrating onnx-int8
     int8_tolerance: float = 0.5  # largest test accuracy / F1 drop of onnx-int8, points
 
     def __post_init__(self) -> None:
         for name in self.formats:
-            _choice("export.formats", name, EXPORT_FORMATS)
+            _choice("export.formats", name, (*EXPORT_FORMATS, INT8_FORMAT))
         _at_least("export.int8_calibration", self.int8_calibration, 1)
         _at_least("export.int8_tolerance", self.int8_tolerance, 0.0)
 
@@ -206,16 +214,6 @@ class SegmentationConfig:
         _positive("segmentation.lr", self.lr)
         _at_least("segmentation.batch_size", self.batch_size, 1)
         _at_least("segmentation.max_epochs", self.max_epochs, 1)
-
-
-RULE_NAMES = ("paper", "filter", "none")
-TEMPORAL_HEADS = ("tcn", "gru")
-LABEL_SOURCES = ("joy_snapped", "vel", "later", "onsets")
-TEMPORAL_LOSSES = ("ce", "anticipation")
-#: What approach 4 decodes: the frames through a window encoder, or a kinematic stream alone.
-TEMPORAL_INPUTS = ("frames", "kinematics")
-#: Where approach 4's kinematic stream comes from: measured from depth, or the generator's truth.
-KINEMATIC_SOURCES = ("depth", "truth")
 
 
 @dataclass
@@ -248,7 +246,7 @@ class OnlineConfig:
     filter: FilterConfig = field(default_factory=FilterConfig)
 
     def __post_init__(self) -> None:
-        _choice("online.rule", self.rule, RULE_NAMES)
+        _choice("online.rule", self.rule, RULES)
         _at_least("online.min_duration_s", self.min_duration_s, 0.0)
 
 

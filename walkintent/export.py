@@ -66,6 +66,7 @@ from torch import Tensor, nn
 from walkintent import __version__, atomic
 from walkintent.atomic import write_json
 from walkintent.errors import ConfigError, WalkIntentError
+from walkintent.vocab import EXPORT_FORMATS, INPUT_FORMS, INT8_FORMAT
 
 __all__ = [
     "CONTRACT_ENTRY",
@@ -85,15 +86,13 @@ __all__ = [
 
 #: Name of the extra file holding the contract inside ``model.ts`` / ``model.pt2``.
 CONTRACT_ENTRY = "walkintent.json"
-DEFAULT_FORMATS: tuple[str, ...] = ("torchscript", "export", "onnx")
+DEFAULT_FORMATS: tuple[str, ...] = EXPORT_FORMATS
 FILE_NAMES: dict[str, str] = {
     "torchscript": "model.ts",
     "export": "model.pt2",
     "onnx": "model.onnx",
 }
 CONTRACT_FILE = "contract.json"
-#: The quantised ONNX export (made by :mod:`walkintent.quantize`, not by :func:`export_model`).
-INT8_FORMAT = "onnx-int8"
 INT8_FILE = "model.int8.onnx"
 #: Every file an export folder may hold, by format (``FILE_NAMES`` plus the int8 one).
 ALL_FILE_NAMES: dict[str, str] = {**FILE_NAMES, INT8_FORMAT: INT8_FILE}
@@ -168,8 +167,9 @@ class PreprocessingContract:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.input_form not in ("dif", "add"):
-            raise ConfigError(f"contract input_form must be dif or add, got {self.input_form!r}")
+        if self.input_form not in INPUT_FORMS:
+            known = " or ".join(INPUT_FORMS)
+            raise ConfigError(f"contract input_form must be {known}, got {self.input_form!r}")
         if self.crop_roi is not None:
             roi = [int(v) for v in self.crop_roi]
             if len(roi) != 4 or roi[2] <= 0 or roi[3] <= 0:

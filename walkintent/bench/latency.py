@@ -47,6 +47,7 @@ from walkintent.online import (
     open_source,
     postprocessor_for,
 )
+from walkintent.vocab import TEMPORAL_HEADS
 
 __all__ = [
     "LatencyReport",
@@ -283,8 +284,9 @@ def bench_latency(
         raise ConfigError("give either a model file/folder or a registered model name, not both")
     if temporal is not None and model is None:
         raise ConfigError("--temporal adds approach 4 around a --model backbone")
-    if temporal not in (None, "tcn", "gru"):
-        raise ConfigError(f"--temporal must be tcn or gru, got {temporal!r}")
+    if temporal is not None and temporal not in TEMPORAL_HEADS:
+        known = " or ".join(TEMPORAL_HEADS)
+        raise ConfigError(f"--temporal must be {known}, got {temporal!r}")
     if decisions < 1 or warmup < 0:
         raise ConfigError(f"need decisions >= 1 and warmup >= 0, got {decisions} and {warmup}")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None

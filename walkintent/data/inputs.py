@@ -33,8 +33,8 @@ import cv2
 import numpy as np
 
 from walkintent.errors import ConfigError
+from walkintent.vocab import INPUT_FORMS
 
-INPUT_FORMS: tuple[str, ...] = ("dif", "add")
 Roi = tuple[int, int, int, int]
 
 

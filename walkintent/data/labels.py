@@ -33,12 +33,10 @@ import numpy as np
 from walkintent.data.schema import STOP, TRANSITIONS, WALK
 from walkintent.data.sequences import snap_labels
 from walkintent.errors import ConfigError
+from walkintent.vocab import LABEL_SOURCES  # the config's temporal.label_source
 
 if TYPE_CHECKING:
     from walkintent.data.format import TrialRecording
-
-#: The label sources of :func:`trial_labels` (the config's ``temporal.label_source``).
-LABEL_SOURCES: tuple[str, ...] = ("joy_snapped", "vel", "later", "onsets")
 
 #: :func:`seconds_since_change` of the trial's first run, which no transition precedes: it counts
 #: from this many seconds (as if the last change were long ago; far beyond any loss ramp).

@@ -45,6 +45,7 @@ import numpy as np
 
 from walkintent.data.schema import STOP, TURN_LEFT, TURN_RIGHT, WALK, FootContact
 from walkintent.errors import ConfigError
+from walkintent.vocab import MASK_REJECTION_RULES
 
 #: The rate the models see (the camera rate must be a multiple of it).
 BASE_TARGET_FPS = 15.0
@@ -569,7 +570,6 @@ def windows_per_sequence(seq_len: int = 40, window: int = 4) -> int:
 #: How a rejected mask frame shrinks the segmentation set: ``sequence`` removes its whole
 #: 40-frame sequence (the paper's counts, 13209 / 1295 / 4736 = 357 / 35 / 128 sequences x 37
 #: windows), ``window`` only the windows that contain it (the project's rule before issue 23).
-MASK_REJECTION_RULES: tuple[str, ...] = ("sequence", "window")
 
 
 def check_mask_rejection(rule: str) -> str:

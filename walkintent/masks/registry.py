@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from walkintent import vocab
 from walkintent.data.format import TrialRecording
 from walkintent.errors import ConfigError
 from walkintent.masks.source import (
@@ -60,8 +61,10 @@ MASK_SOURCES: dict[str, MaskSource] = {}
 
 
 def register_mask_source(source: MaskSource) -> MaskSource:
-    """Add (or replace) a mask source under ``source.name``."""
+    """Add (or replace) a mask source under ``source.name``; from then on the config accepts
+    the name (``focus.masks``, ``segmentation.masks``: :data:`walkintent.vocab.MASK_SOURCES`)."""
     MASK_SOURCES[source.name] = source
+    vocab.MASK_SOURCES.add(source.name)
     return source
 
 

@@ -32,6 +32,7 @@ from torch import Tensor, nn
 
 from walkintent.errors import ConfigError
 from walkintent.models.registry import get_model, register_model
+from walkintent.vocab import TEMPORAL_HEADS
 
 __all__ = [
     "CausalConvHead",
@@ -45,8 +46,6 @@ __all__ = [
     "stateful_model",
     "temporal_decoder",
 ]
-
-HEADS = ("tcn", "gru")
 
 
 class CausalConvHead(nn.Module):
@@ -325,8 +324,9 @@ def temporal_decoder(
 ) -> TemporalDecoder:
     """Approach 4: a registered ``backbone`` (weights as its builder takes them) and a causal
     ``head`` (``tcn`` or ``gru``; see the module)."""
-    if head not in HEADS:
-        raise ConfigError(f"unknown temporal head {head!r}; choose one of {', '.join(HEADS)}")
+    if head not in TEMPORAL_HEADS:
+        known = ", ".join(TEMPORAL_HEADS)
+        raise ConfigError(f"unknown temporal head {head!r}; choose one of {known}")
     encoder = get_model(
         backbone, num_classes=num_classes, in_channels=in_channels, weights=weights,
         **dict(backbone_options or {}),

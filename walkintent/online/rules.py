@@ -33,6 +33,7 @@ import numpy as np
 from walkintent.errors import ConfigError
 from walkintent.online.filter import FilterParams, ProbabilisticFilter
 from walkintent.online.postprocess import PostProcessor
+from walkintent.vocab import RULES  # the rule names decision_rule knows
 
 __all__ = [
     "RULES",
@@ -49,8 +50,6 @@ __all__ = [
     "rule_name",
 ]
 
-#: The rule names :func:`decision_rule` knows.
-RULES: tuple[str, ...] = ("paper", "filter", "none")
 
 #: The parameters each rule takes, and how a ``key=value`` string of each is read: ``float``,
 #: ``int``, ``floats`` (comma-separated, or ``none``), ``pairs`` (``2-3,3-2``, or ``none``).

@@ -26,9 +26,12 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from walkintent.vocab import TEMPORAL_LOSSES
+
 __all__ = ["LOSSES", "anticipation_loss", "clip_cross_entropy", "clip_loss"]
 
-LOSSES = ("ce", "anticipation")
+#: The losses :func:`clip_loss` knows (the config's ``temporal.loss``).
+LOSSES = TEMPORAL_LOSSES
 
 
 def _flat(logits: Tensor, labels: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
