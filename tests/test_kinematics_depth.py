@@ -241,6 +241,24 @@ def test_depth_stream_rows_and_cache(rendered: Path, tmp_path: Path, monkeypatch
     assert len(list((tmp_path / "cache").glob("kin-*.npz"))) == 2
 
 
+def test_prepared_in_workers_equals_measured_here(rendered: Path, tmp_path: Path) -> None:
+    """Two spawned workers write the same entries as measuring one trial at a time, and a
+    second preparation finds them all cached."""
+    from walkintent.kinematics.prepare import prepare_depth_streams
+
+    trials = open_dataset(rendered).trials[:3]
+    measured = prepare_depth_streams(trials, workers=2, root=tmp_path / "cache", progress=False)
+    assert measured == 3
+    assert prepare_depth_streams(trials, workers=2, root=tmp_path / "cache") == 0
+    for trial in trials:
+        assert kin_cache.has_cached_depth_stream(trial, root=tmp_path / "cache")
+        cached = depth_stream(trial, cache_root=tmp_path / "cache")
+        here = measure_depth_stream(trial)
+        np.testing.assert_array_equal(cached.values, here.values)
+        np.testing.assert_array_equal(cached.valid, here.valid)
+        np.testing.assert_array_equal(cached.camera_frames, here.camera_frames)
+
+
 def test_depth_stream_of_a_format_1_1_trial_with_a_gap(tmp_path: Path) -> None:
     """Colour frames dropped, depth on its own clock: row i is measured on the depth frame
     nearest tick i (not on depth frame i), the rows are the frame cache's, gap included, and no

@@ -32,6 +32,7 @@ from walkintent.data.format import TrialRecording
 from walkintent.data.sequences import FrameSelection
 from walkintent.data.splits import SPLIT_NAMES
 from walkintent.errors import ConfigError, WalkIntentError
+from walkintent.kinematics.prepare import prepare_depth_streams
 
 log = logging.getLogger(__name__)
 
@@ -228,7 +229,10 @@ class KinematicClipDataModule(ClipDataModule):
                 f"got {kinematics!r}"
             )
         super().__init__(*args, **kwargs)
-        self.num_workers = 0  # a clip is a slice of an array in memory: workers only cost
+        # The configured workers measure the depth streams before training (prepare_data);
+        # the loaders need none: a clip is a slice of an array in memory, workers only cost.
+        self.prepare_workers = self.num_workers
+        self.num_workers = 0
         self.kinematics = kinematics
         self.odometry = bool(odometry)
         self.pelvis = bool(pelvis)
@@ -253,7 +257,11 @@ class KinematicClipDataModule(ClipDataModule):
         return self._features[trial_id]
 
     def prepare_data(self) -> None:
-        """Compute (or read from their cache) every split's kinematic streams; no frame."""
+        """Compute (or read from their cache) every split's kinematic streams; no frame. Depth
+        streams not cached yet are measured first in ``data.num_workers`` processes."""
+        if self.kinematics == "depth":
+            trials = [t for part in SPLIT_NAMES for t in self._trials(part)]
+            prepare_depth_streams(trials, self.params, workers=self.prepare_workers)
         for part in SPLIT_NAMES:
             for trial in self._trials(part):
                 self.trial_features(trial)

@@ -94,6 +94,15 @@ def _write(npz: Path, meta: Path, stream: KinematicStream, key: str) -> None:
     )
 
 
+def has_cached_depth_stream(
+    trial: TrialRecording, params: PrepParams | None = None, *, root: Path | str | None = None
+) -> bool:
+    """Whether the trial's depth stream is cached (its commit marker is written) at ``params``."""
+    folder = Path(root) if root is not None else default_cache_dir()
+    key = kinematics_key(trial, params or PrepParams())
+    return (folder / f"kin-{key}.json").is_file() and (folder / f"kin-{key}.npz").is_file()
+
+
 def cached_depth_stream(
     trial: TrialRecording,
     params: PrepParams | None = None,
