@@ -238,6 +238,7 @@ class KinematicClipDataModule(ClipDataModule):
         self.pelvis = bool(pelvis)
         self.hparams.update(kinematics=kinematics, odometry=self.odometry, pelvis=self.pelvis)
         self._features: dict[str, np.ndarray] = {}
+        self._depth_measured = False
         self.feature_names: list[str] = []
 
     def trial_features(self, trial: TrialRecording) -> np.ndarray:
@@ -259,16 +260,25 @@ class KinematicClipDataModule(ClipDataModule):
     def prepare_data(self) -> None:
         """Compute (or read from their cache) every split's kinematic streams; no frame. Depth
         streams not cached yet are measured first in ``data.num_workers`` processes."""
-        if self.kinematics == "depth":
-            trials = [t for part in SPLIT_NAMES for t in self._trials(part)]
-            prepare_depth_streams(trials, self.params, workers=self.prepare_workers)
+        self._measure_depth_streams()
         for part in SPLIT_NAMES:
             for trial in self._trials(part):
                 self.trial_features(trial)
         log.info("kinematic streams ready: %d trials", len(self._features))
 
+    def _measure_depth_streams(self) -> None:
+        """Every split's depth streams not cached yet, measured in ``prepare_workers``
+        processes, once: the network's normalisation (:meth:`feature_stats`) needs them before
+        ``prepare_data`` runs."""
+        if self.kinematics != "depth" or self._depth_measured:
+            return
+        trials = [t for part in SPLIT_NAMES for t in self._trials(part)]
+        prepare_depth_streams(trials, self.params, workers=self.prepare_workers)
+        self._depth_measured = True
+
     def feature_stats(self) -> tuple[np.ndarray, np.ndarray]:
         """The training split's per-feature mean and standard deviation."""
+        self._measure_depth_streams()
         return feature_stats([self.trial_features(t) for t in self._trials("train")])
 
     def num_features(self) -> int:
