@@ -105,10 +105,11 @@ def simulate_trials(
         bool,
         typer.Option(
             "--ceiling/--no-ceiling",
-            help="On synthetic data with the generator's truth: train (or reuse) the kinematic "
-            "ceiling in <out>/ceiling and report it beside the rules (absent on real data).",
+            help="On synthetic data with the generator's truth (on by default): train (or "
+            "reuse) the kinematic ceiling in <out>/ceiling and report it beside the rules "
+            "(absent on real data, and when no participant is left to train it on).",
         ),
-    ] = False,
+    ] = True,
     ceiling_run: Annotated[
         Path | None,
         typer.Option(
@@ -171,6 +172,8 @@ def simulate_trials(
         f"{' (and the kinematic ceiling: synthetic only)' if 'ceiling' in s else ''}:\n"
         f"{rules_text(rules_with_ceiling(s), s['budget_s'])}"
     )
+    if "ceiling_absent" in s:
+        typer.echo(f"no kinematic ceiling: {s['ceiling_absent']}")
 
 
 def _replay_line(replay: dict) -> str:  # type: ignore[type-arg]

@@ -223,6 +223,7 @@ def test_simulate_trials_runs_an_int8_file(tiny_synthetic: Path, tmp_path: Path)
     shutil.copyfile(tmp_path / INT8_FILE, alone)
     out = tmp_path / "sim-int8"
     args = ["simulate-trials", str(alone), "--data", str(tiny_synthetic), "--test", "3"]
+    args += ["--no-ceiling"]
     result = runner.invoke(app, [*args, "--out", str(out), "--no-plots", "--threads", "1"])
     assert result.exit_code == 0, result.output
     summary = json.loads((out / "summary.json").read_text())

@@ -387,7 +387,7 @@ def test_cli_stream_workers_and_batch_size(
     from walkintent_cli.main import app
 
     base = ["simulate-trials", str(model_file), "--data", str(tiny_synthetic), "--test", "3",
-            "--quiet", "--no-plots", "--threads", "1"]  # fmt: skip
+            "--quiet", "--no-plots", "--threads", "1", "--no-ceiling"]  # fmt: skip
     runner = CliRunner()
     result = runner.invoke(app, [*base, "--out", str(tmp_path / "a"), "--batch-size", "7"])
     assert result.exit_code == 0, result.output

@@ -549,6 +549,7 @@ def test_simulate_trials_on_a_model_file_uses_the_split_of_its_contract(
     model = tmp_path / "model.onnx"  # the file alone, away from its run folder
     shutil.copy(quiet_fit["run"] / "model.onnx", model)
     args = ["simulate-trials", str(model), "--data", str(tiny_synthetic), "--no-plots", "--quiet"]
+    args += ["--no-ceiling"]
     result = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "sim")])
     assert result.exit_code == 0, result.output
     assert _lines(result.output)[0] == "participants 3 (the test split in the model's contract)"

@@ -153,14 +153,28 @@ def test_missing_participants_and_sources_are_one_line_errors(
         run_simulation(tmp_path / "nothing.ts", data_dir=tiny_synthetic)
 
 
-def test_cli(tiny_synthetic: Path, model_file: Path, tmp_path: Path) -> None:
+def test_cli(
+    tiny_synthetic: Path, model_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The CLI's defaults: the kinematic ceiling is on (synthetic data with the truth), reported
+    as absent when it cannot be trained; a second run refuses to overwrite."""
     from walkintent_cli.main import app
 
+    from walkintent.replay import ceiling as ceiling_module
+
+    for key, value in (("trainer.max_epochs", 1), ("trainer.limit_train_batches", 2),
+                       ("temporal.hidden", 8), ("temporal.layers", 1)):  # fmt: skip
+        monkeypatch.setitem(ceiling_module.CEILING_OVERRIDES, key, value)  # a small ceiling
     out = tmp_path / "cli"
     args = ["simulate-trials", str(model_file), "--data", str(tiny_synthetic), "--out", str(out)]
     result = CliRunner().invoke(app, [*args, "--test", "3", "--quiet", "--no-plots"])
     assert result.exit_code == 0, result.output
     assert "12 trials: IA" in result.output and "median delays" in result.output
+    # a model file has no split: the paper's cannot be resolved on 3 participants, so no
+    # ceiling, and the summary and the output say why (a run folder's split: test_kinematic_*)
+    saved = json.loads((out / "summary.json").read_text())
+    assert "ceiling" not in saved and "the paper's split needs" in saved["ceiling_absent"]
+    assert "no kinematic ceiling: no split to train it on" in result.output
     assert not (out / "trials").exists()
     again = CliRunner().invoke(app, [*args, "--test", "3", "--quiet"])
     assert again.exit_code == 2 and again.output.startswith("error:") and "--force" in again.output
@@ -189,7 +203,7 @@ def test_rules_filter_and_none(tiny_synthetic: Path, model_file: Path, tmp_path:
     assert not pairs & {(2, 3), (3, 2)}
     out = tmp_path / "cli"
     args = ["simulate-trials", str(model_file), "--data", str(tiny_synthetic), "--out", str(out)]
-    opts = ["--test", "3", "--quiet", "--no-plots", "--rule", "none"]
+    opts = ["--test", "3", "--quiet", "--no-plots", "--rule", "none", "--no-ceiling"]
     result = CliRunner().invoke(app, [*args, *opts])
     assert result.exit_code == 0, result.output
     saved = json.loads((out / "summary.json").read_text())
@@ -350,7 +364,7 @@ def test_rule_params_on_the_command_line(
 
     out = tmp_path / "cli"
     args = ["simulate-trials", str(model_file), "--data", str(tiny_synthetic), "--out", str(out)]
-    args += ["--test", "3", "--quiet", "--no-plots", "--force"]
+    args += ["--test", "3", "--quiet", "--no-plots", "--force", "--no-ceiling"]
     runner = CliRunner()
     result = runner.invoke(app, [*args, "--rule", "filter", "--rule-param", "dwell_s=1.5",
                                  "--rule-param", "class_prior=0.4,0.3,0.15,0.15"])  # fmt: skip

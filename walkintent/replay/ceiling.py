@@ -28,6 +28,7 @@ __all__ = [
     "CEILING_LABEL",
     "CEILING_OVERRIDES",
     "ceiling_config",
+    "ceiling_train_participants",
     "check_ceiling_run",
     "has_truth",
     "train_ceiling",
@@ -73,6 +74,15 @@ def _split_without(split: dict[str, Any], simulated: Sequence[int], recordings: 
     train = [p for p in resolved.train if p not in out]
     val = [p for p in resolved.val if p not in out]
     return {"train": train, "val": val or list(resolved.val), "test": list(simulated)}
+
+
+def ceiling_train_participants(
+    run_config: dict[str, Any] | None, recordings: Recordings, simulated: Sequence[int]
+) -> list[int]:
+    """Whom the ceiling would train on: the run's train split without the simulated
+    participants (empty: no ceiling can be trained without scoring its own training trials)."""
+    split = dict((run_config or {}).get("split") or {})
+    return list(_split_without(split, simulated, recordings)["train"])
 
 
 def ceiling_config(

@@ -251,7 +251,8 @@ def run_simulation(
 
     ``ceiling``: on synthetic data with the generator's truth, train (or reuse) the kinematic
     ceiling in ``<out>/ceiling`` and add its ``ceiling`` entry (:mod:`walkintent.replay.ceiling`;
-    ``walkintent simulate-trials`` and the study turn it on, a library call asks for it);
+    ``walkintent simulate-trials`` (by default) and the study turn it on, a library call asks
+    for it);
     ``ceiling_run``: a finished ceiling run to score instead (its split must leave the simulated
     participants out).
 
@@ -333,10 +334,12 @@ def _ceiling(
     prep: Any,
     ceiling_run: str | Path | None = None,
 ) -> dict[str, Any] | None:
-    """The ``ceiling`` entry (:mod:`walkintent.replay.ceiling`), None without truth;
+    """The ``ceiling`` entry (:mod:`walkintent.replay.ceiling`), None without truth,
+    ``{"absent": why}`` when no ceiling can be trained (no participant left to train on);
     ``ceiling_run``: a finished ceiling run folder to use instead of training one."""
     from walkintent.replay.ceiling import (
         CEILING_LABEL,
+        ceiling_train_participants,
         check_ceiling_run,
         has_truth,
         train_ceiling,
@@ -346,6 +349,12 @@ def _ceiling(
     if not has_truth(trials):
         return None
     if ceiling_run is None:
+        try:
+            train = ceiling_train_participants(run_config, recordings, participants)
+        except ConfigError as exc:  # e.g. a model file's default split on a small dataset
+            return {"absent": f"no split to train it on: {exc}"}
+        if not train:
+            return {"absent": "every participant of the train split is simulated"}
         run_dir = train_ceiling(out_dir, run_config, recordings, participants)
     else:
         run_dir = check_ceiling_run(Path(ceiling_run), participants)
@@ -518,7 +527,9 @@ def _run_simulation(
         _ceiling(out_dir, run_config, recordings, participants, rule, online, prep, ceiling_run)
         if ceiling or ceiling_run is not None else None
     )  # fmt: skip
-    if ceiling_entry is not None:
+    if ceiling_entry is not None and "absent" in ceiling_entry:
+        summary["ceiling_absent"] = ceiling_entry["absent"]  # asked for, but none can be trained
+    elif ceiling_entry is not None:
         summary["ceiling"] = ceiling_entry
     summary["replay"] = replay_record
     write_trials_csv(out_dir / "trials.csv", results, {n: rs for n, (_, rs) in rescored.items()})
