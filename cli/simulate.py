@@ -9,7 +9,7 @@ import typer
 from walkintent_cli.errors import user_errors
 from walkintent_cli.options import Quiet, RunDataOption, Threads
 
-# The two rule options of simulate-trials and stream (here until cli/options.py takes them).
+# The rule options of simulate-trials and stream (here until cli/options.py takes them).
 RuleChoice = Annotated[
     str | None,
     typer.Option(
@@ -19,17 +19,41 @@ RuleChoice = Annotated[
         "Default: the run config's online.rule; paper for a model file.",
     ),
 ]
+RuleSettings = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        help="Override the run config's online section (the schema's defaults for a model "
+        "file), key=value; repeatable: online.rule, the paper rule's online.min_duration_s and "
+        "online.forbidden (e.g. [[2,3],[3,2]] or []), the filter's online.filter.dwell_s, "
+        "rate_hz, emission_floor, class_prior (e.g. [0.4,0.3,0.15,0.15]), switch_threshold, "
+        "forbidden, num_classes.",
+    ),
+]
 RuleParams = Annotated[
     list[str] | None,
     typer.Option(
         "--rule-param",
-        help="Override one parameter of the rule, key=value; repeatable. paper: "
-        "min_duration_s, forbidden (e.g. 2-3,3-2 or none); filter: dwell_s, emission_floor, "
-        "switch_threshold, class_prior (4 numbers, comma-separated, or none), rate_hz, "
-        "forbidden, num_classes. The others come from the run config's online section (the "
-        "schema's defaults for a model file).",
+        help="Deprecated: --set online.<key>=value. One parameter of the chosen rule, "
+        "key=value (paper: online.<key>; filter: online.filter.<key>); repeatable.",
     ),
 ]
+#: The one line ``--rule-param`` prints on stderr.
+RULE_PARAM_DEPRECATED = (
+    "warning: --rule-param is deprecated; write --set online.<key>=value for the paper rule, "
+    "--set online.filter.<key>=value for the filter"
+)
+
+
+def rule_params(items: list[str] | None) -> dict[str, str]:
+    """``--rule-param`` values as the chosen rule's parameters (``{"dwell_s": "1.5"}``),
+    after the one-line deprecation notice on stderr; the library translates them into the
+    ``online.<key>`` overrides they stand for."""
+    from walkintent.online.rules import parse_rule_params
+
+    if items:
+        typer.echo(RULE_PARAM_DEPRECATED, err=True)
+    return parse_rule_params(items)
 
 
 def given(ctx: typer.Context, name: str) -> bool:
@@ -71,6 +95,7 @@ def simulate_trials(
         ),
     ] = 2.0,
     rule: RuleChoice = None,
+    settings: RuleSettings = None,
     rule_param: RuleParams = None,
     plots: Annotated[
         bool, typer.Option("--plots/--no-plots", help="Write a PNG per trial and delays.png.")
@@ -127,7 +152,6 @@ def simulate_trials(
     """
     from rich.progress import track
 
-    from walkintent.online.rules import parse_rule_params
     from walkintent.replay.report import rules_text, rules_with_ceiling
     from walkintent.replay.run import run_simulation
 
@@ -141,7 +165,8 @@ def simulate_trials(
         test=test,
         min_duration_s=min_duration if given(ctx, "min_duration") else None,
         rule=rule,
-        rule_params=parse_rule_params(rule_param),
+        rule_params=rule_params(rule_param),
+        settings=settings or (),
         plots=plots,
         force=force,
         progress=None if quiet else bar,

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from walkintent_cli.errors import user_errors
 from walkintent_cli.options import Threads
-from walkintent_cli.simulate import RuleChoice, RuleParams, given
+from walkintent_cli.simulate import RuleChoice, RuleParams, RuleSettings, given, rule_params
 
 
 @user_errors
@@ -35,6 +35,7 @@ def stream(
         ),
     ] = 2.0,
     rule: RuleChoice = None,
+    settings: RuleSettings = None,
     rule_param: RuleParams = None,
     max_decisions: Annotated[
         int | None, typer.Option(min=1, help="Stop after this many decisions.")
@@ -58,14 +59,15 @@ def stream(
     """
     from walkintent.online import StreamingDecoder, open_source, run_stream
     from walkintent.online.decoder import torch_threads
-    from walkintent.online.rules import online_section, parse_rule_params
+    from walkintent.online.rules import online_section
     from walkintent.online.stream import configured_rule
 
     decider = configured_rule(
         rule,
         online_section(model_file),
-        parse_rule_params(rule_param),
+        rule_params(rule_param),
         min_duration if given(ctx, "min_duration") else None,
+        settings or (),
     )
     with torch_threads(threads):
         decoder = StreamingDecoder.from_path(model_file, decider, device)

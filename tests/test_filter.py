@@ -243,3 +243,24 @@ def test_decoder_takes_a_rule_object_and_the_old_keyword() -> None:
             return raw_class + 10
 
     assert rule_decide(StepOnly(), np.array([0.1, 0.7, 0.1, 0.1]), 0.0) == 11
+
+
+def test_the_filter_parameters_are_the_config_section() -> None:
+    """One place: the filter's parameters are the config's ``online.filter`` (declared and
+    checked there), each one settable with ``--set online.filter.<name>``."""
+    from dataclasses import fields
+
+    from walkintent.config import FilterConfig, online_config
+    from walkintent.online.rules import rule_params
+
+    assert FilterParams is FilterConfig
+    names = [f.name for f in fields(FilterParams)]
+    assert list(decision_rule("filter").config()) == names
+    settings = [f"online.filter.{name}={value}" for name, value in zip(
+        names, ["1.5", "10", "0.2", "[0.4,0.3,0.15,0.15]", "0.5", "[[2,3]]", "4"], strict=True
+    )]  # fmt: skip
+    params = rule_params("filter", online_config(None, settings))
+    assert set(params) == set(names)
+    rule = decision_rule("filter", **params)
+    assert rule.params.dwell_s == 1.5 and rule.params.rate_hz == 10.0
+    assert rule.config()["forbidden"] == [[TR, TL]]

@@ -361,6 +361,7 @@ def test_rule_params_on_the_command_line(
     tiny_synthetic: Path, model_file: Path, tmp_path: Path
 ) -> None:
     from walkintent_cli.main import app
+    from walkintent_cli.simulate import RULE_PARAM_DEPRECATED
 
     out = tmp_path / "cli"
     args = ["simulate-trials", str(model_file), "--data", str(tiny_synthetic), "--out", str(out)]
@@ -369,9 +370,19 @@ def test_rule_params_on_the_command_line(
     result = runner.invoke(app, [*args, "--rule", "filter", "--rule-param", "dwell_s=1.5",
                                  "--rule-param", "class_prior=0.4,0.3,0.15,0.15"])  # fmt: skip
     assert result.exit_code == 0, result.output
+    assert result.stderr.count(RULE_PARAM_DEPRECATED) == 1  # one line, however many given
     saved = json.loads((out / "summary.json").read_text())
     assert saved["rule"] == "filter" and saved["rule_params"]["dwell_s"] == 1.5
     assert saved["rule_params"]["class_prior"] == [0.4, 0.3, 0.15, 0.15]
+    # --rule-param is the deprecated spelling of --set online.filter.<key>: the same summary
+    elsewhere = [str(tmp_path / "set") if a == str(out) else a for a in args]
+    settings = ["--set", "online.filter.dwell_s=1.5"]
+    settings += ["--set", "online.filter.class_prior=[0.4,0.3,0.15,0.15]"]
+    same = runner.invoke(app, [*elsewhere, "--rule", "filter", *settings])
+    assert same.exit_code == 0 and RULE_PARAM_DEPRECATED not in same.stderr, same.output
+    again = json.loads((tmp_path / "set" / "summary.json").read_text())
+    for key in ("rule", "rule_params", "by_rule", "ia", "wia", "ip", "acc_post"):
+        assert again[key] == saved[key], key
     # the table of the three rules, one line each
     lines = result.output.splitlines()
     start = lines.index("the rules on the same probabilities:") + 1
@@ -389,7 +400,9 @@ def test_rule_params_on_the_command_line(
         ("--rule-param", "foo=1"): "decision rule 'paper' has no parameter 'foo'",
         ("--rule", "filter", "--rule-param", "dwell_s=abc"): "dwell_s='abc': not a number",
         ("--rule", "filter", "--rule-param", "dwell_s"): "write it as key=value",
-        ("--rule", "filter", "--rule-param", "dwell_s=-1"): "filter dwell_s must be > 0",
+        ("--rule", "filter", "--rule-param", "dwell_s=-1"): "online.filter.dwell_s must be > 0",
+        ("--rule", "filter", "--set", "online.filter.dwell_s=-1"): "filter.dwell_s must be > 0",
+        ("--set", "online.rule=viterbi"): "online.rule must be one of paper, filter, none",
         ("--rule", "none", "--rule-param", "dwell_s=1"): "'none' has no parameter 'dwell_s'",
         ("--rule", "filter", "--min-duration", "1"): "--min-duration is the paper rule's",
         ("--rule", "filter", "--rule-param", "class_prior=1,x"): "comma-separated numbers",
@@ -398,5 +411,8 @@ def test_rule_params_on_the_command_line(
         result = runner.invoke(app, [*args, *extra])
         assert result.exit_code == 2, (extra, result.output)
         lines = result.output.strip().splitlines()
+        if "--rule-param" in extra:  # the deprecation notice comes first, on stderr
+            assert lines[0] == RULE_PARAM_DEPRECATED, lines
+            lines = lines[1:]
         assert len(lines) == 1 and lines[0].startswith("error:"), (extra, result.output)
         assert message in lines[0], (extra, lines[0])

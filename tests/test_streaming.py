@@ -18,6 +18,7 @@ from conftest import make_fake_run
 from torch import Tensor, nn
 from typer.testing import CliRunner
 from walkintent_cli.main import app
+from walkintent_cli.simulate import RULE_PARAM_DEPRECATED
 
 from walkintent.data.inputs import make_inputs
 from walkintent.errors import WalkIntentError
@@ -345,13 +346,29 @@ def test_stream_command_rule_from_the_run_config_and_rule_params(
     args = ["stream", str(export_dir / "model.ts"), "--source", str(ramp_video)]
     ok = runner.invoke(app, [*args, "--rule", "filter", "--rule-param", "dwell_s=1.5"])
     assert ok.exit_code == 0, ok.output
+    assert ok.stderr.splitlines()[0] == RULE_PARAM_DEPRECATED  # one line, then the summary
+    # --rule-param is the deprecated spelling of --set online.<key>: the same decisions
+    same = runner.invoke(app, [*args, "--rule", "filter", "--set", "online.filter.dwell_s=1.5"])
+    assert same.exit_code == 0 and RULE_PARAM_DEPRECATED not in same.stderr, same.output
+    assert same.stdout.count("\n") == ok.stdout.count("\n")
+    decided = [[json.loads(line)["class"] for line in r.stdout.splitlines()] for r in (ok, same)]
+    assert decided[0] == decided[1]
     for extra, message in (
         (["--rule-param", "foo=1"], "decision rule 'paper' has no parameter 'foo'"),
         (["--rule", "filter", "--rule-param", "switch_threshold=2"], "switch_threshold must be"),
+        (
+            ["--rule", "filter", "--set", "online.filter.switch_threshold=2"],
+            "switch_threshold must",
+        ),
+        (["--set", "online.filter.dwel_s=1"], "unknown config key 'online.filter.dwel_s'"),
+        (["--set", "trainer.max_epochs=1"], "only online.* keys set the decision rule"),
         (["--rule", "none", "--min-duration", "1"], "--min-duration is the paper rule's"),
     ):
         bad = runner.invoke(app, [*args, *extra])
         lines = bad.output.strip().splitlines()
+        if "--rule-param" in extra:  # the deprecation notice comes first, on stderr
+            assert lines[0] == RULE_PARAM_DEPRECATED, lines
+            lines = lines[1:]
         assert bad.exit_code == 2 and len(lines) == 1 and lines[0].startswith("error:"), extra
         assert message in lines[0], lines[0]
 

@@ -27,7 +27,7 @@ def owners() -> list[tuple[str, int, Iterable[str], Iterable[str]]]:
     from walkintent.data import inputs, kinematic_clips, labels, sequences
     from walkintent.export import ALL_FILE_NAMES
     from walkintent.masks.registry import MASK_SOURCES
-    from walkintent.online.rules import RULES
+    from walkintent.online.rules import list_rules
     from walkintent.tasks.losses import LOSSES
 
     return [
@@ -38,7 +38,7 @@ def owners() -> list[tuple[str, int, Iterable[str], Iterable[str]]]:
         ("temporal.kinematics", 4, kinematic_clips.KINEMATIC_SOURCES, vocab.KINEMATIC_SOURCES),
         ("temporal.head", 4, vocab.TEMPORAL_HEADS, vocab.TEMPORAL_HEADS),
         ("export.formats", 2, ALL_FILE_NAMES, (*vocab.EXPORT_FORMATS, vocab.INT8_FORMAT)),
-        ("online.rule", 2, RULES, vocab.RULES),
+        ("online.rule", 2, list_rules(), vocab.RULES),
         ("focus.masks", 2, MASK_SOURCES, vocab.MASK_SOURCES),
         ("segmentation.masks", 3, MASK_SOURCES, vocab.MASK_SOURCES),
     ]
@@ -78,3 +78,22 @@ def test_a_mask_source_registered_at_run_time_is_accepted(monkeypatch: pytest.Mo
     registry.register_mask_source(registry.MaskSource("ones", ones, "has no ones"))
     assert accepts("focus.masks", "ones") and accepts("segmentation.masks", "ones", 3)
     assert registry.get_mask_source("ones").name == "ones"
+
+
+def test_a_rule_registered_at_run_time_is_accepted(monkeypatch: pytest.MonkeyPatch) -> None:
+    from walkintent.online import rules
+
+    monkeypatch.setattr(rules, "_RULES", dict(rules._RULES))
+    monkeypatch.setattr(vocab.RULES, "_names", dict.fromkeys(vocab.RULES))
+    assert not accepts("online.rule", "always-stop")
+
+    @rules.register_rule("always-stop")
+    def always_stop() -> rules.RawArgmax:
+        return rules.RawArgmax()
+
+    assert accepts("online.rule", "always-stop") and "always-stop" in rules.list_rules()
+    assert isinstance(rules.decision_rule("always-stop"), rules.RawArgmax)
+    name, params = rules.resolve_rule(None, {"rule": "always-stop"})
+    assert name == "always-stop" and params == {}
+    with pytest.raises(ValueError, match="already registered"):
+        rules.register_rule("always-stop")(always_stop)

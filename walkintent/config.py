@@ -20,6 +20,7 @@ The shipped configs live inside the package (``walkintent/configs``, read with
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -218,36 +219,67 @@ class SegmentationConfig:
 
 @dataclass
 class FilterConfig:
-    """The probabilistic online filter (:class:`walkintent.online.filter.FilterParams`)."""
+    """The probabilistic online filter's parameters, declared and checked here only: the filter
+    (:mod:`walkintent.online.filter`, whose ``FilterParams`` is this class) reads them, and
+    ``--set online.filter.<name>=…`` sets them. The equations are in that module's doc."""
 
-    dwell_s: float = 2.0  # expected time in one action: the duration prior
-    emission_floor: float = 0.1  # uniform weight mixed into each window's likelihood
-    switch_threshold: float = 0.0  # hysteresis: posterior a new class needs (0 = argmax)
+    dwell_s: float = 2.0  # expected time in one action, s: the duration prior
+    rate_hz: float = 15.0  # decision rate, Hz (the contract's 15 Hz)
+    emission_floor: float = 0.1  # uniform weight ε mixed into each window's likelihood
     class_prior: list[float] | None = None  # the training set's class prior (None: uniform)
+    switch_threshold: float = 0.0  # hysteresis: posterior a new class needs (0 = argmax)
+    # impossible direct changes (previous class, next class); None: turn right <-> turn left
+    forbidden: list[list[int]] | None = None
+    num_classes: int = 4
 
     def __post_init__(self) -> None:
-        _positive("online.filter.dwell_s", self.dwell_s)
+        _finite_positive("online.filter.dwell_s", self.dwell_s)
+        _finite_positive("online.filter.rate_hz", self.rate_hz)
+        if self.dwell_s * self.rate_hz <= 1:
+            raise ConfigError(
+                "online.filter.dwell_s must last more than one window (1 / rate_hz = "
+                f"{1 / self.rate_hz:g} s), got {self.dwell_s!r}"
+            )
         _between("online.filter.emission_floor", self.emission_floor, 0.0, 1.0, low_open=True)
-        _between("online.filter.switch_threshold", self.switch_threshold, 0.0, 1.0)
+        _between("online.filter.switch_threshold", self.switch_threshold, 0.0, 1.0, high_open=True)
+        if isinstance(self.num_classes, bool) or not isinstance(self.num_classes, int):
+            raise ConfigError(
+                f"online.filter.num_classes must be an integer, got {self.num_classes!r}"
+            )
+        _at_least("online.filter.num_classes", self.num_classes, 2)
+        k = self.num_classes
         if self.class_prior is not None:
-            if len(self.class_prior) != 4 or not all(p > 0 for p in self.class_prior):
+            try:
+                prior = [float(v) for v in self.class_prior]
+            except (TypeError, ValueError):
+                prior = []
+            if len(prior) != k or not all(math.isfinite(v) and v > 0 for v in prior):
                 raise ConfigError(
-                    "online.filter.class_prior must be 4 positive numbers, got "
+                    f"online.filter.class_prior must be {k} positive numbers, got "
                     f"{self.class_prior!r}"
                 )
+            self.class_prior = prior
+        if self.forbidden is not None:
+            self.forbidden = _pairs("online.filter.forbidden", self.forbidden, k)
 
 
 @dataclass
 class OnlineConfig:
-    """The decision rule of ``simulate-trials`` and ``stream`` (their ``--rule`` wins)."""
+    """The decision rules of ``simulate-trials`` and ``stream`` (their ``--rule`` picks one, and
+    ``--set online.…=…`` sets these): the rule, the paper rule's parameters, the filter's."""
 
-    rule: str = "paper"  # paper (the paper's post-processing), filter or none (raw argmax)
+    rule: str = "paper"  # a registered rule: paper, filter, none (walkintent.vocab.RULES)
     min_duration_s: float = 2.0  # the paper rule's lock after an accepted change
+    # the paper rule's impossible direct changes (accepted, proposed); None: turn right <->
+    # turn left, or none at all where a stream's --min-duration 0 turns the rule off
+    forbidden: list[list[int]] | None = None
     filter: FilterConfig = field(default_factory=FilterConfig)
 
     def __post_init__(self) -> None:
         _choice("online.rule", self.rule, RULES)
         _at_least("online.min_duration_s", self.min_duration_s, 0.0)
+        if self.forbidden is not None:
+            self.forbidden = _pairs("online.forbidden", self.forbidden)
 
 
 @dataclass
@@ -385,6 +417,24 @@ def _between(
     if not (above and below):
         lo, hi = "(" if low_open else "[", ")" if high_open else "]"
         raise ConfigError(f"{key} must be in {lo}{low:g}, {high:g}{hi}, got {value!r}")
+
+
+def _finite_positive(key: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0):
+        raise ConfigError(f"{key} must be > 0, got {value!r}")
+
+
+def _pairs(key: str, value: Any, num_classes: int | None = None) -> list[list[int]]:
+    """Class pairs ``[[a, b], ...]`` (two different class indices below ``num_classes``)."""
+    try:
+        pairs = [[int(a), int(b)] for a, b in value]
+    except (TypeError, ValueError):
+        raise ConfigError(f"{key} must be pairs of class indices, got {value!r}") from None
+    top = num_classes if num_classes is not None else math.inf
+    if any(not (0 <= a < top and 0 <= b < top) or a == b for a, b in pairs):
+        span = f" in 0..{num_classes - 1}" if num_classes is not None else ""
+        raise ConfigError(f"{key} must pair two different classes{span}, got {value!r}")
+    return pairs
 
 
 def _batch_limit(key: str, value: float | None) -> int | float | None:
@@ -548,14 +598,36 @@ def resolve(
 ) -> dict[str, Any]:
     """Merge ``layers`` (mapping, where it came from) onto the schema, then ``overrides``;
     validate every value and return the config as a plain dict."""
+    return to_dict(_resolved(layers, _override_items(overrides)))
+
+
+def _resolved(
+    layers: Iterable[tuple[Mapping[str, Any], str]], overrides: Iterable[tuple[str, Any]]
+) -> ExperimentConfig:
     layers = list(layers)
     approach = next((int(m["approach"]) for m, _ in reversed(layers) if "approach" in m), None)
     config = _schema(approach)
     for layer, where in layers:
         config = _merge(config, _normalise(layer), where)
-    for key, value in _override_items(overrides):
+    for key, value in overrides:
         config = _merge(config, _normalise(_dotted_to_nested(key, value)), f"override {key!r}")
-    return to_dict(_typed(config))
+    return _typed(config)
+
+
+def online_config(
+    section: Mapping[str, Any] | OnlineConfig | None = None,
+    overrides: Mapping[str, Any] | Iterable[str] = (),
+) -> OnlineConfig:
+    """A run's ``online`` section (None: the schema's defaults) with dotted ``online.*``
+    overrides (``--set online.filter.dwell_s=1.5``), validated and typed: what the decision
+    rules of ``simulate-trials`` and ``stream`` are built from."""
+    items = _override_items(overrides)
+    for key, _ in items:
+        if key.split(".")[0] != "online":
+            raise ConfigError(f"override {key!r}: only online.* keys set the decision rule")
+    if isinstance(section, OnlineConfig):
+        section = dataclasses.asdict(section)
+    return _resolved([({"online": dict(section or {})}, "online")], items).online
 
 
 def _normalise(layer: Mapping[str, Any]) -> dict[str, Any]:
@@ -658,6 +730,7 @@ __all__ = [
     "dump",
     "get_dotted",
     "load_config",
+    "online_config",
     "parse_override",
     "read_config_file",
     "resolve",

@@ -49,8 +49,12 @@ export:
 online:                  # the decision rule of simulate-trials and stream (--rule wins)
   rule: paper            # paper (the paper's post-processing), filter or none (the raw argmax)
   min_duration_s: 2.0    # paper: a new action is accepted only after the last lasted this long
+  forbidden: null        # paper: impossible direct changes (null: turn right <-> turn left)
   filter:                # the probabilistic online filter (walkintent/online/filter.py)
     dwell_s: 2.0         # expected time in one action, s (duration prior; no hard lock)
+    rate_hz: 15.0        # the decision rate, Hz (the contract's)
     emission_floor: 0.1  # uniform weight mixed into each window's probabilities
-    switch_threshold: 0.0  # hysteresis: posterior a new class needs (0 = plain argmax)
     class_prior: null    # the training set's class prior (null: uniform, the balanced set)
+    switch_threshold: 0.0  # hysteresis: posterior a new class needs (0 = plain argmax), [0, 1)
+    forbidden: null      # impossible direct changes (null: turn right <-> turn left)
+    num_classes: 4

@@ -8,7 +8,14 @@ from walkintent.online.postprocess import (
     PostProcessor,
     postprocess,
 )
-from walkintent.online.rules import RULES, DecisionRule, RawArgmax, decision_rule
+from walkintent.online.rules import (
+    RULES,
+    DecisionRule,
+    RawArgmax,
+    decision_rule,
+    list_rules,
+    register_rule,
+)
 from walkintent.online.sources import (
     FrameSource,
     camera_frames,
@@ -43,9 +50,11 @@ __all__ = [
     "decision_record",
     "decision_rule",
     "downsample",
+    "list_rules",
     "open_source",
     "postprocess",
     "postprocessor_for",
+    "register_rule",
     "rule_for",
     "run_stream",
     "stream_decisions",

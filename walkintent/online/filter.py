@@ -37,85 +37,46 @@ Model (hidden state ``s_t`` ∈ {stop, walk, turn_right, turn_left}, one step pe
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from typing import Any, ClassVar
 
 import numpy as np
 
+from walkintent.config import FilterConfig
 from walkintent.errors import ConfigError
 from walkintent.online.postprocess import PAPER_FORBIDDEN
 
-__all__ = ["FilterParams", "ProbabilisticFilter", "transition_matrix"]
+__all__ = [
+    "FilterParams",
+    "ProbabilisticFilter",
+    "forbidden_pairs",
+    "switch_probability",
+    "transition_matrix",
+]
 
 
-@dataclass(frozen=True)
-class FilterParams:
-    """The filter's parameters (see the module doc for the equations)."""
+#: The filter's parameters: the config's ``online.filter`` section, declared and checked there
+#: only (``--set online.filter.dwell_s=1.5`` sets one); ``forbidden`` None is the paper's
+#: turn right <-> turn left.
+FilterParams = FilterConfig
 
-    #: Expected time in one action, seconds: the per-window switch probability is
-    #: ``1 / (dwell_s * rate_hz)``.
-    dwell_s: float = 2.0
-    #: Decision rate, Hz (the contract's 15 Hz).
-    rate_hz: float = 15.0
-    #: Weight ε of the uniform distribution mixed into each window's likelihood, in (0, 1].
-    emission_floor: float = 0.1
-    #: Class prior of the training set the softmax was trained under (None: uniform).
-    class_prior: tuple[float, ...] | None = None
-    #: Hysteresis: the decision changes only when the new class's posterior reaches this
-    #: (0: plain argmax).
-    switch_threshold: float = 0.0
-    #: Impossible direct changes (previous class, next class): turn right ↔ turn left.
-    forbidden: tuple[tuple[int, int], ...] = PAPER_FORBIDDEN
-    #: Number of classes.
-    num_classes: int = 4
 
-    def __post_init__(self) -> None:
-        def bad(name: str, why: str) -> ConfigError:
-            return ConfigError(f"filter {name} {why}, got {getattr(self, name)!r}")
+def forbidden_pairs(params: FilterParams) -> tuple[tuple[int, int], ...]:
+    """The impossible direct changes (previous class, next class) of ``params``."""
+    if params.forbidden is None:
+        return PAPER_FORBIDDEN
+    return tuple((int(a), int(b)) for a, b in params.forbidden)
 
-        if not (np.isfinite(self.dwell_s) and self.dwell_s > 0):
-            raise bad("dwell_s", "must be > 0 seconds")
-        if not (np.isfinite(self.rate_hz) and self.rate_hz > 0):
-            raise bad("rate_hz", "must be > 0")
-        if self.dwell_s * self.rate_hz <= 1:
-            raise ConfigError(
-                f"filter dwell_s must last more than one window (1 / rate_hz = "
-                f"{1 / self.rate_hz:g} s), got {self.dwell_s!r}"
-            )
-        if not 0 < self.emission_floor <= 1:
-            raise bad("emission_floor", "must be in (0, 1]")
-        if not 0 <= self.switch_threshold < 1:
-            raise bad("switch_threshold", "must be in [0, 1)")
-        if (
-            isinstance(self.num_classes, bool)
-            or not isinstance(self.num_classes, int)
-            or (self.num_classes < 2)
-        ):
-            raise bad("num_classes", "must be an integer >= 2")
-        k = self.num_classes
-        if self.class_prior is not None:
-            prior = tuple(float(v) for v in self.class_prior)
-            if len(prior) != k or not all(np.isfinite(v) and v > 0 for v in prior):
-                raise bad("class_prior", f"must be {k} positive numbers")
-            object.__setattr__(self, "class_prior", prior)
-        try:
-            pairs = tuple((int(a), int(b)) for a, b in self.forbidden)
-        except (TypeError, ValueError):
-            raise bad("forbidden", "must be pairs of class indices") from None
-        if any(not (0 <= a < k and 0 <= b < k) or a == b for a, b in pairs):
-            raise bad("forbidden", f"must pair two different classes in 0..{k - 1}")
-        object.__setattr__(self, "forbidden", pairs)
 
-    @property
-    def switch_probability(self) -> float:
-        """``q``: the probability of leaving the current class at the next window."""
-        return 1.0 / (self.dwell_s * self.rate_hz)
+def switch_probability(params: FilterParams) -> float:
+    """``q``: the probability of leaving the current class at the next window."""
+    return 1.0 / (params.dwell_s * params.rate_hz)
 
 
 def transition_matrix(params: FilterParams) -> np.ndarray:
     """``A[i, j] = P(s_t = j | s_{t-1} = i)``, ``float64 [K, K]``, rows summing to 1."""
-    k, q = params.num_classes, params.switch_probability
-    forbidden = set(params.forbidden)
+    k, q = params.num_classes, switch_probability(params)
+    forbidden = set(forbidden_pairs(params))
     a = np.zeros((k, k))
     for i in range(k):
         allowed = [j for j in range(k) if j != i and (i, j) not in forbidden]
@@ -135,9 +96,10 @@ class ProbabilisticFilter:
             raise ConfigError("give the filter FilterParams or keyword parameters, not both")
         self.params = params if params is not None else FilterParams(**kwargs)
         self.transition = transition_matrix(self.params)
+        self.forbidden = forbidden_pairs(self.params)
         k = self.params.num_classes
         self._allowed = np.ones((k, k), dtype=bool)
-        for a, b in self.params.forbidden:
+        for a, b in self.forbidden:
             self._allowed[a, b] = False
         prior = self.params.class_prior
         self._inv_prior = None if prior is None else 1.0 / np.asarray(prior, dtype=np.float64)
@@ -162,8 +124,7 @@ class ProbabilisticFilter:
     def config(self) -> dict[str, Any]:
         """The parameters, JSON-ready (for summary.json)."""
         d = asdict(self.params)
-        d["forbidden"] = [list(p) for p in self.params.forbidden]
-        d["class_prior"] = None if self.params.class_prior is None else list(d["class_prior"])
+        d["forbidden"] = [list(p) for p in self.forbidden]
         return d
 
     def emission(self, probabilities: Sequence[float] | np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from walkintent.config import online_config
 from walkintent.interrupt import Interrupted
 from walkintent.online.decoder import Decision, StreamingDecoder
 from walkintent.online.postprocess import PostProcessor
@@ -55,12 +56,14 @@ def configured_rule(
     online: dict[str, Any] | None,
     overrides: dict[str, Any] | None = None,
     min_duration_s: float | None = None,
+    settings: Iterable[str] = (),
 ) -> DecisionRule:
     """The stream's rule: ``rule`` or else the config's ``online.rule``, with the ``online``
-    section's parameters (None: the schema's), ``min_duration_s`` and ``overrides``
-    (:func:`~walkintent.online.rules.resolve_rule`), built by :func:`rule_for` (so a paper
-    minimum duration of 0 turns post-processing off, as ``--min-duration 0`` always did)."""
-    name, params = resolve_rule(rule, online, overrides, min_duration_s)
+    section's parameters (None: the schema's) after ``settings`` (``--set online.…=…``), then
+    ``min_duration_s`` and ``overrides`` (:func:`~walkintent.online.rules.resolve_rule`), built
+    by :func:`rule_for` (so a paper minimum duration of 0 turns post-processing off, as
+    ``--min-duration 0`` always did)."""
+    name, params = resolve_rule(rule, online_config(online, settings), overrides, min_duration_s)
     return rule_for(name, **params)
 
 

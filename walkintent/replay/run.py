@@ -14,21 +14,22 @@ Writes into ``out`` (default ``<run>/simulation``, or ``simulation/`` beside a m
 The decision rule (``rule``: ``paper``, ``filter`` or ``none``, or a rule object, see
 :mod:`walkintent.online.rules`) turns each window's probabilities into the accepted class.
 Without ``rule`` it is the run config's ``online.rule`` (``paper`` for a model file), and its
-parameters are that section's, overridden one by one by ``rule_params`` (and, for the paper
-rule, ``min_duration_s``); ``summary.json`` records its name (``rule``) and parameters
-(``rule_params``). The other two rules are then re-applied, with the config's parameters, to
-the same per-window probabilities (``by_rule`` and ``rules.csv``), so the rules compare on the
-very same network outputs.
+parameters are that section's (after ``settings``: ``--set online.…=…``), overridden one by
+one by ``rule_params`` (and, for the paper rule, ``min_duration_s``); ``summary.json`` records
+its name (``rule``) and parameters (``rule_params``). The other two rules are then
+re-applied, with the config's parameters, to the same per-window probabilities (``by_rule``
+and ``rules.csv``), so the rules compare on the very same network outputs.
 """
 
 from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from walkintent.config import online_config
 from walkintent.data.cache import FrameCache, PrepParams
 from walkintent.data.datasets import TrialWindowDataset
 from walkintent.data.format import Recordings, TrialRecording
@@ -227,6 +228,7 @@ def run_simulation(
     min_duration_s: float | None = None,
     rule: str | DecisionRule | None = None,
     rule_params: dict[str, Any] | None = None,
+    settings: Sequence[str] = (),
     plots: bool = True,
     force: bool = False,
     progress: Progress | None = None,
@@ -264,13 +266,14 @@ def run_simulation(
     ``online.rule``, else ``paper``) or is a rule object used as it is. A named rule's
     parameters are the config's ``online`` section's (the schema's for a model file), then
     ``min_duration_s`` (the paper rule's minimum duration; an error for another rule), then
-    ``rule_params`` (values may be ``--rule-param`` strings).
+    ``rule_params`` (values may be ``--rule-param`` strings). ``settings`` (``--set
+    online.filter.dwell_s=1.5``) override that ``online`` section first, for every rule.
     """
     with torch_threads(threads):
         return _run_simulation(
             source, data_dir, out, test, (rule, rule_params, min_duration_s), plots, force,
             progress, device, _Replay(stream, workers, batch_size, threads, cache),
-            ceiling, ceiling_run,
+            ceiling, ceiling_run, settings,
         )  # fmt: skip
 
 
@@ -454,6 +457,7 @@ def _run_simulation(
     replay: _Replay,
     ceiling: bool = False,
     ceiling_run: str | Path | None = None,
+    settings: Sequence[str] = (),
 ) -> dict[str, Any]:
     from walkintent.data.api import load_recordings
     from walkintent.run_folder import RunFolder
@@ -469,6 +473,8 @@ def _run_simulation(
     run = RunFolder(source) if source.is_dir() and RunFolder.is_run(source) else None
     run_config = run.config() if run is not None else None
     online = dict(run_config.get("online") or {}) if run_config is not None else None
+    if settings:
+        online = asdict(online_config(online, settings))
     rule = simulation_rule(*rule_request, online)
     if run is not None:
         data_dir = run.dataset(data_dir)  # the run's own recordings unless --data is given
