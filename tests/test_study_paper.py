@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 from walkintent_cli.main import app
 
 from walkintent.errors import ConfigError
-from walkintent.focus.sequences import TrialDecisions, span_labels, transition_spans
+from walkintent.focus.spans import TrialDecisions, span_labels, transition_spans
 from walkintent.study.compare import (
     cell_comparisons,
     headline_table,

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
 
+from walkintent.focus.spans import CamSpan, TrialDecisions, span_labels
 from walkintent.plots import _save
 
 __all__ = ["plot_cam_sequences", "plot_focus_grid"]
@@ -79,19 +79,17 @@ def _short(label: int) -> str:
 
 
 def plot_cam_sequences(
-    rows: Sequence[tuple[Any, np.ndarray, np.ndarray]],
-    decisions: Any,
+    rows: Sequence[tuple[CamSpan, np.ndarray, np.ndarray]],
+    decisions: TrialDecisions,
     out_png: Path,
     *,
     title: str = "",
     dpi: int = 110,
 ) -> Path:
     """The paper's Grad-CAM figure of one trial: one row per transition (a
-    :class:`~walkintent.focus.sequences.CamSpan`, its images ``[N, H, W, 3]`` and heatmaps
+    :class:`~walkintent.focus.spans.CamSpan`, its images ``[N, H, W, 3]`` and heatmaps
     ``[N, H, W]``), temporally ordered, each panel titled with its time, ground truth and
     prediction, coloured by its role (legend at the bottom)."""
-    from walkintent.focus.sequences import span_labels
-
     n_rows = max(1, len(rows))
     n_cols = max([1, *(len(r[0].indices) for r in rows)])
     fig = Figure(figsize=(1.7 * n_cols + 1.2, 2.0 * n_rows + 0.9))

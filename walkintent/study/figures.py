@@ -61,7 +61,8 @@ def trial_figures(
 ) -> TrialFigures:
     """Choose the trials of ``specs`` in ``sim_dir`` and make (or keep) their Grad-CAM figures
     under ``<out>/figures/``; see the module doc."""
-    from walkintent.focus.sequences import read_trial_decisions, trial_cam_figure
+    from walkintent.focus.sequences import trial_cam_figure
+    from walkintent.focus.spans import read_trial_decisions
 
     found = TrialFigures()
     summary = sim_dir / "summary.json"
