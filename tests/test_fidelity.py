@@ -9,7 +9,8 @@ import torch
 
 from walkintent.data.schema import Circuit, TrialMeta
 from walkintent.metrics.functional.online import online_curves
-from walkintent.replay.report import rule_summary, rules_rows, summarize_results
+from walkintent.replay.report import rules_rows, summarize_results
+from walkintent.replay.scoring import rule_report
 from walkintent.replay.simulate import METRIC_KEYS, TrialResult, online_figures
 
 # --- the two readings of w in summary.json -----------------------------------------------------
@@ -81,7 +82,7 @@ def test_summary_reports_both_readings_and_names_the_default() -> None:
     np.testing.assert_allclose(r.curves["wia_micro"], (1 + 5 * a) / 6)
     for speed in summary["by_speed"].values():
         assert set(METRIC_KEYS) <= set(speed)
-    entry = rule_summary(results)
+    entry = rule_report(results)
     assert entry["wia_micro"] == summary["wia_micro"] and entry["wia"] == summary["wia"]
     row = rules_rows({"paper": entry})[0]
     assert {"wia", "cip", "wia_micro", "cip_micro"} <= set(row)

@@ -21,8 +21,9 @@ from walkintent.errors import ConfigError, OutputExistsError
 from walkintent.export import PreprocessingContract, export_model
 from walkintent.online import PostProcessor, StreamingDecoder, decision_rule
 from walkintent.replay.delays import false_switches, within_window
-from walkintent.replay.report import rule_summary, summarize_results
+from walkintent.replay.report import summarize_results
 from walkintent.replay.run import compare_rules, run_simulation, trial_streams
+from walkintent.replay.scoring import rule_report
 from walkintent.replay.simulate import reapply_rule, simulate_trial
 
 SIZE = 32  # tiny_synthetic's frames
@@ -284,7 +285,7 @@ def test_summary_figures_by_rule_and_frame_map(tiny_synthetic: Path) -> None:
     assert by_rule["none"]["acc"] == pytest.approx(summary["acc_raw"])
     assert by_rule["none"]["ia"] == pytest.approx(summary["raw"]["ia"])
     paper = [_noisy(s, "paper", {}) for s in streams]
-    assert by_rule["paper"] == {"params": decision_rule("paper").config(), **rule_summary(paper)}
+    assert by_rule["paper"] == {"params": decision_rule("paper").config(), **rule_report(paper)}
     assert set(by_rule["paper"]["delays"]["turn"]) == {
         "median_s", "detected", "missed", "within_window", "within_budget"
     }  # fmt: skip

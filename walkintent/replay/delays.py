@@ -34,11 +34,16 @@ change is a guess, not an early detection).
 
 **False switches** (:func:`false_switches`): the accepted changes that are neither correct nor a
 detection. See its docstring for the exact rule.
+
+**Over many trials** (:func:`delay_summary`): per transition type the median and mean delay,
+detected and missed counts and the shares within the budget and the window; the report and the
+scoring of every rule share it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -47,6 +52,7 @@ from walkintent.data.sequences import Run, label_runs
 
 __all__ = [
     "DELAY_BUDGET_S",
+    "delay_summary",
     "detection_indices",
     "false_switches",
     "ground_truth_transitions",
@@ -258,3 +264,36 @@ def within_window(delays: Mapping[str, float | None], budget_s: float = DELAY_BU
         return float("nan")
     ok = sum(1 for d in delays.values() if d is not None and abs(d) <= budget_s + 1e-9)
     return ok / len(delays)
+
+
+def delay_summary(
+    delays: Sequence[dict[str, float | None]], budget_s: float = DELAY_BUDGET_S
+) -> dict[str, Any]:
+    """Per transition: median/mean delay of the detected, detected/missed counts, the share
+    within the budget (delay <= budget) and within the window (|delay| <= budget); plus both
+    shares over all transitions and ``missed`` (missed ones count as not within)."""
+    out: dict[str, Any] = {}
+    total = within = in_window = missed = 0
+    for name in TRANSITIONS:
+        present = [d[name] for d in delays if name in d]
+        found = np.array([v for v in present if v is not None], dtype=np.float64)
+        ok = int((found <= budget_s + 1e-9).sum())
+        window = int((np.abs(found) <= budget_s + 1e-9).sum())
+        total += len(present)
+        within += ok
+        in_window += window
+        missed += len(present) - int(found.size)
+        out[name] = {
+            "median_s": float(np.median(found)) if found.size else None,
+            "mean_s": float(found.mean()) if found.size else None,
+            "detected": int(found.size),
+            "missed": len(present) - int(found.size),
+            "within_budget": ok / len(present) if present else None,
+            "within_window": window / len(present) if present else None,
+        }
+    return {
+        "transitions": out,
+        "within_budget": within / total if total else None,
+        "within_window": in_window / total if total else None,
+        "missed": missed,
+    }

@@ -29,7 +29,7 @@
 * ``by_rule`` — ``none``, ``paper`` and ``filter`` re-applied to the same probabilities, each
   with ``params``, ``acc``, ``ia, wia, ip, cip``, ``delays``, ``within_window``,
   ``within_budget``, ``missed``, ``false_switches`` and ``false_switches_per_trial``
-  (:func:`rule_summary`; also ``rules.csv``, one row per rule);
+  (:func:`walkintent.replay.scoring.rule_report`; also ``rules.csv``, one row per rule);
 * ``latency_ms`` — median, p95 and max per-decision latency of this run (a streaming replay,
   ``--stream``; ``null`` for a batched one, which times no decision alone);
 * ``replay`` — how the trials were replayed: ``mode`` (``batched`` or ``stream``), ``network``
@@ -58,13 +58,12 @@ import numpy as np
 from walkintent.atomic import write_json, write_text
 from walkintent.data.schema import CLASSES, TRANSITIONS
 from walkintent.metrics.functional.detection import frame_average_precision
-from walkintent.replay.delays import DELAY_BUDGET_S
+from walkintent.replay.delays import DELAY_BUDGET_S, delay_summary, within_window
+from walkintent.replay.scoring import trial_figures
 from walkintent.replay.simulate import METRIC_KEYS, TrialResult
 
 __all__ = [
-    "delay_summary",
     "frame_map",
-    "rule_summary",
     "rules_rows",
     "rules_text",
     "rules_with_ceiling",
@@ -84,39 +83,6 @@ def _nanmean(values: Sequence[float]) -> float | None:
     arr = np.asarray(values, dtype=np.float64)
     arr = arr[~np.isnan(arr)]
     return float(arr.mean()) if arr.size else None
-
-
-def delay_summary(
-    delays: Sequence[dict[str, float | None]], budget_s: float = DELAY_BUDGET_S
-) -> dict[str, Any]:
-    """Per transition: median/mean delay of the detected, detected/missed counts, the share
-    within the budget (delay <= budget) and within the window (|delay| <= budget); plus both
-    shares over all transitions and ``missed`` (missed ones count as not within)."""
-    out: dict[str, Any] = {}
-    total = within = in_window = missed = 0
-    for name in TRANSITIONS:
-        present = [d[name] for d in delays if name in d]
-        found = np.array([v for v in present if v is not None], dtype=np.float64)
-        ok = int((found <= budget_s + 1e-9).sum())
-        window = int((np.abs(found) <= budget_s + 1e-9).sum())
-        total += len(present)
-        within += ok
-        in_window += window
-        missed += len(present) - int(found.size)
-        out[name] = {
-            "median_s": float(np.median(found)) if found.size else None,
-            "mean_s": float(found.mean()) if found.size else None,
-            "detected": int(found.size),
-            "missed": len(present) - int(found.size),
-            "within_budget": ok / len(present) if present else None,
-            "within_window": window / len(present) if present else None,
-        }
-    return {
-        "transitions": out,
-        "within_budget": within / total if total else None,
-        "within_window": in_window / total if total else None,
-        "missed": missed,
-    }
 
 
 def _switches(results: Sequence[TrialResult]) -> dict[str, Any]:
@@ -141,15 +107,6 @@ def _group(results: Sequence[TrialResult]) -> dict[str, Any]:
         "missed": delays["missed"],
         **_switches(results),
     }
-
-
-def rule_summary(results: Sequence[TrialResult]) -> dict[str, Any]:
-    """One ``by_rule`` entry: the headline figures of the results' accepted decisions against
-    JOY, ``onsets`` against the true onsets (synthetic data), both per speed (``by_speed``):
-    :func:`walkintent.replay.scoring.rule_report`."""
-    from walkintent.replay.scoring import rule_report
-
-    return rule_report(results)
 
 
 def _none_if_nan(value: float) -> float | None:
@@ -303,9 +260,6 @@ def _csv_text(rows: Sequence[dict[str, Any]]) -> str:
 
 def _rule_columns(name: str, result: TrialResult) -> dict[str, Any]:
     """A trial's figures under one rule, against JOY and (synthetic data) the true onsets."""
-    from walkintent.replay.delays import within_window
-    from walkintent.replay.scoring import trial_figures
-
     row: dict[str, Any] = {}
     for against, prefix in (("joy", f"{name}_"), ("onsets", f"{name}_onset_")):
         fig = trial_figures(result, against)

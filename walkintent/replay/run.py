@@ -62,7 +62,6 @@ from walkintent.replay.kinematic import (
 )
 from walkintent.replay.plots import plot_delays, plot_trial
 from walkintent.replay.report import (
-    rule_summary,
     rules_with_ceiling,
     summarize_results,
     write_decisions_csv,
@@ -70,6 +69,7 @@ from walkintent.replay.report import (
     write_summary,
     write_trials_csv,
 )
+from walkintent.replay.scoring import rule_report
 from walkintent.replay.simulate import TrialResult, reapply_rule, simulate_trials
 
 if TYPE_CHECKING:
@@ -319,11 +319,11 @@ def compare_rules(
     rescored: dict[str, tuple[DecisionRule, list[TrialResult]]] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """``by_rule``: every named rule re-applied to the results' per-window probabilities and
-    summarised (:func:`~walkintent.replay.report.rule_summary`: against JOY, the true onsets
+    summarised (:func:`~walkintent.replay.scoring.rule_report`: against JOY, the true onsets
     and per speed). The simulated rule keeps its own parameters (its entry equals the
     top-level figures); the others take the ``online`` section's defaults."""
     rescored = rescored or rescore_rules(results, live, online)
-    return {name: {"params": rule_config(rule), **rule_summary(rs)}
+    return {name: {"params": rule_config(rule), **rule_report(rs)}
             for name, (rule, rs) in rescored.items()}  # fmt: skip
 
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from walkintent.data.schema import STOP, TRANSITIONS
 from walkintent.metrics.functional.detection import frame_average_precision
-from walkintent.replay.delays import false_switches
+from walkintent.replay.delays import delay_summary, false_switches
 from walkintent.replay.simulate import METRIC_KEYS, TrialResult, online_figures
 
 __all__ = ["onset_targets", "reference_block", "rule_report", "trial_figures"]
@@ -91,8 +91,6 @@ def _map(results: Sequence[TrialResult], targets: Sequence[np.ndarray]) -> float
 def reference_block(results: Sequence[TrialResult], against: str = "joy") -> dict[str, Any] | None:
     """The figures of the results' accepted decisions against one reference (module doc);
     None when a trial has no such reference (``onsets`` on real data)."""
-    from walkintent.replay.report import delay_summary
-
     figures = [trial_figures(r, against) for r in results]
     if not results or any(f is None for f in figures):
         return None
