@@ -232,7 +232,7 @@ def truth(
     before it existed, replayed from its seed without rendering; only adds files."""
     from rich.progress import track
 
-    from walkintent.kinematics.truth import backfill_truth
+    from walkintent.synthetic.backfill import backfill_truth
 
     bar = None
     if not quiet:

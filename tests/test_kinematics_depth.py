@@ -23,14 +23,14 @@ from walkintent.data.schema import (
 from walkintent.data.writer import write_dataset_info, write_trial
 from walkintent.kinematics import cache as kin_cache
 from walkintent.kinematics.accuracy import trial_errors
-from walkintent.kinematics.depth import GeometryConfig, LegGeometry, LegKinematics
-from walkintent.kinematics.features import (
-    LEG_FEATURES,
-    POSE_FEATURES,
-    FloorFrame,
-    depth_stream,
+from walkintent.kinematics.depth import (
+    GeometryConfig,
+    LegGeometry,
+    LegKinematics,
     measure_depth_stream,
 )
+from walkintent.kinematics.features import LEG_FEATURES, POSE_FEATURES, FloorFrame
+from walkintent.kinematics.streams import depth_stream
 from walkintent.masks.depth import depth_masks, known_floor
 from walkintent.masks.quality import classify
 from walkintent.synthetic.camera import Geometry, make_camera

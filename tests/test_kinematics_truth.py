@@ -24,15 +24,11 @@ from walkintent.data.schema import (
 )
 from walkintent.data.writer import write_dataset_info, write_trial
 from walkintent.errors import WalkIntentError
-from walkintent.kinematics.features import LEG_FEATURES, ODOMETRY_FEATURES, truth_stream
-from walkintent.kinematics.truth import (
-    TRUTH_FILE,
-    TrialTruth,
-    backfill_truth,
-    load_truth,
-    truth_bytes,
-)
+from walkintent.kinematics.features import LEG_FEATURES, ODOMETRY_FEATURES
+from walkintent.kinematics.streams import truth_stream
+from walkintent.synthetic.backfill import backfill_truth
 from walkintent.synthetic.generator import generate_dataset
+from walkintent.synthetic.truth import TRUTH_FILE, TrialTruth, load_truth, truth_bytes
 
 
 @pytest.fixture(scope="module")

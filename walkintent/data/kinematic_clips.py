@@ -60,14 +60,14 @@ def kinematic_stream(
     (``depth`` or ``truth``) at ``params``' 15 Hz frames, with the walker's odometry features
     when ``odometry`` and (truth only) the pelvis when ``pelvis``. A trial without the source
     (no truth on real data) is a one-line error naming it."""
-    from walkintent.kinematics import features
+    from walkintent.kinematics import streams
 
     if source == "depth":
         if pelvis:
             raise ConfigError("the pelvis features exist only in the generator's truth")
-        return features.depth_stream(trial, params, odometry=odometry)
+        return streams.depth_stream(trial, params, odometry=odometry)
     if source == "truth":
-        stream = features.truth_stream(trial, params, odometry=odometry, extras=pelvis)
+        stream = streams.truth_stream(trial, params, odometry=odometry, extras=pelvis)
         if stream is None:
             raise ConfigError(
                 f"{trial.path}: no truth/kinematics.npz (temporal.kinematics: truth needs a "

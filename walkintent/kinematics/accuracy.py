@@ -1,7 +1,7 @@
 """How well the depth geometry measures the legs: errors against the generator's truth.
 
 For each trial with ``truth/kinematics.npz``, :func:`trial_errors` runs the depth extraction
-(:func:`~walkintent.kinematics.features.measure_depth_stream`, no cache: it is also timed) and
+(:func:`~walkintent.kinematics.depth.measure_depth_stream`, no cache: it is also timed) and
 compares each valid feature with the truth at the same tick: the 3-D distance of each foot point
 and shank point (cm), the absolute angle difference of each foot yaw and shank pitch (degrees),
 the inter-foot distance (cm), and the share of ticks each is valid.  :func:`summarize` gives
@@ -20,11 +20,9 @@ import numpy as np
 from walkintent.data.format import TrialRecording
 from walkintent.data.schema import FEET
 from walkintent.errors import WalkIntentError
-from walkintent.kinematics.features import (
-    KinematicStream,
-    measure_depth_stream,
-    truth_stream,
-)
+from walkintent.kinematics.depth import measure_depth_stream
+from walkintent.kinematics.features import KinematicStream
+from walkintent.kinematics.streams import truth_stream
 
 #: What is compared: name -> (kind, unit).
 MEASURES = {

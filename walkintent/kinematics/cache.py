@@ -28,8 +28,8 @@ import numpy as np
 from walkintent import atomic
 from walkintent.data.cache import PrepParams, default_cache_dir, selection_key
 from walkintent.data.format import TrialRecording
-from walkintent.kinematics.depth import GeometryConfig
-from walkintent.kinematics.features import LEG_FEATURES, KinematicStream, measure_depth_stream
+from walkintent.kinematics.depth import GeometryConfig, measure_depth_stream
+from walkintent.kinematics.features import LEG_FEATURES, KinematicStream
 from walkintent.masks.source import source_params
 
 log = logging.getLogger(__name__)

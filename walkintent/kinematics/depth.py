@@ -35,22 +35,37 @@ and its features NaN; so is every feature of a frame whose mask the quality cont
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
 
 from walkintent.data.schema import CameraInfo
+from walkintent.errors import ConfigError
 from walkintent.kinematics.features import (
+    LEG_FEATURES,
     N_POSE,
     SHANK_HEIGHT_M,
     FloorFrame,
+    KinematicStream,
     RateState,
+    flag_unfilled,
+    frame_selection,
     lean,
     pose_vector,
 )
-from walkintent.masks.depth import DepthMaskConfig, Plane, _ray_maps, keep_central_components
+from walkintent.masks.depth import (
+    DepthMaskConfig,
+    Plane,
+    _ray_maps,
+    floor_plane,
+    keep_central_components,
+)
 from walkintent.masks.quality import QualityConfig, classify
+
+if TYPE_CHECKING:
+    from walkintent.data.cache import PrepParams
+    from walkintent.data.format import TrialRecording
 
 GEOMETRY_VERSION = 1
 _OPEN = np.ones((3, 3), np.uint8)
@@ -430,3 +445,35 @@ class LegKinematics:
         mask, usable = self.mask(depth)
         pose, ok = self.geometry.measure(depth, mask, time_s, usable)
         return self.rates.step(pose, ok, tick)
+
+
+def measure_depth_stream(
+    trial: TrialRecording, params: PrepParams | None = None
+) -> KinematicStream:
+    """:func:`~walkintent.kinematics.streams.depth_stream` without the cache: every kept frame
+    through :class:`LegKinematics`, one at a time, as a walker would."""
+    selection = frame_selection(trial, params)
+    depth = trial.read_depth_stream(selection.depth)
+    try:
+        plane = floor_plane(depth, trial.camera, DepthMaskConfig())
+    except ValueError as exc:  # no camera geometry and no floor to fit it to
+        raise ConfigError(
+            f"{trial.path}: {exc}; give camera.height_m and camera.pitch_deg in "
+            f"{trial.dataset_file.name} to use the known floor"
+        ) from None
+    extractor = LegKinematics(trial.camera, plane, target_fps=selection.target_fps)
+    times = trial.frame_times(selection.rgb)
+    values = np.full((len(depth), len(LEG_FEATURES)), np.nan)
+    valid = np.zeros(values.shape, dtype=bool)
+    for i in range(len(depth)):
+        values[i], valid[i] = extractor.step(depth[i], int(selection.ticks[i]), float(times[i]))
+    values, valid = flag_unfilled(values, valid, selection, LEG_FEATURES)
+    return KinematicStream(
+        names=LEG_FEATURES,
+        times_s=times,
+        values=values.astype(np.float32),
+        valid=valid,
+        ticks=selection.ticks.astype(np.int64),
+        camera_frames=selection.rgb.astype(np.int64),
+        target_fps=selection.target_fps,
+    )

@@ -29,25 +29,26 @@ A :class:`KinematicStream` holds one trial at the model rate, row ``i`` = kept f
 preparation's frame selection (:meth:`walkintent.data.cache.PrepParams.frames`), so row ``i`` is
 frame ``i`` of the frame cache's whole-trial entry (:meth:`FrameCache.trial_frames`) and of the
 replay's windows; ``ticks`` jumps over a gap (format 1.1) exactly as the entry's ticks do, and no
-rate spans a gap.  Two sources give the same leg features: :func:`truth_stream` (synthetic
-``truth/kinematics.npz``) and :func:`depth_stream` (:mod:`walkintent.kinematics.depth`).
+rate spans a gap (:func:`frame_selection`, :func:`flag_unfilled`).  Two sources give the same
+leg features (:mod:`walkintent.kinematics.streams`): the synthetic ``truth/kinematics.npz`` and
+the depth frames (:mod:`walkintent.kinematics.depth`); this module is the layout and the core
+they share.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from walkintent.data.cache import PrepParams
 from walkintent.data.schema import FEET, CameraInfo
-from walkintent.errors import ConfigError
+from walkintent.masks.depth import Plane, known_floor
 
 if TYPE_CHECKING:
-    from walkintent.data.cache import PrepParams
     from walkintent.data.format import TrialRecording
-    from walkintent.masks.depth import Plane
+    from walkintent.data.sequences import FrameSelection
 
 #: Height above the floor of the shank point (metres): low enough that the walker's camera
 #: (0.45 m up, pitched down) sees it at every phase of the gait, high enough to be off the shoe.
@@ -109,8 +110,6 @@ class FloorFrame:
     @classmethod
     def from_camera(cls, camera: CameraInfo) -> FloorFrame | None:
         """From ``camera.height_m`` / ``pitch_deg``, or None when either is missing."""
-        from walkintent.masks.depth import known_floor
-
         plane = known_floor(camera)
         return None if plane is None else cls.from_plane(plane)
 
@@ -215,7 +214,8 @@ def rates(
     return d, ok
 
 
-def _wrap(angle: np.ndarray) -> np.ndarray:
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Angles to [-pi, pi): a heading difference or rate taken on the circle."""
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
@@ -229,7 +229,7 @@ def with_rates(
     """:data:`LEG_FEATURES` rows from :data:`POSE_FEATURES` rows."""
     d, ok = rates(pose, pose_ok, ticks, target_fps)
     angles = _angle_columns(POSE_FEATURES)
-    d[:, angles] = _wrap(d[:, angles] / target_fps) * target_fps
+    d[:, angles] = wrap_angle(d[:, angles] / target_fps) * target_fps
     return np.concatenate([pose, d], axis=1), np.concatenate([pose_ok, ok], axis=1)
 
 
@@ -254,7 +254,7 @@ class RateState:
                 both, np.stack([prev_ok, pose_ok]), np.array([prev_tick, tick]), self.target_fps
             )
             d, ok = d2[1], ok2[1]
-            d[self._angles] = _wrap(d[self._angles] / self.target_fps) * self.target_fps
+            d[self._angles] = wrap_angle(d[self._angles] / self.target_fps) * self.target_fps
         self._last = (pose, pose_ok, tick)
         return np.concatenate([pose, d]), np.concatenate([pose_ok, ok])
 
@@ -291,7 +291,15 @@ def truth_pose(
     return pose_vector(foot, foot_yaw, shank, pitch, ok, ok, floor)
 
 
-def _unfilled(
+# --------------------------------------------------------------------------- the rows
+
+
+def frame_selection(trial: TrialRecording, params: PrepParams | None = None) -> FrameSelection:
+    """The preparation's frame selection of ``trial``: a stream's rows are its kept frames."""
+    return (params or PrepParams()).frames(trial)
+
+
+def flag_unfilled(
     values: np.ndarray, valid: np.ndarray, selection: Any, names: tuple[str, ...]
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rows of ticks that a bridged gap filled with the nearest frame (format 1.1) are kept, so
@@ -309,171 +317,3 @@ def _unfilled(
     valid[np.ix_(after, rate)] = False
     values[~valid] = np.nan
     return values, valid
-
-
-def _floor_of(trial: TrialRecording) -> FloorFrame:
-    floor = FloorFrame.from_camera(trial.camera)
-    if floor is None:
-        raise ConfigError(
-            f"{trial.dataset_file}: camera.height_m and camera.pitch_deg are needed to put the "
-            "truth in the walker frame"
-        )
-    return floor
-
-
-def _selection(trial: TrialRecording, params: PrepParams | None):  # type: ignore[no-untyped-def]
-    from walkintent.data.cache import PrepParams
-
-    return (params or PrepParams()).frames(trial)
-
-
-def truth_stream(
-    trial: TrialRecording,
-    params: PrepParams | None = None,
-    *,
-    odometry: bool = False,
-    extras: bool = False,
-) -> KinematicStream | None:
-    """The trial's :data:`LEG_FEATURES` from its generator truth, at the model rate (rows =
-    the frame cache's whole-trial frames); None when the trial has no truth (real data).
-
-    ``odometry`` appends :data:`ODOMETRY_FEATURES`, ``extras`` :data:`TRUTH_EXTRA_FEATURES`.
-    Every value is valid (the truth is complete) except the rates of the first row and after
-    a gap.
-    """
-    from walkintent.kinematics.truth import load_truth
-
-    truth = load_truth(trial.path)
-    if truth is None:
-        return None
-    if truth.n_frames != trial.meta.n_frames:
-        from walkintent.errors import RecordingFormatError
-
-        raise RecordingFormatError(
-            trial.path / "truth/kinematics.npz",
-            f"holds {truth.n_frames} frames but trial.json says n_frames = {trial.meta.n_frames}",
-        )
-    selection = _selection(trial, params)
-    idx = selection.rgb
-    floor = _floor_of(trial)
-    arrays = {k: getattr(truth, k)[idx] for k in ("heel", "toe", "ankle", "knee")}
-    pose, pose_ok = truth_pose(arrays, floor)
-    values, valid = with_rates(pose, pose_ok, selection.ticks, selection.target_fps)
-    names = LEG_FEATURES
-    parts, oks = [values], [valid]
-    if odometry:
-        odo = np.stack([truth.walker_speed[idx], truth.walker_yaw_rate[idx]], axis=1)
-        parts.append(odo)
-        oks.append(np.ones(odo.shape, dtype=bool))
-        names = names + ODOMETRY_FEATURES
-    if extras:
-        pelvis = floor.to_walker(truth.pelvis[idx])
-        heading = _wrap(truth.pelvis_heading[idx] - truth.walker_yaw[idx])
-        rate, rate_ok = rates(
-            truth.pelvis_heading[idx, None],
-            np.ones((len(idx), 1), bool),
-            selection.ticks,
-            selection.target_fps,
-        )
-        extra = np.stack(
-            [pelvis[:, 0], pelvis[:, 1], truth.pelvis_speed[idx], heading, rate[:, 0]], axis=1
-        )
-        extra_ok = np.ones(extra.shape, dtype=bool)
-        extra_ok[:, -1] = rate_ok[:, 0]
-        parts.append(extra)
-        oks.append(extra_ok)
-        names = names + TRUTH_EXTRA_FEATURES
-    values, valid = _unfilled(
-        np.concatenate(parts, axis=1), np.concatenate(oks, axis=1), selection, names
-    )
-    return KinematicStream(
-        names=names,
-        times_s=trial.frame_times(idx),
-        values=values.astype(np.float32),
-        valid=valid,
-        ticks=selection.ticks.astype(np.int64),
-        camera_frames=idx.astype(np.int64),
-        target_fps=selection.target_fps,
-    )
-
-
-# --------------------------------------------------------------------------- the depth source
-
-
-def depth_stream(
-    trial: TrialRecording,
-    params: PrepParams | None = None,
-    *,
-    odometry: bool = False,
-    cache: bool = True,
-    cache_root: Path | str | None = None,
-) -> KinematicStream:
-    """The trial's :data:`LEG_FEATURES` measured from its depth frames and depth leg masks
-    (:mod:`walkintent.kinematics.depth`), at the model rate (the same rows as
-    :func:`truth_stream` and the frame cache's whole-trial entry).
-
-    Cached under the preparation cache (``cache_root``, default the frame cache's folder) by
-    the trial's fingerprint, the selection parameters and the geometry's and masks' settings
-    (:mod:`walkintent.kinematics.cache`).  ``odometry`` appends :data:`ODOMETRY_FEATURES` from
-    the trial's odometry; the recording format has none yet, so only the synthetic truth can
-    give it (ConfigError naming the trial otherwise).
-    """
-    from walkintent.kinematics.cache import cached_depth_stream
-
-    stream = cached_depth_stream(trial, params, use_cache=cache, root=cache_root)
-    if not odometry:
-        return stream
-    from walkintent.kinematics.truth import load_truth
-
-    truth = load_truth(trial.path)
-    if truth is None:
-        raise ConfigError(
-            f"{trial.path}: no walker odometry in this recording (only synthetic trials have "
-            "it, in truth/kinematics.npz); leave odometry off"
-        )
-    idx = stream.camera_frames
-    odo = np.stack([truth.walker_speed[idx], truth.walker_yaw_rate[idx]], axis=1)
-    return KinematicStream(
-        names=stream.names + ODOMETRY_FEATURES,
-        times_s=stream.times_s,
-        values=np.concatenate([stream.values, odo.astype(np.float32)], axis=1),
-        valid=np.concatenate([stream.valid, np.ones(odo.shape, dtype=bool)], axis=1),
-        ticks=stream.ticks,
-        camera_frames=stream.camera_frames,
-        target_fps=stream.target_fps,
-    )
-
-
-def measure_depth_stream(
-    trial: TrialRecording, params: PrepParams | None = None
-) -> KinematicStream:
-    """:func:`depth_stream` without the cache: every kept frame through
-    :class:`~walkintent.kinematics.depth.LegKinematics`, one at a time, as a walker would."""
-    from walkintent.kinematics.depth import LegKinematics
-    from walkintent.masks.depth import DepthMaskConfig, floor_plane
-
-    selection = _selection(trial, params)
-    depth = trial.read_depth_stream(selection.depth)
-    try:
-        plane = floor_plane(depth, trial.camera, DepthMaskConfig())
-    except ValueError as exc:  # no camera geometry and no floor to fit it to
-        raise ConfigError(
-            f"{trial.path}: {exc}; give camera.height_m and camera.pitch_deg in "
-            f"{trial.dataset_file.name} to use the known floor"
-        ) from None
-    extractor = LegKinematics(trial.camera, plane, target_fps=selection.target_fps)
-    times = trial.frame_times(selection.rgb)
-    values = np.full((len(depth), len(LEG_FEATURES)), np.nan)
-    valid = np.zeros(values.shape, dtype=bool)
-    for i in range(len(depth)):
-        values[i], valid[i] = extractor.step(depth[i], int(selection.ticks[i]), float(times[i]))
-    values, valid = _unfilled(values, valid, selection, LEG_FEATURES)
-    return KinematicStream(
-        names=LEG_FEATURES,
-        times_s=times,
-        values=values.astype(np.float32),
-        valid=valid,
-        ticks=selection.ticks.astype(np.int64),
-        camera_frames=selection.rgb.astype(np.int64),
-        target_fps=selection.target_fps,
-    )

@@ -56,7 +56,7 @@ CEILING_OVERRIDES: dict[str, Any] = {
 
 def has_truth(trials: Sequence[TrialRecording]) -> bool:
     """Whether every trial carries the generator's truth (synthetic data made with it)."""
-    from walkintent.kinematics.truth import truth_path
+    from walkintent.synthetic.truth import truth_path
 
     return bool(trials) and all(truth_path(t.path).is_file() for t in trials)
 

@@ -20,7 +20,6 @@ import numpy as np
 
 from walkintent.data.schema import CameraInfo, DatasetInfo, TrialData, TrialMeta
 from walkintent.data.writer import prepare_output, write_dataset_info, write_trial
-from walkintent.kinematics.truth import TRUTH_FILE, TrialTruth, truth_bytes, truth_from_simulation
 from walkintent.synthetic import gait
 from walkintent.synthetic.camera import Geometry, crop_roi, make_camera
 from walkintent.synthetic.circuits import (
@@ -41,6 +40,7 @@ from walkintent.synthetic.motion import WalkerPose, commanded_speed, follow, pel
 from walkintent.synthetic.participants import SimParticipant, sample_participants
 from walkintent.synthetic.render import LegRenderer, render_frames
 from walkintent.synthetic.scene import Background
+from walkintent.synthetic.truth import TRUTH_FILE, TrialTruth, truth_bytes, truth_from_simulation
 
 DATASET_NAME = "walkintent-synthetic"
 
@@ -121,7 +121,7 @@ def synthesize_trial(
 
     ``extra`` holds the simulation's ground truth for tests and debugging: ``onsets_s``,
     ``delays``, ``legs`` (world-frame poses), ``walker``, ``steps``, ``path`` (the pelvis) and
-    ``truth`` (the :class:`~walkintent.kinematics.truth.TrialTruth` written beside the frames).
+    ``truth`` (the :class:`~walkintent.synthetic.truth.TrialTruth` written beside the frames).
     """
     rng = np.random.default_rng(rng_seed)
     sim = simulate(participant, spec, rng)

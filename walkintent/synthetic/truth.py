@@ -2,11 +2,10 @@
 
 Generator truth, never a model input: the leg points, pelvis and walker motion the simulation
 drew the frames from, and the true onsets.  ``walkintent synth`` writes it into every trial
-folder; a dataset made before it existed gets it from its seed with :func:`backfill_truth`
-(``walkintent data truth DIR --seed N``), which replays the generator's randomness exactly
-without rendering a frame (the simulation draws all of its random numbers before the renderer
-draws any).  Real recordings have no such file and nothing reads it there: :func:`load_truth`
-returns None.
+folder; a dataset made before it existed gets it from its seed with
+:func:`walkintent.synthetic.backfill.backfill_truth` (``walkintent data truth DIR --seed N``).
+Real recordings have no such file and nothing reads it there: :func:`load_truth` returns None.
+The generator writes this file and the kinematics read it, so it lives below both.
 
 The file is not part of a trial's fingerprint (:meth:`TrialRecording.fingerprint` hashes the
 metadata, labels and frame files only), so adding it changes no cache key.
@@ -37,16 +36,17 @@ from __future__ import annotations
 import io
 import os
 import zipfile
-from collections.abc import Callable, Iterable
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from walkintent import atomic
 from walkintent.data.schema import TRANSITIONS, CameraInfo
-from walkintent.errors import RecordingFormatError, WalkIntentError
+from walkintent.errors import RecordingFormatError
+from walkintent.synthetic.camera import Geometry
+from walkintent.synthetic.motion import to_walker
 
 if TYPE_CHECKING:
     from walkintent.synthetic.generator import Simulation
@@ -113,9 +113,6 @@ _SHAPES: dict[str, tuple[int, ...]] = {
 
 def truth_from_simulation(sim: Simulation, camera: CameraInfo) -> TrialTruth:
     """The truth of a simulated trial, in the camera frame of ``camera`` (pure)."""
-    from walkintent.synthetic.camera import Geometry
-    from walkintent.synthetic.motion import to_walker
-
     geometry = Geometry(camera)
     legs, walker, path = sim.legs, sim.walker, sim.path
     t = path.t
@@ -205,97 +202,3 @@ def load_truth(trial_dir: Path | str) -> TrialTruth | None:
     if data["onsets_s"].shape != (len(TRANSITIONS),):
         raise RecordingFormatError(path, f"array 'onsets_s' must hold {len(TRANSITIONS)} onsets")
     return TrialTruth(**{f.name: data[f.name].astype(np.float64) for f in fields(TrialTruth)})
-
-
-# --------------------------------------------------------------------------- backfill
-
-
-@dataclass(frozen=True)
-class BackfillReport:
-    written: int
-    kept: int  # already there and equal to the replay
-
-
-def _schedules(participants: int, trials_per_circuit: int, seed: int) -> dict[str, Any]:
-    from walkintent.synthetic.circuits import schedule
-    from walkintent.synthetic.participants import sample_participants
-
-    people = sample_participants(participants, seed)
-    specs = {}
-    for person in people:
-        for spec in schedule(person.info.id, trials_per_circuit, seed):
-            specs[spec.trial_id] = (person, spec)
-    return specs
-
-
-def replay_truth(root: Path | str, seed: int) -> Iterable[tuple[Path, TrialTruth]]:
-    """Replay every trial of the synthetic dataset at ``root`` from ``seed``: its truth.
-
-    The number of participants and of trials per circuit come from the dataset itself; each
-    trial's replayed metadata and labels must equal the ones on disk (else the seed, or the
-    generator version, is not the one that made the dataset: WalkIntentError naming the trial).
-    """
-    from walkintent.data.format import open_dataset
-    from walkintent.synthetic.circuits import CIRCUITS, SPEEDS_MPS
-    from walkintent.synthetic.generator import simulate, simulated_meta, trial_seed
-
-    recordings = open_dataset(root)
-    info = recordings.info
-    if not info.synthetic:
-        raise WalkIntentError(
-            f"{recordings.root / 'dataset.json'}: not a synthetic dataset (no truth to replay)"
-        )
-    per_person = {}
-    for trial in recordings.trials:
-        per_person[trial.meta.participant] = per_person.get(trial.meta.participant, 0) + 1
-    most = max(per_person.values())
-    per_circuit = max(1, -(-most // (len(CIRCUITS) * len(SPEEDS_MPS))))
-    specs = _schedules(len(info.participants), per_circuit, seed)
-    for trial in recordings.trials:
-        found = specs.get(trial.meta.trial_id)
-        if found is None:
-            raise WalkIntentError(
-                f"{trial.path}: trial {trial.meta.trial_id} is not in the schedule of seed {seed}"
-            )
-        person, spec = found
-        rng = np.random.default_rng(trial_seed(seed, spec.participant, spec.index))
-        sim = simulate(person, spec, rng)
-        meta = simulated_meta(spec, sim)
-        if meta != trial.meta or not (
-            np.array_equal(sim.joy, trial.joy) and np.array_equal(sim.vel, trial.vel)
-        ):
-            raise WalkIntentError(
-                f"{trial.path}: seed {seed} does not replay this trial (its trial.json or "
-                "labels.csv differ from the replay): give the seed the dataset was made with"
-            )
-        yield trial.path, truth_from_simulation(sim, info.camera)
-
-
-def backfill_truth(
-    root: Path | str,
-    seed: int,
-    progress: Callable[[Iterable[Any]], Iterable[Any]] | None = None,
-) -> BackfillReport:
-    """Add ``truth/kinematics.npz`` to every trial of a synthetic dataset that lacks it.
-
-    Only adds files: a trial whose truth is already there is compared with the replay and kept
-    (WalkIntentError when it differs); no other file is touched, so no fingerprint or cache key
-    changes.  Each trial is replayed and checked against its files before its truth is
-    written, so an interruption or a wrong seed leaves only correct truth files behind.
-    """
-    written = kept = 0
-    replay = replay_truth(root, seed)
-    for folder, truth in replay if progress is None else progress(replay):
-        path = truth_path(folder)
-        data = truth_bytes(truth)
-        if path.exists():
-            if path.read_bytes() != data:
-                raise WalkIntentError(
-                    f"{path}: differs from the replay of seed {seed} (left as it is)"
-                )
-            kept += 1
-            continue
-        path.parent.mkdir(parents=True, exist_ok=True)
-        atomic.write_bytes(path, data)
-        written += 1
-    return BackfillReport(written=written, kept=kept)
