@@ -20,7 +20,6 @@ plus ``clips``, counted from the labels alone.
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -32,8 +31,7 @@ from walkintent.data.datamodule import WalkIntentDataModule, worker_init
 from walkintent.data.format import TrialRecording
 from walkintent.data.labels import LABEL_SOURCES
 from walkintent.data.schema import CLASSES
-from walkintent.data.sequences import DEFAULT_BRIDGE_TICKS
-from walkintent.data.splits import SPLIT_NAMES, Split
+from walkintent.data.splits import SPLIT_NAMES
 from walkintent.data.summary import split_trials
 from walkintent.errors import ConfigError
 
@@ -43,34 +41,17 @@ log = logging.getLogger(__name__)
 class ClipDataModule(WalkIntentDataModule):
     """Whole-trial clips of the train/val/test participants (module docstring).
 
-    The arguments are :class:`WalkIntentDataModule`'s (``masks`` must stay None: clips have no
-    masks) plus the config's ``temporal`` section: ``clip_len``, ``clip_stride``,
+    The clip options are the config's ``temporal`` section: ``clip_len``, ``clip_stride``,
     ``eval_clip_len``, ``warmup`` (an int: resolve the config's None to the head's default
-    before), ``label_source``, ``anticipation_s`` and ``balanced``.
+    before), ``label_source``, ``anticipation_s`` and ``balanced``; every other keyword argument
+    is :class:`WalkIntentDataModule`'s, passed on as it is (``masks`` must stay None: clips have
+    no masks), so its signature is written once.
     """
 
     def __init__(
         self,
         data_dir: Path | str | None = None,
-        input_form: str = "dif",
-        crop: bool = False,
-        image_size: int = 224,
-        batch_size: int = 64,
-        num_workers: int = 2,
-        split: Split | Mapping[str, Any] | None = None,
-        seed: int = 0,
-        augment: bool = True,
-        cache_dir: Path | str | None = None,
-        pin_memory: bool = False,
-        target_fps: float = 15.0,
-        seq_len: int = 40,
-        window: int = 4,
-        max_snap_s: float = 0.5,
-        masks: str | None = None,
-        timestamp_tolerance_s: float | None = None,
-        bridge_ticks: int = DEFAULT_BRIDGE_TICKS,
-        allow_missing_classes: bool = False,
-        mask_rejection: str = "sequence",
+        *,
         clip_len: int = 24,
         clip_stride: int = 8,
         eval_clip_len: int = 96,
@@ -78,8 +59,9 @@ class ClipDataModule(WalkIntentDataModule):
         label_source: str = "joy_snapped",
         anticipation_s: float = 0.0,
         balanced: bool = True,
+        **kwargs: Any,
     ) -> None:
-        if masks is not None:
+        if kwargs.get("masks") is not None:
             raise ConfigError("approach 4's clips have no masks (masks must be None)")
         if warmup is None:
             raise ConfigError(
@@ -102,28 +84,7 @@ class ClipDataModule(WalkIntentDataModule):
             )
         if anticipation_s < 0:
             raise ConfigError(f"anticipation_s must be >= 0, got {anticipation_s}")
-        super().__init__(
-            data_dir=data_dir,
-            input_form=input_form,
-            crop=crop,
-            image_size=image_size,
-            batch_size=batch_size,
-            num_workers=num_workers,
-            split=split,
-            seed=seed,
-            augment=augment,
-            cache_dir=cache_dir,
-            pin_memory=pin_memory,
-            target_fps=target_fps,
-            seq_len=seq_len,
-            window=window,
-            max_snap_s=max_snap_s,
-            masks=masks,
-            timestamp_tolerance_s=timestamp_tolerance_s,
-            bridge_ticks=bridge_ticks,
-            allow_missing_classes=allow_missing_classes,
-            mask_rejection=mask_rejection,
-        )
+        super().__init__(data_dir, **kwargs)
         temporal = {
             "clip_len": int(clip_len),
             "clip_stride": int(clip_stride),

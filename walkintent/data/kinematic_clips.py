@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -217,7 +218,8 @@ class KinematicClipDataModule(ClipDataModule):
 
     def __init__(
         self,
-        *args: Any,
+        data_dir: Path | str | None = None,
+        *,
         kinematics: str = "depth",
         odometry: bool = False,
         pelvis: bool = False,
@@ -228,7 +230,7 @@ class KinematicClipDataModule(ClipDataModule):
                 f"temporal.kinematics must be one of {', '.join(KINEMATIC_SOURCES)}; "
                 f"got {kinematics!r}"
             )
-        super().__init__(*args, **kwargs)
+        super().__init__(data_dir, **kwargs)
         # The configured workers measure the depth streams before training (prepare_data);
         # the loaders need none: a clip is a slice of an array in memory, workers only cost.
         self.prepare_workers = self.num_workers
