@@ -26,6 +26,7 @@ from walkintent.experiment import FitOptions
 from walkintent.study import Candidate, run_cv, run_study, select_best, select_cells, study_grid
 from walkintent.study.grid import Cell, beyond_cells, cell_config, encoder_cell, override_scope
 from walkintent.study.results import CellResult, best_cell
+from walkintent.study.runner import make_report
 from walkintent.study.tables import (
     beyond_table,
     focus_table,
@@ -485,6 +486,30 @@ def test_rerunning_a_finished_study_trains_nothing(
     _study(study["out"], study["data"], [])
     for stem in ("trials", "paper_validation", "focus_test"):
         assert (study["out"] / "tables" / f"{stem}.md").is_file(), stem
+
+
+@pytest.mark.slow
+def test_the_report_stage_alone_trains_nothing(
+    study: dict, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """make_report on a finished study folder: the selection, the reused simulation, the tables
+    and report.md, from the cells' folders alone (train_cells is never called)."""
+
+    def refuse(*args: Any, **kwargs: Any) -> None:
+        raise AssertionError("the report stage trains, evaluates and simulates nothing here")
+
+    for target in ("study.runs.fit", "study.runner.evaluate_focus", "study.runner.run_simulation",
+                   "study.runner.train_cells", "focus.sequences.trial_cam_figure"):  # fmt: skip
+        monkeypatch.setattr(f"walkintent.{target}", refuse)
+    out = study["out"]
+    info = json.loads((out / "study.json").read_text())
+    (out / "report.md").unlink()
+    lines: list[str] = []
+    result = make_report(out, "quick", info, data_dir=study["data"], echo=lines.append)
+    assert lines == [f"simulation of {result.best.cell.name}: skipped (done)"]
+    assert result.report == out / "report.md" and result.report.is_file()
+    assert [r.cell.name for r in result.results] == list(CELLS)
+    assert json.loads((out / "study.json").read_text())["best"] == result.best.cell.name
 
 
 @pytest.mark.slow

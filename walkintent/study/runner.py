@@ -1,5 +1,9 @@
 """``run_study``: train the paper's grid, evaluate focus, simulate the best cell, write the tables.
 
+Two stages, one function each: :func:`train_cells` trains (or resumes, or skips) the chosen
+cells with their focus; :func:`make_report` selects, simulates and writes the tables, figures
+and report from the finished cells' folders alone. ``run_study`` (the CLI's ``study``) runs both.
+
 Everything lands in one folder (default ``runs/study-<preset>``)::
 
     <out>/
@@ -95,7 +99,7 @@ from walkintent.study.selection import F1_TIE
 from walkintent.study.tables import trial_delays_table, write_beyond_tables, write_study_tables
 from walkintent.study.trials import TrialSpec, paper_trials
 
-__all__ = ["StudyResult", "default_study_dir", "run_study"]
+__all__ = ["StudyResult", "default_study_dir", "make_report", "run_study", "train_cells"]
 
 Echo = Callable[[str], None]
 
@@ -314,23 +318,59 @@ def run_study(
     trials: Sequence[TrialSpec] | None = None,
 ) -> StudyResult:
     """Run the cells of the grid that ``only`` selects (all by default), then the selection,
-    the simulation, the tables and the report over every finished cell (see the module doc).
+    the simulation, the tables and the report over every finished cell (see the module doc):
+    :func:`train_cells`, then :func:`make_report`.
 
     ``beyond`` adds the approach-4 cells after the grid's (``only`` selects among both);
     ``callbacks`` are given to every ``fit`` (e.g. custom logging); ``trials``: the
     representative trials (default the paper's A and B, :func:`paper_trials`).
     """
-    from walkintent.data.api import load_recordings
     from walkintent.experiment import default_preset
 
     preset = preset or default_preset()
+    out = Path(out) if out is not None else default_study_dir(preset)
+    info = train_cells(
+        out,
+        preset,
+        data_dir=data_dir,
+        overrides=overrides,
+        only=only,
+        focus_max_images=focus_max_images,
+        progress=progress,
+        echo=echo,
+        callbacks=callbacks,
+        beyond=beyond,
+    )
+    return make_report(
+        out, preset, info, data_dir=data_dir, simulate=simulate, echo=echo, beyond=beyond,
+        trials=trials,
+    )  # fmt: skip
+
+
+def train_cells(
+    out: Path,
+    preset: str,
+    *,
+    data_dir: str | Path | None = None,
+    overrides: Sequence[str] = (),
+    only: Sequence[str] | None = None,
+    focus_max_images: int | None = None,
+    progress: bool = True,
+    echo: Echo = print,
+    callbacks: Sequence[L.Callback] = (),
+    beyond: bool = False,
+) -> dict[str, Any]:
+    """Train (or resume, or skip) the cells of ``preset``'s grid that ``only`` selects, each
+    with its focus, in ``out``; returns the provenance record written to ``study.json``
+    (:func:`make_report` completes it). ``beyond`` adds the approach-4 cells."""
+    from walkintent.data.api import load_recordings
+
     grid = study_grid(preset)
     beyond_extra = beyond_cells(preset)
     approaches = (*APPROACHES, BEYOND_APPROACH) if beyond else APPROACHES
     chosen = select_cells([*grid, *beyond_extra] if beyond else grid, only)
     overrides = list(overrides)
     scope = override_scope(preset, overrides, approaches)
-    out = Path(out) if out is not None else default_study_dir(preset)
     data = str(load_recordings(data_dir, progress=progress).root.resolve())
     _check_study_folder(out, preset, data)
     _check_encoders(out, chosen)
@@ -372,7 +412,27 @@ def run_study(
             callbacks=callbacks,
             say=lambda line, prefix=prefix: echo(prefix + line),
         )
+    return info
 
+
+def make_report(
+    out: Path,
+    preset: str,
+    info: dict[str, Any],
+    *,
+    data_dir: str | Path | None = None,
+    simulate: bool = True,
+    echo: Echo = print,
+    beyond: bool = False,
+    trials: Sequence[TrialSpec] | None = None,
+) -> StudyResult:
+    """The report stage over every finished cell in ``out``, nothing trained: the selection,
+    the simulation of the selected cell and of the paper's (reused when current; made afresh
+    only when ``simulate``), the tables, the comparison with the paper, the trial figures and
+    ``report.md``. ``info`` is the provenance record of :func:`train_cells`, completed and
+    written to ``study.json``; ``beyond`` simulates the finished approach-4 cells too."""
+    grid = study_grid(preset)
+    beyond_extra = beyond_cells(preset)
     results = finished_cells(out, grid)
     best = best_cell(results)
     sim_dir = out / "simulation"
