@@ -34,6 +34,7 @@ from walkintent.data.sequences import FrameSelection
 from walkintent.data.splits import SPLIT_NAMES
 from walkintent.errors import ConfigError, WalkIntentError
 from walkintent.kinematics.prepare import prepare_depth_streams
+from walkintent.vocab import KINEMATIC_SOURCES  # the config's temporal.kinematics
 
 log = logging.getLogger(__name__)
 
@@ -45,9 +46,6 @@ __all__ = [
     "kinematic_stream",
     "tick_features",
 ]
-
-#: Where a kinematic stream comes from (the config's ``temporal.kinematics``).
-KINEMATIC_SOURCES: tuple[str, ...] = ("depth", "truth")
 
 
 def kinematic_stream(
