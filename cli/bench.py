@@ -8,6 +8,8 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 from walkintent_cli.errors import user_errors
 
+from walkintent.image_size import DEFAULT_IMAGE_SIZE, MIN_IMAGE_SIZE
+
 if TYPE_CHECKING:
     from walkintent.bench import LatencyReport
 
@@ -40,8 +42,8 @@ def latency(
         typer.Option(help="A registered network instead (random weights), e.g. resnet18."),
     ] = None,
     image_size: Annotated[
-        int, typer.Option(min=1, help="Network input side, pixels (with --model).")
-    ] = 224,
+        int, typer.Option(min=MIN_IMAGE_SIZE, help="Network input side, pixels (with --model).")
+    ] = DEFAULT_IMAGE_SIZE,
     form: Annotated[str, typer.Option(help="Input form, dif or add (with --model).")] = "dif",
     decisions: Annotated[int, typer.Option(min=1, help="Timed decisions per runtime.")] = 300,
     warmup: Annotated[

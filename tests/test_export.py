@@ -250,7 +250,7 @@ def test_broken_export_raises_and_writes_nothing(
     (tmp_path / "model.ts").write_bytes(b"previous export")
     net = nn.Sequential(nn.Conv2d(3, 4, 3), nn.AdaptiveAvgPool2d(1), nn.Flatten())
     with pytest.raises(WalkIntentError, match=r"differs from the eager model by 0\.01"):
-        export_model(net, torch.rand(2, 3, 8, 8), tmp_path, {"image_size": 8})
+        export_model(net, torch.rand(2, 3, 16, 16), tmp_path, {"image_size": 16})
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.ts"]  # no temp, no new file
     assert (tmp_path / "model.ts").read_bytes() == b"previous export"
 
@@ -273,7 +273,7 @@ class _BatchDependent(nn.Module):
 def test_fallbacks_script_and_static_shapes(tmp_path: Path) -> None:
     formats = ("torchscript", "export")  # ONNX: test_onnx_static_batch_fallback
     res = export_model(
-        _BatchDependent(), torch.rand(2, 3, 8, 8), tmp_path, {"image_size": 8}, formats
+        _BatchDependent(), torch.rand(2, 3, 16, 16), tmp_path, {"image_size": 16}, formats
     )
     assert res["torchscript"]["method"] == "script"
     assert "trace: max abs diff" in res["torchscript"]["fallback_reason"]
@@ -285,7 +285,7 @@ def test_fallbacks_script_and_static_shapes(tmp_path: Path) -> None:
 @requires_onnx
 def test_onnx_static_batch_fallback(tmp_path: Path) -> None:
     res = export_model(
-        _BatchDependent(), torch.rand(2, 3, 8, 8), tmp_path, {"image_size": 8}, ("onnx",)
+        _BatchDependent(), torch.rand(2, 3, 16, 16), tmp_path, {"image_size": 16}, ("onnx",)
     )
     assert res["onnx"]["max_abs_diff"] <= 1e-4
     assert res["onnx"]["dynamic_batch"] is False and res["onnx"]["batch_sizes"] == [2]
@@ -417,11 +417,11 @@ def test_contract_lookup_order() -> None:
 
 
 def test_contract_method_may_return_none(monkeypatch: pytest.MonkeyPatch) -> None:
-    module = _TinyModule(image_size=8)
+    module = _TinyModule(image_size=16)
     monkeypatch.setattr(module, "preprocessing_contract", lambda: None)
     contract, example = ExportCallback().resolve_contract(SimpleNamespace(), module)
-    assert (contract.image_size, contract.window, contract.model) == (8, 4, "_TinyNet")
-    assert example.shape == (2, 3, 8, 8)
+    assert (contract.image_size, contract.window, contract.model) == (16, 4, "_TinyNet")
+    assert example.shape == (2, 3, 16, 16)
 
 
 @requires_onnx
@@ -461,4 +461,4 @@ def test_onnx_metadata_holds_the_contract_for_onnx_runtime_alone(
 def test_int8_is_not_an_export_model_format(tmp_path: Path) -> None:
     net = nn.Sequential(nn.Conv2d(3, 4, 3), nn.Flatten())
     with pytest.raises(ConfigError, match="calibration"):
-        export_model(net, torch.rand(2, 3, 8, 8), tmp_path, {"image_size": 8}, ("onnx-int8",))
+        export_model(net, torch.rand(2, 3, 16, 16), tmp_path, {"image_size": 16}, ("onnx-int8",))

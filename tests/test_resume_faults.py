@@ -348,7 +348,7 @@ def test_export_removes_what_a_killed_export_left(tmp_path: Path) -> None:
     assert stale.name.startswith(".model.") and stale.name.endswith(".tmp.ts")
     net = torch.nn.Sequential(torch.nn.Conv2d(3, 4, 3), torch.nn.AdaptiveAvgPool2d(1))
     net.append(torch.nn.Flatten())
-    export_model(net, torch.rand(2, 3, 8, 8), tmp_path, {"image_size": 8}, ["torchscript"])
+    export_model(net, torch.rand(2, 3, 16, 16), tmp_path, {"image_size": 16}, ["torchscript"])
     assert not stale.exists() and (tmp_path / "model.ts").is_file()
     assert _stale_temps(tmp_path) == []
 

@@ -147,7 +147,7 @@ def test_postprocessing_is_applied_to_a_flickering_model() -> None:
     pattern = [0] * 8 + [1, 1, 0, 0] * 6 + [2] * 12
     values = np.array([32 + 64 * c for c in pattern], dtype=np.uint8)
     frames = np.broadcast_to(values[:, None, None, None], (len(pattern), 8, 8, 3)).copy()
-    contract = PreprocessingContract(input_form="add", image_size=8)
+    contract = PreprocessingContract(input_form="add", image_size=16)
     stamps = times(len(pattern))
 
     decisions = list(

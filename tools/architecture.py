@@ -41,6 +41,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "walkintent.run_lock",
             "walkintent.plots",
             "walkintent.vocab",
+            "walkintent.image_size",
         ),
     ),
     ("config", ("walkintent.config",)),

@@ -31,6 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from walkintent.errors import ConfigError
+from walkintent.image_size import DEFAULT_IMAGE_SIZE, check_image_size
 from walkintent.vocab import (
     EXPORT_FORMATS,
     INPUT_FORMS,
@@ -64,7 +65,8 @@ class DataConfig:
 
     input_form: str = "dif"  # dif (last - first of 4 frames) or add (sum of the 4)
     crop: bool = False  # crop to the dataset's ROI before resizing
-    image_size: int = 224  # model resolution (resize preserving aspect, centred padding)
+    # model resolution (resize preserving aspect, centred padding), >= MIN_IMAGE_SIZE (16)
+    image_size: int = DEFAULT_IMAGE_SIZE
     batch_size: int = 64
     num_workers: int = 2
     augment: bool = True  # brightness/contrast, shift, zoom, Gaussian blur
@@ -92,7 +94,7 @@ class DataConfig:
             except ConfigError as exc:
                 raise ConfigError(f"data.timestamp_tolerance_s: {exc}") from None
         _at_least("data.bridge_ticks", self.bridge_ticks, 0)
-        _at_least("data.image_size", self.image_size, 16)
+        check_image_size(self.image_size, "data.image_size")
         _at_least("data.batch_size", self.batch_size, 1)
         _at_least("data.num_workers", self.num_workers, 0)
 

@@ -66,6 +66,7 @@ from torch import Tensor, nn
 from walkintent import __version__, atomic
 from walkintent.atomic import write_json
 from walkintent.errors import ConfigError, WalkIntentError
+from walkintent.image_size import DEFAULT_IMAGE_SIZE, check_image_size
 from walkintent.vocab import EXPORT_FORMATS, INPUT_FORMS, INT8_FORMAT
 
 __all__ = [
@@ -141,7 +142,7 @@ class PreprocessingContract:
     #: when ``crop`` is true without it).
     crop_roi: list[int] | None = None
     #: Side of the square network input, pixels (``[B, in_channels, image_size, image_size]``).
-    image_size: int = 224
+    image_size: int = DEFAULT_IMAGE_SIZE
     #: Value range, scaling, resizing and padding of the input, in words.
     normalisation: str = DEFAULT_NORMALISATION
     #: Consecutive frames summarised in one input image.
@@ -180,9 +181,9 @@ class PreprocessingContract:
             warnings.warn(
                 "preprocessing contract: crop is true but crop_roi is missing", stacklevel=3
             )
-        if int(self.image_size) < 1 or int(self.window) < 1 or not float(self.fps) > 0:
-            raise ConfigError("contract image_size and window must be >= 1 and fps > 0")
-        self.image_size = int(self.image_size)
+        self.image_size = check_image_size(self.image_size, "contract image_size")
+        if int(self.window) < 1 or not float(self.fps) > 0:
+            raise ConfigError("contract window must be >= 1 and fps > 0")
         self.window = int(self.window)
         self.fps = float(self.fps)
         self.classes = [str(c) for c in self.classes]

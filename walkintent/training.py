@@ -23,6 +23,7 @@ from walkintent.data.datamodule import WalkIntentDataModule
 from walkintent.data.format import Recordings
 from walkintent.data.schema import CLASSES
 from walkintent.errors import ConfigError, OutputExistsError, WalkIntentError
+from walkintent.image_size import DEFAULT_IMAGE_SIZE
 from walkintent.recipe import (
     build_datamodule,
     classifier_module,
@@ -522,6 +523,6 @@ def export_run(
         from walkintent.export_step import export_step_model
 
         return export_step_model(module.net, run.path, contract, formats=tuple(formats))
-    size = int(contract.get("image_size", 224))
+    size = int(contract.get("image_size", DEFAULT_IMAGE_SIZE))
     example = torch.rand(2, 3, size, size, generator=torch.Generator().manual_seed(0))
     return export_model(module.net, example, run.path, contract, formats=tuple(formats))

@@ -40,6 +40,7 @@ from walkintent.bench.runtimes import Runtime, Runtimes, runtimes_for_model, run
 from walkintent.data.inputs import make_input
 from walkintent.errors import ConfigError, WalkIntentError
 from walkintent.export import PreprocessingContract
+from walkintent.image_size import DEFAULT_IMAGE_SIZE
 from walkintent.online import (
     PAPER_MIN_DURATION_S,
     StreamingDecoder,
@@ -261,7 +262,7 @@ def bench_latency(
     target: Path | str | None = None,
     *,
     model: str | None = None,
-    image_size: int = 224,
+    image_size: int = DEFAULT_IMAGE_SIZE,
     input_form: str = "dif",
     decisions: int = 300,
     warmup: int = 20,

@@ -22,7 +22,8 @@ key by key:
 
 **Example input.**  ``[2, in_channels, S, S]`` uniform in [0, 1] when some source gave
 ``image_size`` ``S``; otherwise ``pl_module.example_input_array`` (whose size then becomes the
-contract's ``image_size``); otherwise the default 224.
+contract's ``image_size``); otherwise the default
+:data:`~walkintent.image_size.DEFAULT_IMAGE_SIZE`.
 
 **Distributed runs.**  The output folder is resolved in ``setup()`` on every rank
 (``trainer.log_dir`` broadcasts, so reading it on rank 0 only deadlocks: Lightning issue

@@ -50,6 +50,7 @@ from walkintent.data.inputs import Roi, check_form, make_input
 from walkintent.data.labels import seconds_since_change, trial_labels, window_labels
 from walkintent.data.schema import CLASSES
 from walkintent.data.sequences import trial_window_ends
+from walkintent.image_size import DEFAULT_IMAGE_SIZE
 
 log = logging.getLogger(__name__)
 
@@ -239,7 +240,7 @@ class ClipDataset(Dataset):
         trials: Sequence[TrialRecording],
         frames: Sequence[CachedTrialFrames],
         form: str,
-        image_size: int = 224,
+        image_size: int = DEFAULT_IMAGE_SIZE,
         roi: Roi | None = None,
         window: int = 4,
         clip_len: int = 24,

@@ -45,6 +45,7 @@ from walkintent.data.sequences import DEFAULT_BRIDGE_TICKS, check_mask_rejection
 from walkintent.data.splits import PAPER_SPLIT, SPLIT_NAMES, Split
 from walkintent.data.summary import split_trials, summarize, trial_positions
 from walkintent.errors import ConfigError
+from walkintent.image_size import DEFAULT_IMAGE_SIZE, check_image_size
 
 log = logging.getLogger(__name__)
 
@@ -121,7 +122,7 @@ class WalkIntentDataModule(L.LightningDataModule):
         data_dir: Path | str | None = None,
         input_form: str = "dif",
         crop: bool = False,
-        image_size: int = 224,
+        image_size: int = DEFAULT_IMAGE_SIZE,
         batch_size: int = 64,
         num_workers: int = 2,
         split: Split | Mapping[str, Any] | None = None,
@@ -144,8 +145,9 @@ class WalkIntentDataModule(L.LightningDataModule):
         self.mask_rejection = check_mask_rejection(mask_rejection)
         if masks is not None:
             get_mask_source(masks)  # ConfigError for an unknown source
-        if image_size < 8 or batch_size < 1 or num_workers < 0:
-            raise ConfigError("image_size must be >= 8, batch_size >= 1 and num_workers >= 0")
+        check_image_size(image_size)
+        if batch_size < 1 or num_workers < 0:
+            raise ConfigError("batch_size must be >= 1 and num_workers >= 0")
         if not 1 <= window <= seq_len:
             raise ConfigError(f"window ({window}) must be between 1 and seq_len ({seq_len})")
         self.split = _coerce_split(split)

@@ -36,6 +36,7 @@ from walkintent.data.sequences import (
     trial_window_ends,
     windows_per_sequence,
 )
+from walkintent.image_size import DEFAULT_IMAGE_SIZE
 
 #: A training sampler may yield ``(epoch, index)`` so that augmentation can depend on the epoch.
 ItemKey = int | tuple[int, int]
@@ -70,7 +71,7 @@ class WindowDataset(Dataset):
         self,
         entries: Sequence[CachedSequences],
         form: str,
-        image_size: int = 224,
+        image_size: int = DEFAULT_IMAGE_SIZE,
         roi: Roi | None = None,
         augmenter: Augmenter | None = None,
         window: int = 4,
@@ -167,7 +168,7 @@ class TrialWindowDataset(Dataset):
         trial: TrialRecording,
         frames: CachedTrialFrames,
         form: str,
-        image_size: int = 224,
+        image_size: int = DEFAULT_IMAGE_SIZE,
         roi: Roi | None = None,
         window: int = 4,
         snap: bool = True,

@@ -33,6 +33,7 @@ import cv2
 import numpy as np
 
 from walkintent.errors import ConfigError
+from walkintent.image_size import DEFAULT_IMAGE_SIZE
 from walkintent.vocab import INPUT_FORMS
 
 Roi = tuple[int, int, int, int]
@@ -103,7 +104,10 @@ def resize_pad(image: np.ndarray, size: int, fill: float) -> np.ndarray:
 
 
 def make_input(
-    frames: np.ndarray, form: str, size: int = 224, roi: Roi | Sequence[int] | None = None
+    frames: np.ndarray,
+    form: str,
+    size: int = DEFAULT_IMAGE_SIZE,
+    roi: Roi | Sequence[int] | None = None,
 ) -> np.ndarray:
     """One window ``uint8 [k, H, W, 3]`` → model input float32 ``[size, size, 3]`` in [0, 1]."""
     if roi is not None:
@@ -112,7 +116,10 @@ def make_input(
 
 
 def make_inputs(
-    windows: np.ndarray, form: str, size: int = 224, roi: Roi | Sequence[int] | None = None
+    windows: np.ndarray,
+    form: str,
+    size: int = DEFAULT_IMAGE_SIZE,
+    roi: Roi | Sequence[int] | None = None,
 ) -> np.ndarray:
     """A batch of windows ``uint8 [N, k, H, W, 3]`` → float32 ``[N, size, size, 3]``."""
     if roi is not None:
@@ -144,7 +151,7 @@ def resize_mask(mask: np.ndarray, size: int) -> np.ndarray:
 
 
 def make_mask(
-    masks: np.ndarray, size: int = 224, roi: Roi | Sequence[int] | None = None
+    masks: np.ndarray, size: int = DEFAULT_IMAGE_SIZE, roi: Roi | Sequence[int] | None = None
 ) -> np.ndarray:
     """The target of one window: bool ``[k, H, W]`` → float32 ``[size, size]`` in {0, 1}.
 
