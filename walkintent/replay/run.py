@@ -24,12 +24,12 @@ and ``rules.csv``), so the rules compare on the very same network outputs.
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from walkintent.config import online_config
+from walkintent.config import OnlineConfig, online_config
 from walkintent.data.cache import FrameCache, PrepParams
 from walkintent.data.datasets import TrialWindowDataset
 from walkintent.data.format import Recordings, TrialRecording
@@ -71,6 +71,9 @@ from walkintent.replay.report import (
 )
 from walkintent.replay.scoring import rule_report
 from walkintent.replay.simulate import TrialResult, reapply_rule, simulate_trials
+
+#: A run's ``online`` config section: typed, a mapping, or None (the schema's defaults).
+Online = OnlineConfig | Mapping[str, Any] | None
 
 if TYPE_CHECKING:
     from walkintent.export import PreprocessingContract
@@ -281,7 +284,7 @@ def simulation_rule(
     rule: str | DecisionRule | None,
     params: dict[str, Any] | None,
     min_duration_s: float | None,
-    online: dict[str, Any] | None,
+    online: Online,
 ) -> DecisionRule:
     """The rule of a simulation (see :func:`run_simulation`); ``online`` is the run config's
     section (None: the schema's defaults)."""
@@ -296,7 +299,7 @@ def simulation_rule(
 def rescore_rules(
     results: Sequence[TrialResult],
     live: DecisionRule,
-    online: dict[str, Any] | None = None,
+    online: Online = None,
 ) -> dict[str, tuple[DecisionRule, list[TrialResult]]]:
     """Every named rule of :data:`BY_RULE` and the results as if simulated with it (the
     simulated rule keeps its own parameters and results; the others take the ``online``
@@ -315,7 +318,7 @@ def rescore_rules(
 def compare_rules(
     results: Sequence[TrialResult],
     live: DecisionRule,
-    online: dict[str, Any] | None = None,
+    online: Online = None,
     rescored: dict[str, tuple[DecisionRule, list[TrialResult]]] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """``by_rule``: every named rule re-applied to the results' per-window probabilities and
@@ -333,7 +336,7 @@ def _ceiling(
     recordings: Any,
     participants: Sequence[int],
     live: DecisionRule,
-    online: dict[str, Any] | None,
+    online: Online,
     prep: Any,
     ceiling_run: str | Path | None = None,
 ) -> dict[str, Any] | None:
@@ -472,9 +475,8 @@ def _run_simulation(
         )
     run = RunFolder(source) if source.is_dir() and RunFolder.is_run(source) else None
     run_config = run.config() if run is not None else None
-    online = dict(run_config.get("online") or {}) if run_config is not None else None
-    if settings:
-        online = asdict(online_config(online, settings))
+    # the typed online section every rule is built from (the schema's for a model file)
+    online = online_config(run_config.get("online") if run_config is not None else None, settings)
     rule = simulation_rule(*rule_request, online)
     if run is not None:
         data_dir = run.dataset(data_dir)  # the run's own recordings unless --data is given
