@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from walkintent.data.splits import PAPER_SPLIT, Split, loso_fold, loso_folds, parse_ids
+from walkintent.data.splits import PAPER_SPLIT, Split, loso_fold, loso_folds
 from walkintent.errors import ConfigError
+from walkintent.ids import parse_ids
 
 
 def _disjoint(split: Split) -> bool:

@@ -42,6 +42,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "walkintent.plots",
             "walkintent.vocab",
             "walkintent.image_size",
+            "walkintent.ids",
         ),
     ),
     ("config", ("walkintent.config",)),

@@ -31,6 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from walkintent.errors import ConfigError
+from walkintent.ids import parse_ids
 from walkintent.image_size import DEFAULT_IMAGE_SIZE, check_image_size
 from walkintent.vocab import (
     EXPORT_FORMATS,
@@ -647,8 +648,6 @@ def _ids(value: Any) -> Any:
     if isinstance(value, int):
         return [value]
     if isinstance(value, str):
-        from walkintent.data.splits import parse_ids
-
         return list(parse_ids(value))
     return value
 

@@ -10,8 +10,9 @@ from pathlib import Path
 
 from walkintent.data.default import DatasetGenerator, default_dataset_dir
 from walkintent.data.format import Recordings, open_dataset
-from walkintent.data.splits import PAPER_SPLIT, Split, parse_ids
+from walkintent.data.splits import PAPER_SPLIT, Split
 from walkintent.errors import ConfigError
+from walkintent.ids import parse_ids
 
 
 def load_recordings(

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from walkintent.errors import ConfigError
+from walkintent.ids import parse_ids
 
 SPLIT_NAMES: tuple[str, ...] = ("train", "val", "test")
 
@@ -75,31 +76,6 @@ class Split:
         if missing:
             raise ConfigError(f"split: missing {', '.join(missing)}")
         return cls(*(parse_ids(data[p]) for p in SPLIT_NAMES), name=str(data.get("name", "custom")))
-
-
-def parse_ids(value: str | int | Sequence[int | str]) -> tuple[int, ...]:
-    """``"1-4,6"`` / ``[1, 2, "3"]`` / ``7`` → sorted unique participant ids."""
-    if isinstance(value, bool):
-        raise ConfigError(f"participant ids must be integers, got {value!r}")
-    if isinstance(value, int):
-        return (value,)
-    items = value.split(",") if isinstance(value, str) else list(value)
-    out: set[int] = set()
-    for item in items:
-        text = str(item).strip()
-        if not text:
-            continue
-        try:
-            if "-" in text.lstrip("-"):
-                lo, hi = (int(v) for v in text.split("-", 1))
-                if hi < lo:
-                    raise ValueError
-                out.update(range(lo, hi + 1))
-            else:
-                out.add(int(text))
-        except ValueError:
-            raise ConfigError(f"bad participant id or range {text!r}") from None
-    return tuple(sorted(out))
 
 
 #: The paper's split.

@@ -34,8 +34,9 @@ from walkintent.data.cache import FrameCache, PrepParams
 from walkintent.data.datasets import TrialWindowDataset
 from walkintent.data.format import Recordings, TrialRecording
 from walkintent.data.sequences import DEFAULT_BRIDGE_TICKS
-from walkintent.data.splits import PAPER_SPLIT, parse_ids
+from walkintent.data.splits import PAPER_SPLIT
 from walkintent.errors import ConfigError, OutputExistsError
+from walkintent.ids import parse_ids
 from walkintent.online.decoder import StreamingDecoder, torch_threads
 from walkintent.online.rules import (
     DecisionRule,

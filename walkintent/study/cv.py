@@ -28,9 +28,10 @@ import numpy as np
 
 from walkintent import atomic
 from walkintent.config import with_overrides
-from walkintent.data.splits import Split, loso_fold, parse_ids
+from walkintent.data.splits import Split, loso_fold
 from walkintent.errors import ConfigError
 from walkintent.experiment import FitOptions, resolve_config
+from walkintent.ids import parse_ids
 from walkintent.run_folder import RunFolder
 from walkintent.study.grid import cell_of_config
 from walkintent.study.markdown import Table, pct
