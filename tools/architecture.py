@@ -43,6 +43,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "walkintent.vocab",
             "walkintent.image_size",
             "walkintent.ids",
+            "walkintent.timing",
         ),
     ),
     ("config", ("walkintent.config",)),

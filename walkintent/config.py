@@ -33,6 +33,12 @@ from omegaconf.errors import OmegaConfBaseException
 from walkintent.errors import ConfigError
 from walkintent.ids import parse_ids
 from walkintent.image_size import DEFAULT_IMAGE_SIZE, check_image_size
+from walkintent.timing import (
+    BASE_TARGET_FPS,
+    DEFAULT_BRIDGE_TICKS,
+    check_bridge_ticks,
+    check_tolerance,
+)
 from walkintent.vocab import (
     EXPORT_FORMATS,
     INPUT_FORMS,
@@ -77,7 +83,7 @@ class DataConfig:
     timestamp_tolerance_s: float | None = None
     # format-1.1 trials: gaps of at most this many 15 Hz ticks are bridged (filled with the
     # nearest frames) by sequences and windows; longer ones split them
-    bridge_ticks: int = 2
+    bridge_ticks: int = DEFAULT_BRIDGE_TICKS
     # a split in which a class has no sequence is an error unless this is true
     allow_missing_classes: bool = False
     # segmentation set (masks): a rejected mask frame removes its whole sequence (the paper's
@@ -88,13 +94,14 @@ class DataConfig:
         _choice("data.input_form", self.input_form, INPUT_FORMS)
         _choice("data.mask_rejection", self.mask_rejection, MASK_REJECTION_RULES)
         if self.timestamp_tolerance_s is not None:
-            from walkintent.data.sequences import check_tolerance
-
             try:
-                check_tolerance(self.timestamp_tolerance_s, 15.0)
+                check_tolerance(self.timestamp_tolerance_s, BASE_TARGET_FPS)
             except ConfigError as exc:
                 raise ConfigError(f"data.timestamp_tolerance_s: {exc}") from None
-        _at_least("data.bridge_ticks", self.bridge_ticks, 0)
+        try:
+            check_bridge_ticks(self.bridge_ticks)
+        except ConfigError as exc:
+            raise ConfigError(f"data.bridge_ticks: {exc}") from None
         check_image_size(self.image_size, "data.image_size")
         _at_least("data.batch_size", self.batch_size, 1)
         _at_least("data.num_workers", self.num_workers, 0)

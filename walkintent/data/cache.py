@@ -54,13 +54,10 @@ import numpy as np
 from walkintent import atomic
 from walkintent.data.format import TrialRecording
 from walkintent.data.sequences import (
-    DEFAULT_BRIDGE_TICKS,
     TIMING_RULE_VERSION,
     FrameSelection,
     SkippedSequence,
     TrialPlan,
-    check_bridge_ticks,
-    check_tolerance,
     default_tolerance,
     plan_trial,
     selected_phases,
@@ -68,6 +65,7 @@ from walkintent.data.sequences import (
     uniform_selection,
 )
 from walkintent.errors import ConfigError
+from walkintent.timing import DEFAULT_BRIDGE_TICKS, check_bridge_ticks, check_tolerance
 
 if TYPE_CHECKING:
     from walkintent.masks.registry import MaskSource

@@ -45,7 +45,6 @@ from walkintent.data.format import (
 )
 from walkintent.data.schema import FORMAT_VERSION_1_1, CameraInfo, DatasetInfo, TrialMeta
 from walkintent.data.sequences import (
-    BASE_TARGET_FPS,
     FrameSelection,
     dropped_frames,
     participant_positions,
@@ -53,6 +52,7 @@ from walkintent.data.sequences import (
     timestamp_selection,
 )
 from walkintent.errors import RecordingFormatError
+from walkintent.timing import BASE_TARGET_FPS
 
 #: Bad frames of one PNG folder reported one by one; the rest are counted in one more line.
 MAX_FRAME_PROBLEMS = 5

@@ -41,11 +41,12 @@ from walkintent.data.coverage import TrialSequences, check_classes
 from walkintent.data.datasets import TrialWindowDataset, WindowDataset
 from walkintent.data.format import Recordings
 from walkintent.data.inputs import check_form
-from walkintent.data.sequences import DEFAULT_BRIDGE_TICKS, check_mask_rejection
+from walkintent.data.sequences import check_mask_rejection
 from walkintent.data.splits import PAPER_SPLIT, SPLIT_NAMES, Split
 from walkintent.data.summary import split_trials, summarize, trial_positions
 from walkintent.errors import ConfigError
 from walkintent.image_size import DEFAULT_IMAGE_SIZE, check_image_size
+from walkintent.timing import DEFAULT_BRIDGE_TICKS
 
 log = logging.getLogger(__name__)
 

@@ -45,10 +45,13 @@ import numpy as np
 
 from walkintent.data.schema import STOP, TURN_LEFT, TURN_RIGHT, WALK, FootContact
 from walkintent.errors import ConfigError
+from walkintent.timing import (
+    BASE_TARGET_FPS,
+    check_bridge_ticks,
+    check_tolerance,
+)
 from walkintent.vocab import MASK_REJECTION_RULES
 
-#: The rate the models see (the camera rate must be a multiple of it).
-BASE_TARGET_FPS = 15.0
 #: Circuit phases a trial can contribute, in time order.
 PHASES: tuple[str, ...] = ("stop_initial", "walk_before", "turn", "walk_after", "stop_final")
 #: The stop/walk phase of the j-th trial of a participant is ``ALTERNATION[j % 4]``.
@@ -227,9 +230,6 @@ def uniform_selection(
 #: Version of the timing rule (tolerance default, one frame per tick, bridging): part of the
 #: cache key of every trial with timestamps, so entries of an older rule are rebuilt.
 TIMING_RULE_VERSION = 2
-#: Ticks of a gap that sequences and windows may bridge by default (``data.bridge_ticks``):
-#: two missing 1/15 s ticks (133 ms) are filled with the nearest frames, a longer gap splits.
-DEFAULT_BRIDGE_TICKS = 2
 
 
 def default_tolerance(fps: float, target_fps: float = BASE_TARGET_FPS) -> float:
@@ -237,26 +237,6 @@ def default_tolerance(fps: float, target_fps: float = BASE_TARGET_FPS) -> float:
     stands in for it; half a period when the camera runs at the target rate (15 fps: the
     neighbour is the next tick's own frame, and a stand-in would be a duplicate)."""
     return 1.0 / fps if fps >= 2 * target_fps - 1e-6 else 0.5 / fps
-
-
-def check_tolerance(tolerance_s: float, target_fps: float) -> float:
-    """``tolerance_s``, refused unless ``0 < tolerance_s < one tick`` (a frame is then within
-    the tolerance of two ticks at most, and :func:`timestamp_selection` gives it to one)."""
-    if not (0 < tolerance_s < 1.0 / target_fps):
-        raise ConfigError(
-            f"the 15 Hz selection tolerance must be positive and less than one tick "
-            f"({1.0 / target_fps:g} s at {target_fps:g} Hz), got {tolerance_s!r}"
-        )
-    return float(tolerance_s)
-
-
-def check_bridge_ticks(bridge_ticks: int) -> int:
-    """``bridge_ticks``, refused unless a whole number >= 0."""
-    if isinstance(bridge_ticks, bool) or not isinstance(bridge_ticks, int) or bridge_ticks < 0:
-        raise ConfigError(
-            f"the gaps bridged must be a whole number of ticks >= 0, got {bridge_ticks!r}"
-        )
-    return bridge_ticks
 
 
 def nearest_frames(timestamps: np.ndarray, times: np.ndarray) -> np.ndarray:

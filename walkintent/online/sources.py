@@ -22,17 +22,15 @@ import cv2
 import numpy as np
 
 from walkintent.data.sequences import (
-    DEFAULT_BRIDGE_TICKS,
     TIME_EPS,
     assign_frames,
-    check_bridge_ticks,
-    check_tolerance,
     default_tolerance,
     downsample_step,
     nearest_frames,
     tick_times,
 )
 from walkintent.errors import WalkIntentError
+from walkintent.timing import DEFAULT_BRIDGE_TICKS, check_bridge_ticks, check_tolerance
 
 __all__ = ["FrameSource", "camera_frames", "downsample", "open_source", "video_frames"]
 

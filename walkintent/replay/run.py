@@ -33,7 +33,6 @@ from walkintent.config import OnlineConfig, online_config
 from walkintent.data.cache import FrameCache, PrepParams
 from walkintent.data.datasets import TrialWindowDataset
 from walkintent.data.format import Recordings, TrialRecording
-from walkintent.data.sequences import DEFAULT_BRIDGE_TICKS
 from walkintent.data.splits import PAPER_SPLIT
 from walkintent.errors import ConfigError, OutputExistsError
 from walkintent.ids import parse_ids
@@ -72,6 +71,7 @@ from walkintent.replay.report import (
 )
 from walkintent.replay.scoring import rule_report
 from walkintent.replay.simulate import TrialResult, reapply_rule, simulate_trials
+from walkintent.timing import DEFAULT_BRIDGE_TICKS
 
 #: A run's ``online`` config section: typed, a mapping, or None (the schema's defaults).
 Online = OnlineConfig | Mapping[str, Any] | None
