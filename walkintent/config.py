@@ -669,6 +669,12 @@ def to_dict(config: ExperimentConfig) -> dict[str, Any]:
     return data
 
 
+def experiment_config(config: Mapping[str, Any], where: str = "config") -> ExperimentConfig:
+    """A config (e.g. a run's, from :meth:`RunFolder.config`) validated into its typed sections,
+    so that a consumer reads ``typed.focus.masks`` rather than ``config["focus"]["masks"]``."""
+    return _resolved([(config, where)], [])
+
+
 def validate(config: Mapping[str, Any], where: str = "config") -> dict[str, Any]:
     """Check a whole config (e.g. a run's ``config.yaml``) against the schema."""
     return resolve([(config, where)])
@@ -736,6 +742,7 @@ __all__ = [
     "TemporalConfig",
     "TrainerConfig",
     "dump",
+    "experiment_config",
     "get_dotted",
     "load_config",
     "online_config",

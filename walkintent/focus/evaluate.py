@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from walkintent.atomic import atomic_path
+from walkintent.config import experiment_config
 from walkintent.errors import ConfigError
 from walkintent.focus.plots import plot_focus_grid
 from walkintent.gradcam import GradCAM
@@ -70,8 +71,9 @@ def evaluate_focus(
     module = run.classifier()
     net = module.net.eval()
     layer = net.cam_layer
-    input_form = config["data"]["input_form"]
-    masks = masks or config["focus"]["masks"]
+    typed = experiment_config(config)
+    input_form = typed.data.input_form
+    masks = masks or typed.focus.masks
     dm = build_datamodule(config, run.dataset(data_dir), masks=masks)
     # in order, no shuffling (the train split keeps its augmentation: prefer val / test)
     loader = dm._loader(dm._dataset(split), None)
