@@ -146,7 +146,8 @@ def export(
     """Export a run's best network as model.ts / model.pt2 / model.onnx (/ model.int8.onnx),
     each verified (int8: against fp32 on the test split, kept only within the tolerance)."""
     from walkintent.errors import WalkIntentError
-    from walkintent.quantize import export_run_formats, int8_summary
+    from walkintent.export.int8 import int8_summary
+    from walkintent.training import export_run_formats
 
     chosen = [f.strip() for f in formats.split(",") if f.strip()]
     results = export_run_formats(

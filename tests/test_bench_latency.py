@@ -127,7 +127,7 @@ def test_export_folder_with_onnx(tmp_path: Path) -> None:
     assert any("1 intra-op thread" in note for note in folder.notes)
 
     # an int8 file in the folder is measured on every runtime too
-    from walkintent.quantize import quantize_onnx
+    from walkintent.export.int8 import quantize_onnx
 
     feeds = [{"input": torch.rand(2, 3, 16, 16).numpy()}]
     quantize_onnx(tmp_path / "model.onnx", tmp_path / "model.int8.onnx", feeds)

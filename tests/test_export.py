@@ -17,7 +17,7 @@ import torch
 from torch import Tensor, nn
 from torch.utils.data import DataLoader, TensorDataset
 
-import walkintent.export as export_mod
+import walkintent.export.window as window_export
 from walkintent.callbacks import ExportCallback, load_net_state_dict
 from walkintent.errors import ConfigError, WalkIntentError
 from walkintent.export import (
@@ -236,17 +236,17 @@ def test_load_exported(exported: SimpleNamespace) -> None:
         assert (loaded(exported.x) - exported.logits).abs().max().item() <= 1e-5
 
 
-@pytest.mark.parametrize("loader", ["_load_torchscript", "_load_program"])
+@pytest.mark.parametrize("loader", ["load_torchscript", "load_program"])
 def test_broken_export_raises_and_writes_nothing(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, loader: str
 ) -> None:
-    real = getattr(export_mod, loader)
+    real = getattr(window_export, loader)
 
     def broken(path: Path):  # noqa: ANN202
         model = real(path)
         return lambda x: model(x) + 0.01
 
-    monkeypatch.setattr(export_mod, loader, broken)
+    monkeypatch.setattr(window_export, loader, broken)
     (tmp_path / "model.ts").write_bytes(b"previous export")
     net = nn.Sequential(nn.Conv2d(3, 4, 3), nn.AdaptiveAvgPool2d(1), nn.Flatten())
     with pytest.raises(WalkIntentError, match=r"differs from the eager model by 0\.01"):

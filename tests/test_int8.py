@@ -1,4 +1,4 @@
-"""int8 exports (walkintent.quantize): calibration, quantisation, verification against fp32, the
+"""int8 exports (walkintent.export.int8): calibration, quantisation, verification against fp32, the
 refusal path, the contract inside the file, and the per-step (approach 4) model."""
 
 from __future__ import annotations
@@ -14,12 +14,12 @@ import torch
 from typer.testing import CliRunner
 from walkintent_cli.main import app
 
-from walkintent import quantize
+import walkintent.export.int8 as int8_export
 from walkintent.config import load_config, with_overrides
 from walkintent.errors import ConfigError
 from walkintent.export import INT8_FILE, load_exported, ort_session, read_contract
-from walkintent.quantize import balanced_indices, compare_decisions, export_run_formats
-from walkintent.training import fit
+from walkintent.export.int8 import balanced_indices, compare_decisions
+from walkintent.training import calibration_datamodule, export_run_formats, fit
 
 pytest.importorskip("onnxruntime")
 pytest.importorskip("onnxscript")
@@ -180,12 +180,12 @@ def test_a_failed_check_keeps_fp32_and_says_by_how_much(
 
     # always the rarest test class: its F1 (macro recall 1/4, precision f/4) is below any
     # other constant's, and below an untrained network's unless that network is this constant
-    loader = quantize._datamodule(RunFolder(run2), None).test_dataloader()
+    loader = calibration_datamodule(RunFolder(run2), None).unaugmented().test_dataloader()
     labels = np.concatenate([batch[1].numpy() for batch in loader])
     rarest = int(np.argmin(np.bincount(labels, minlength=4)))
     (run2 / INT8_FILE).unlink(missing_ok=True)
     before = (run2 / "model.onnx").read_bytes()
-    monkeypatch.setattr(quantize, "quantize_onnx", _constant(rarest))
+    monkeypatch.setattr(int8_export, "quantize_onnx", _constant(rarest))
     args = ["export", str(run2), "--formats", "onnx-int8", "--calibration", "4"]
     result = runner.invoke(app, [*args, "--int8-tolerance", "0"])
     assert result.exit_code != 0, result.output
@@ -212,7 +212,7 @@ class _Small(torch.nn.Module):
 
 def test_simulate_trials_runs_an_int8_file(tiny_synthetic: Path, tmp_path: Path) -> None:
     from walkintent.export import export_model
-    from walkintent.quantize import quantize_onnx
+    from walkintent.export.int8 import quantize_onnx
 
     contract = {"input_form": "dif", "image_size": 16, "model": "small"}
     export_model(_Small(), torch.rand(2, 3, 16, 16), tmp_path, contract, ("onnx",))

@@ -134,11 +134,14 @@ def test_fit_writes_a_kinematic_run_with_verified_per_step_exports(runk: Path) -
 @pytest.mark.slow
 def test_int8_per_step_export_of_the_kinematic_decoder(runk: Path, tmp_path: Path) -> None:
     from walkintent.export import load_exported
-    from walkintent.quantize import export_int8
+    from walkintent.export.int8 import export_int8
+    from walkintent.run_folder import RunFolder
+    from walkintent.training import calibration_datamodule
 
     run = tmp_path / "k"
     shutil.copytree(runk, run)
-    record = export_int8(run, calibration=64, tolerance_points=100.0)
+    data = calibration_datamodule(RunFolder(run), None)
+    record = export_int8(run, data, calibration=64, tolerance_points=100.0)
     assert record["verified"] and record["per_step"]
     model = load_exported(run / "model.int8.onnx").model
     assert isinstance(model, StatefulModel)

@@ -205,7 +205,7 @@ def test_approach4_across_format_11_gaps(tmp_path: Path, windows: torch.Tensor) 
 def test_exported_window_files_and_int8(
     tiny_synthetic: Path, windows: torch.Tensor, tmp_path: Path
 ) -> None:
-    from walkintent.quantize import quantize_onnx
+    from walkintent.export.int8 import quantize_onnx
 
     net = network("2", windows)
     export_model(net, torch.rand(2, 3, 16, 16), tmp_path, contract(), ("torchscript", "export",
@@ -223,7 +223,7 @@ def test_exported_window_files_and_int8(
 def test_exported_per_step_file_is_stepped(
     tiny_synthetic: Path, windows: torch.Tensor, tmp_path: Path
 ) -> None:
-    from walkintent.export_step import export_step_model
+    from walkintent.export import export_step_model
 
     net = network("4-tcn", windows)
     export_step_model(net, tmp_path, contract(), ("torchscript",))

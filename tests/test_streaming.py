@@ -386,7 +386,7 @@ def test_stream_command_bad_model_is_one_line(tmp_path: Path, ramp_video: Path) 
 )
 def test_stream_runs_an_onnx_and_an_int8_file_alone(tmp_path: Path, ramp_video: Path) -> None:
     """`stream` on a lone ONNX file, fp32 (decodes as eager) and int8 (its contract inside)."""
-    from walkintent.quantize import quantize_onnx
+    from walkintent.export.int8 import quantize_onnx
 
     export_model(TinyNet(), torch.rand(2, 3, SIZE, SIZE), tmp_path, CONTRACT, ("onnx",))
     frames = random_frames(12, seed=1)

@@ -11,8 +11,7 @@ import pytest
 import torch
 
 from walkintent.errors import ConfigError, WalkIntentError
-from walkintent.export import load_exported, read_contract
-from walkintent.export_step import export_step_model
+from walkintent.export import export_step_model, load_exported, read_contract
 from walkintent.models import get_model
 from walkintent.models.temporal import (
     StatefulModel,
@@ -190,8 +189,7 @@ def test_unknown_head_is_a_config_error() -> None:
 
 
 def test_stateful_contract_without_a_state_shape_is_refused(tmp_path: Path) -> None:
-    from walkintent.export import PreprocessingContract
-    from walkintent.export_step import wrap_stateful
+    from walkintent.export import PreprocessingContract, wrap_stateful
 
     with pytest.raises(WalkIntentError, match="state_shape"):
         wrap_stateful(lambda w, s: (w, s), PreprocessingContract(extra={"stateful": True}))

@@ -51,7 +51,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("perception", ("walkintent.masks", "walkintent.kinematics")),
     ("metrics", ("walkintent.metrics",)),
     ("models", ("walkintent.models", "walkintent.gradcam")),
-    ("export", ("walkintent.export", "walkintent.export_step", "walkintent.quantize")),
+    ("export", ("walkintent.export",)),
     ("tasks", ("walkintent.tasks", "walkintent.callbacks", "walkintent.online")),
     (
         "run",

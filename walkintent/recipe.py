@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 from walkintent.data.schema import CLASSES
 from walkintent.data.splits import Split
 from walkintent.errors import ConfigError
+from walkintent.export.contract import NORMALISATION
 
 if TYPE_CHECKING:
     import lightning as L
@@ -29,9 +30,6 @@ if TYPE_CHECKING:
         LegSegmenter,
         TemporalClassifier,
     )
-
-#: The normalisation of the network inputs, in words (walkintent.data.inputs).
-NORMALISATION = "dif: (last - first + 255) / 510; add: sum / 1020; RGB, CHW, [0, 1]"
 
 
 # --------------------------------------------------------------------------- data

@@ -2,7 +2,7 @@
 
 From ``--model NAME``: the eager network (random weights, ``weights="none"``) and its exports
 made here by :func:`walkintent.export.export_model` (so each is checked against eager, and is
-what the walker would get), plus ``model.int8.onnx`` quantised here (:mod:`walkintent.quantize`)
+what the walker would get), plus ``model.int8.onnx`` quantised here (:mod:`walkintent.export.int8`)
 on windows of the benchmark's own frames — random weights, so only its speed means something.
 From a file: that file.  From an export folder: every export in it.  From a run folder: its best
 checkpoint (eager) and its exports, TorchScript exported here when the run has none.
@@ -35,14 +35,17 @@ from walkintent.export import (
     ORT_CPU,
     PreprocessingContract,
     export_model,
+    export_step_model,
     load_exported,
 )
+from walkintent.export.int8 import quantize_onnx
+from walkintent.export.runtimes import openvino_model
+from walkintent.models.temporal import is_stateful
 
 __all__ = [
     "RUNTIME_NAMES",
     "Runtime",
     "Runtimes",
-    "openvino_model",
     "ort_providers",
     "runtimes_for_model",
     "runtimes_for_path",
@@ -111,33 +114,6 @@ def ort_providers() -> list[str]:
 
 def _provider_suffix(provider: str) -> str:
     return "" if provider == ORT_CPU else f"[{provider.removesuffix('ExecutionProvider').lower()}]"
-
-
-def openvino_model(path: Path, threads: int | None, int8: bool) -> Callable[[Tensor], Tensor]:
-    """An ONNX file compiled by OpenVINO's CPU plugin, batch 1, ``threads`` inference threads
-    (one stream, latency hint); f32 precision unless the file is int8 (QDQ runs as int8)."""
-    import openvino as ov
-
-    core = ov.Core()
-    model = core.read_model(str(path))
-    if len(model.inputs) != 1:
-        raise WalkIntentError(f"{path}: OpenVINO rows take one-input models (no per-step state)")
-    shape = model.input(0).get_partial_shape()
-    shape[0] = 1
-    model.reshape({model.input(0): shape})
-    # OpenVINO's compile properties (not an experiment config)
-    properties: dict[str, Any] = {"PERFORMANCE_HINT": "LATENCY", "NUM_STREAMS": 1}
-    if threads is not None:
-        properties["INFERENCE_NUM_THREADS"] = int(threads)
-    if not int8:
-        properties["INFERENCE_PRECISION_HINT"] = "f32"
-    request = core.compile_model(model, "CPU", properties).create_infer_request()
-
-    def run(x: Tensor) -> Tensor:
-        request.infer({0: x.detach().cpu().numpy()})
-        return torch.from_numpy(request.get_output_tensor(0).data.copy())
-
-    return run
 
 
 def _add_onnx(
@@ -222,15 +198,11 @@ def _export_here(
     """Export ``net`` into ``workdir`` (checked against eager) and add each export; an
     approach-4 network is exported as its per-step module (its state carried by the decoder).
     ``onnx-int8`` is quantised from the ONNX file on windows of ``frames``."""
-    from walkintent.models.temporal import is_stateful
-
     contract = contract or runtimes.contract
     int8 = INT8_FORMAT in formats
     formats = [f for f in formats if f != INT8_FORMAT]
     workdir.mkdir(parents=True, exist_ok=True)
     if is_stateful(net):
-        from walkintent.export_step import export_step_model
-
         results = export_step_model(net, workdir, contract, formats=formats)  # type: ignore[arg-type]
     else:
         size = contract.image_size
@@ -248,8 +220,6 @@ def _export_here(
         exported = load_exported(info["path"])
         runtimes.items.append(Runtime(name, exported, exported.contract, "in memory"))
     if int8 and "path" in results.get("onnx", {}):
-        from walkintent.quantize import quantize_onnx
-
         fp32 = Path(results["onnx"]["path"])
         spec = load_exported(fp32, threads=threads).contract
         feeds = _calibration_feeds(spec, frames, bool(spec.extra.get("stateful")))

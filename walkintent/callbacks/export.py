@@ -3,11 +3,10 @@
 Attach :class:`ExportCallback` next to a ``ModelCheckpoint``; in ``on_fit_end`` it reloads the
 best checkpoint's weights into a copy of ``pl_module.net`` and writes ``model.ts``,
 ``model.pt2`` (and ``model.onnx`` when possible) with their preprocessing contract. An
-approach-4 network is exported as its per-step module (:mod:`walkintent.export_step`).
-With ``onnx-int8`` among the formats, ``model.onnx`` is then quantised on the run's own
-training windows and verified on its test split (:func:`walkintent.quantize.export_int8`,
-which reads the run folder's config: ``out_dir`` must be the run folder); a refusal is a
-warning, never a lost run.
+approach-4 network is exported as its per-step module (:mod:`walkintent.export.step`).
+With ``onnx-int8`` among the formats, ``model.onnx`` is then quantised on the training
+windows of ``trainer.datamodule`` (without augmentation) and verified on its test split
+(:func:`walkintent.export.int8.export_int8`); a refusal is a warning, never a lost run.
 
 **Where the contract comes from.**  Sources are merged; a later one overrides an earlier one
 key by key:
@@ -44,9 +43,15 @@ from lightning.pytorch.utilities import rank_zero_info, rank_zero_warn
 from torch import Tensor, nn
 
 from walkintent.errors import ConfigError, WalkIntentError
-from walkintent.export import DEFAULT_FORMATS, INT8_FORMAT, PreprocessingContract, export_model
+from walkintent.export import (
+    DEFAULT_FORMATS,
+    INT8_FORMAT,
+    PreprocessingContract,
+    export_model,
+    export_step_model,
+)
+from walkintent.export.int8 import Int8Refused, export_int8, int8_summary
 from walkintent.models.temporal import is_stateful
-from walkintent.quantize import int8_summary
 
 try:
     from typing_extensions import override
@@ -212,8 +217,6 @@ class ExportCallback(L.Callback):
         if int8 and "onnx" not in formats:
             formats.append("onnx")  # what int8 is quantised from
         if is_stateful(net):  # approach 4: the per-step module, state in and out
-            from walkintent.export_step import export_step_model
-
             self.results = export_step_model(
                 net, self.dirpath, contract, formats=formats, atol=self.atol
             )
@@ -222,7 +225,7 @@ class ExportCallback(L.Callback):
                 net, example, self.dirpath, contract, formats=formats, atol=self.atol
             )
         if int8:
-            self.results[INT8_FORMAT] = self._export_int8()
+            self.results[INT8_FORMAT] = self._export_int8(getattr(trainer, "datamodule", None))
         for fmt, info in self.results.items():
             if "skipped" in info:
                 message = f"export {fmt}: skipped ({info['skipped']})"
@@ -233,15 +236,17 @@ class ExportCallback(L.Callback):
             rank_zero_info(message)
         rank_zero_info(f"exported from {self.source}")
 
-    def _export_int8(self) -> dict[str, Any]:
-        from walkintent.quantize import Int8Refused, export_int8
-
+    def _export_int8(self, datamodule: L.LightningDataModule | None) -> dict[str, Any]:
+        """``model.int8.onnx``, calibrated on the fit's own DataModule."""
         assert self.dirpath is not None
         if "skipped" in (self.results or {}).get("onnx", {}):
             return {"skipped": f"no model.onnx to quantise ({self.results['onnx']['skipped']})"}
+        if not callable(getattr(datamodule, "unaugmented", None)):
+            return {"skipped": "int8 calibration needs the fit's walkintent DataModule"}
         try:
             record = export_int8(
                 self.dirpath,
+                datamodule,  # type: ignore[arg-type]
                 calibration=self.int8_calibration,
                 tolerance_points=self.int8_tolerance,
             )

@@ -17,6 +17,7 @@ sequence with a rejected mask frame, ``"window"`` only the windows containing on
 
 from __future__ import annotations
 
+import copy
 import logging
 import random
 from collections.abc import Iterator, Mapping
@@ -288,6 +289,20 @@ class WalkIntentDataModule(L.LightningDataModule):
         if part not in self.datasets:
             self.setup({"train": "fit", "val": "validate", "test": "test"}[part])
         return self.datasets[part]
+
+    def dataset(self, part: str) -> WindowDataset:
+        """The ``part`` split's dataset (``train``, ``val`` or ``test``), set up on first use."""
+        return self._dataset(part)
+
+    def unaugmented(self) -> WalkIntentDataModule:
+        """A copy reading every split without augmentation, in this process: the windows as the
+        walker sees them (int8 calibration). It shares the recordings and the frame cache."""
+        view = copy.copy(self)
+        view.augment = False
+        view.num_workers = 0
+        view.datasets = {}
+        view._warned = set()
+        return view
 
     def _loader(self, dataset: WindowDataset, sampler: Sampler | None) -> DataLoader:
         generator = torch.Generator()

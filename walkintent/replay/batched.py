@@ -25,7 +25,7 @@ per trial,
      state (only the frame buffer restarts), and so does the clip, which simply has no window
      across the gap;
    * an exported approach-4 file is a *per-step* model, ``(window, state) → (logits, state)``
-     with batch 1 (:mod:`walkintent.export_step`), whose encoder cannot be called alone: it is
+     with batch 1 (:mod:`walkintent.export.step`), whose encoder cannot be called alone: it is
      stepped window by window over the batch-prepared inputs (only the preprocessing is
      batched);
 

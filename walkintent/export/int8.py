@@ -1,10 +1,11 @@
 """int8 exports: ONNX Runtime static post-training quantisation of ``model.onnx``, verified.
 
-One job: from a run's verified fp32 ``model.onnx`` to ``model.int8.onnx`` —
+One job: from an export folder's verified fp32 ``model.onnx`` to ``model.int8.onnx`` —
 
-1. **calibration windows**: ``count`` windows of the run's *training* split (no augmentation),
-   class-balanced (round robin over the classes, random within each), rebuilt through the
-   run's own DataModule and cache (:func:`walkintent.recipe.build_datamodule`); for an
+1. **calibration windows**: ``count`` windows of the DataModule's *training* split (no
+   augmentation), class-balanced (round robin over the classes, random within each) — the
+   run's own DataModule: the fit's (:class:`~walkintent.callbacks.export.ExportCallback`) or
+   one rebuilt from the run (:mod:`walkintent.run.export`); for an
    approach-4 per-step file, the ``(window, state)`` pairs met while the fp32 file streams
    training clips from the zero state;
 2. **quantisation**: ``quant_pre_process`` (shape inference and graph clean-up; skipped, with
@@ -32,7 +33,7 @@ import tempfile
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -40,18 +41,19 @@ from torch import Tensor
 
 from walkintent.atomic import write_json
 from walkintent.errors import ConfigError, WalkIntentError
-from walkintent.export import (
+from walkintent.export.contract import (
     CONTRACT_FILE,
-    FILE_NAMES,
-    INT8_FILE,
-    INT8_FORMAT,
     PreprocessingContract,
-    _temp_beside,
-    commit_staged,
     embed_onnx_contract,
-    ort_session,
     read_contract,
 )
+from walkintent.export.formats import FILE_NAMES, INT8_FILE, INT8_FORMAT
+from walkintent.export.runtimes import ort_session
+from walkintent.export.staging import staged
+from walkintent.metrics import IntentMetrics
+
+if TYPE_CHECKING:
+    from walkintent.data.datamodule import WalkIntentDataModule
 
 __all__ = [
     "DEFAULT_CALIBRATION",
@@ -61,7 +63,6 @@ __all__ = [
     "balanced_indices",
     "compare_decisions",
     "export_int8",
-    "export_run_formats",
     "int8_summary",
     "quantize_onnx",
 ]
@@ -299,8 +300,6 @@ def compare_decisions(
     tolerance_points: float = DEFAULT_TOLERANCE_POINTS,
 ) -> Int8Check:
     """Accuracy and the paper's F1 of both prediction vectors against ``labels``."""
-    from walkintent.metrics import IntentMetrics
-
     if tolerance_points < 0:
         raise ConfigError(f"the int8 tolerance must be >= 0 points, got {tolerance_points}")
     fp32, int8, labels = (np.asarray(a, dtype=np.int64).reshape(-1) for a in (fp32, int8, labels))
@@ -367,17 +366,8 @@ def _step_predictions(
 
 
 # --------------------------------------------------------------------------------------------
-# From a run folder
+# Into an export folder
 # --------------------------------------------------------------------------------------------
-
-
-def _datamodule(run: Any, data_dir: Path | str | None) -> Any:
-    from walkintent.recipe import build_datamodule
-
-    dm = build_datamodule(run.config(), run.dataset(data_dir))
-    dm.augment = False  # calibration sees the windows as the walker will
-    dm.num_workers = 0
-    return dm
 
 
 def int8_summary(record: dict[str, Any]) -> str:
@@ -389,7 +379,7 @@ def int8_summary(record: dict[str, Any]) -> str:
     )
 
 
-def _update_record(folder: Path, record: dict[str, Any]) -> None:
+def update_int8_record(folder: Path, record: dict[str, Any]) -> None:
     """``contract.json``'s ``exports["onnx-int8"]`` (the other formats' records kept)."""
     path = folder / CONTRACT_FILE
     data: dict[str, Any] = {}
@@ -405,23 +395,23 @@ def _update_record(folder: Path, record: dict[str, Any]) -> None:
 
 
 def export_int8(
-    run_dir: Path | str,
+    folder: Path | str,
+    datamodule: WalkIntentDataModule,
     *,
     calibration: int = DEFAULT_CALIBRATION,
     tolerance_points: float = DEFAULT_TOLERANCE_POINTS,
-    data_dir: Path | str | None = None,
     seed: int = 0,
 ) -> dict[str, Any]:
-    """Quantise a run's ``model.onnx`` into ``model.int8.onnx`` (see the module docstring).
+    """Quantise ``folder``'s ``model.onnx`` into ``model.int8.onnx`` (see the module docstring),
+    calibrated on ``datamodule``'s training split and verified on its test split, both read
+    without augmentation (:meth:`~walkintent.data.datamodule.WalkIntentDataModule.unaugmented`).
 
     Returns the record written to ``contract.json`` (``path``, ``quantization``, the
     :class:`Int8Check` figures). Raises :class:`Int8Refused` (the file not kept, the record
     saying ``refused``) when the int8 file fails the check.
     """
-    from walkintent.run_folder import RunFolder
-
-    run = RunFolder(run_dir)
-    fp32_path = run.path / FILE_NAMES["onnx"]
+    folder = Path(folder)
+    fp32_path = folder / FILE_NAMES["onnx"]
     if not fp32_path.is_file():
         raise WalkIntentError(
             f"{fp32_path}: no fp32 ONNX export to quantise (export the onnx format first)"
@@ -430,84 +420,31 @@ def export_int8(
     if calibration < 1:
         raise ConfigError(f"calibration needs at least 1 window, got {calibration}")
     stateful = bool(contract.extra.get("stateful"))
-    dm = _datamodule(run, data_dir)
+    dm = datamodule.unaugmented()  # calibration sees the windows as the walker will
     fp32 = ort_session(fp32_path)
     state_shape = contract.extra.get("state_shape") or []
     if stateful:
-        feeds = _step_feeds(dm._dataset("train"), fp32, state_shape, calibration, seed)
+        feeds = _step_feeds(dm.dataset("train"), fp32, state_shape, calibration, seed)
         note = f"{len(feeds)} (window, state) pairs of streamed training clips, class-balanced"
     else:
         name = fp32.get_inputs()[0].name
-        feeds = _window_feeds(dm._dataset("train"), calibration, seed, name)
+        feeds = _window_feeds(dm.dataset("train"), calibration, seed, name)
         note = "training windows, class-balanced, no augmentation"
-    final = run.path / INT8_FILE
-    tmp = _temp_beside(final)
-    try:
+    with staged(folder) as staging:
+        tmp = staging.temp_for(INT8_FILE)
         info = quantize_onnx(fp32_path, tmp, feeds, contract, calibration_note=note)
         int8 = ort_session(tmp)
         if stateful:
-            (p32, p8), labels = _step_predictions(dm._dataset("test"), (fp32, int8), state_shape)
+            (p32, p8), labels = _step_predictions(dm.dataset("test"), (fp32, int8), state_shape)
         else:
             (p32, p8), labels = _window_predictions(dm.test_dataloader(), (fp32, int8))
         check = compare_decisions(p32, p8, labels, len(contract.classes), tolerance_points)
         record = {"quantization": info, **check.to_dict()}
         if not check.passed:
-            message = f"{final.name} not kept: {check.failure()}; the fp32 files are unchanged"
-            _update_record(run.path, {"refused": message, **record})
-            raise Int8Refused(f"{run.path}: {message}", check)
-        commit_staged([(tmp, final)], run.path)
-    finally:
-        tmp.unlink(missing_ok=True)
+            message = f"{INT8_FILE} not kept: {check.failure()}; the fp32 files are unchanged"
+            update_int8_record(folder, {"refused": message, **record})
+            raise Int8Refused(f"{folder}: {message}", check)
+    final = folder / INT8_FILE
     record = {"path": final.name, "verified": True, "per_step": stateful, **record}
-    _update_record(run.path, record)
+    update_int8_record(folder, record)
     return {**record, "path": str(final)}
-
-
-def export_run_formats(
-    run_dir: Path | str,
-    formats: Sequence[str],
-    *,
-    calibration: int | None = None,
-    tolerance_points: float | None = None,
-    data_dir: Path | str | None = None,
-) -> dict[str, dict[str, Any]]:
-    """``walkintent export``: the fp32 formats (:func:`walkintent.training.export_run`), then
-    ``onnx-int8`` when asked (``model.onnx`` exported too when the run has none).
-
-    ``calibration`` and ``tolerance_points`` default to the run config's ``export`` section.
-    A refused int8 file is ``{"refused": message}`` in the answer (the fp32 ones stand).
-    """
-    from walkintent.run_folder import RunFolder
-    from walkintent.training import export_run
-
-    unknown = [f for f in formats if f not in (*FILE_NAMES, INT8_FORMAT)]
-    if unknown or not formats:
-        choices = ", ".join([*FILE_NAMES, INT8_FORMAT])
-        raise ConfigError(f"unknown export format(s) {unknown}; choose from {choices}")
-    run = RunFolder(run_dir)
-    fp32 = [f for f in dict.fromkeys(formats) if f != INT8_FORMAT]
-    int8 = INT8_FORMAT in formats
-    if int8 and "onnx" not in fp32 and not (run.path / FILE_NAMES["onnx"]).is_file():
-        fp32.append("onnx")
-    results: dict[str, dict[str, Any]] = dict(export_run(run.path, formats=fp32)) if fp32 else {}
-    if not int8:
-        return results
-    if "skipped" in results.get("onnx", {}):
-        results[INT8_FORMAT] = {"skipped": f"no model.onnx ({results['onnx']['skipped']})"}
-        _update_record(run.path, results[INT8_FORMAT])
-        return results
-    section = dict(run.config().get("export") or {})
-    if calibration is None:
-        calibration = int(section.get("int8_calibration") or DEFAULT_CALIBRATION)
-    if tolerance_points is None:
-        tolerance_points = float(section.get("int8_tolerance", DEFAULT_TOLERANCE_POINTS))
-    try:
-        results[INT8_FORMAT] = export_int8(
-            run.path,
-            calibration=calibration,
-            tolerance_points=tolerance_points,
-            data_dir=data_dir,
-        )
-    except Int8Refused as exc:
-        results[INT8_FORMAT] = {"refused": str(exc), **exc.check.to_dict()}
-    return results

@@ -6,7 +6,7 @@ written in the same files as the other approaches' exports (``model.ts``, ``mode
 ``model.onnx`` with inputs ``window`` and ``state`` and outputs ``logits`` and ``state_out``),
 batch 1, the contract inside every file (the archives' extra file, the ONNX metadata) and in
 ``contract.json``; ``model.int8.onnx`` is quantised from ``model.onnx`` by
-:mod:`walkintent.quantize`, its state still an input and an output. The contract adds
+:mod:`walkintent.export.int8`, its state still an input and an output. The contract adds
 ``stateful: true`` and ``state_shape``: a client starts a
 stream with a zero tensor of that shape and feeds every returned state back in::
 
@@ -19,8 +19,8 @@ stream with a zero tensor of that shape and feeds every returned state back in::
 **Verification.** Before a file is kept, it is run step by step over a random clip of
 ``verify_steps`` windows from the zero state, and its logits are compared with the eager
 *clip* forward (:meth:`TemporalDecoder.forward`) at every window: the per-step file must compute
-what training computed, within ``atol``. As for :func:`walkintent.export.export_model`, every
-file is written under a temporary name and renamed only when all requested formats agree.
+what training computed, within ``atol``. As for the window export, every file is staged,
+verified and committed by :mod:`walkintent.export.staging`.
 """
 
 from __future__ import annotations
@@ -28,44 +28,27 @@ from __future__ import annotations
 import copy
 import importlib.util
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch import Tensor
 
-from walkintent import atomic
-from walkintent.atomic import write_json
 from walkintent.errors import WalkIntentError
-from walkintent.export import (
-    ALL_FILE_NAMES,
-    CONTRACT_ENTRY,
-    CONTRACT_FILE,
-    FILE_NAMES,
-    ORT_CPU,
-    PreprocessingContract,
-    _load_program,
-    _load_torchscript,
-    _onnx_missing,
-    _temp_beside,
-    check_formats,
-    commit_staged,
-    embed_onnx_contract,
-    export_record,
-    ort_session,
+from walkintent.export.contract import CONTRACT_ENTRY, PreprocessingContract, embed_onnx_contract
+from walkintent.export.formats import check_formats
+from walkintent.export.runtimes import (
+    StepFn,
+    load_program,
+    load_torchscript,
+    onnx_step,
     silence_torchscript_deprecation,
 )
-from walkintent.models.temporal import (
-    StatefulModel,
-    TemporalDecoder,
-    TemporalStep,
-    is_kinematic,
-)
+from walkintent.export.staging import export_formats
+from walkintent.models.temporal import TemporalDecoder, TemporalStep, is_kinematic
 
-__all__ = ["export_step_model", "onnx_step", "stateful_contract", "wrap_stateful"]
-
-StepFn = Callable[[Tensor, Tensor], Any]
+__all__ = ["export_step_model", "stateful_contract"]
 
 
 def stateful_contract(
@@ -106,20 +89,6 @@ def _diff(got: Tensor, want: Tensor) -> float:
     return value if value == value else float("inf")  # NaN → inf
 
 
-def onnx_step(path: Path, provider: str = ORT_CPU, threads: int | None = None) -> StepFn:
-    """A per-step ONNX file as ``(window, state) → (logits, state)`` in ONNX Runtime
-    (``provider``, ``threads``: see :func:`walkintent.export.ort_session`)."""
-    session = ort_session(path, provider, threads)
-    names = [i.name for i in session.get_inputs()]
-
-    def run(window: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
-        feeds = {names[0]: window.cpu().numpy(), names[1]: state.cpu().numpy()}
-        logits, new_state = session.run(None, feeds)
-        return torch.from_numpy(logits), torch.from_numpy(new_state)
-
-    return run
-
-
 def _stage(
     fmt: str, step: TemporalStep, window: Tensor, state: Tensor, tmp: Path, extra: str
 ) -> str:
@@ -151,9 +120,9 @@ def _stage(
 
 def _reload(fmt: str, tmp: Path) -> StepFn | None:
     if fmt == "torchscript":
-        return _load_torchscript(tmp)
+        return load_torchscript(tmp)
     if fmt == "export":
-        return _load_program(tmp)
+        return load_program(tmp)
     if importlib.util.find_spec("onnxruntime") is None:
         return None
     return onnx_step(tmp)
@@ -172,11 +141,6 @@ def export_step_model(
     check_formats(formats)
     spec = stateful_contract(decoder, contract)
     size, channels = spec.image_size, spec.in_channels
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    atomic.remove_stale_temps(
-        out, recursive=False, finals=[*ALL_FILE_NAMES.values(), CONTRACT_FILE]
-    )
     decoder = copy.deepcopy(decoder).cpu().eval()
     step = TemporalStep(decoder).eval()
     generator = torch.Generator().manual_seed(0)
@@ -190,56 +154,31 @@ def export_step_model(
         want = decoder(clip)[0]
     state0 = decoder.initial_state(1)
     extra = spec.to_json()
-    results: dict[str, dict[str, Any]] = {}
-    staged: list[tuple[Path, Path]] = []
-    try:
-        for fmt in dict.fromkeys(formats):
-            if fmt == "onnx" and (reason := _onnx_missing()):
-                results[fmt] = {"skipped": reason}
-                continue
-            final = out / FILE_NAMES[fmt]
-            tmp = _temp_beside(final)
-            staged.append((tmp, final))
-            method = _stage(fmt, step, clip[:, 0], state0, tmp, extra)
-            loaded = _reload(fmt, tmp)
-            info: dict[str, Any] = {"method": method, "per_step": True, "batch_sizes": [1]}
-            if loaded is None:
-                info.update(
-                    max_abs_diff=None,
-                    verified=False,
-                    reason="onnxruntime not installed: written but not verified",
-                )
-            else:
-                diff = _diff(_steps(loaded, clip, state0), want)
-                if not diff <= atol:
-                    raise WalkIntentError(
-                        f"{fmt} per-step export differs from the eager clip forward by "
-                        f"{diff:.3g} (> atol {atol:g}); nothing was written to {out}"
-                    )
-                info.update(max_abs_diff=diff, verified=True, verified_steps=verify_steps)
-            results[fmt] = {"path": str(final), **info}
-    except BaseException:
-        for tmp, _ in staged:
-            tmp.unlink(missing_ok=True)
-        raise
-    commit_staged(staged, out)
-    write_json(
-        out / CONTRACT_FILE,
-        {
-            "contract": spec.to_dict(),
-            "input_shape": input_shape,
-            "state_shape": spec.extra["state_shape"],
-            "atol": atol,
-            "exports": export_record(results, out),
-        },
-    )
-    return results
 
+    def stage(fmt: str, tmp: Path) -> dict[str, Any]:
+        method = _stage(fmt, step, clip[:, 0], state0, tmp, extra)
+        loaded = _reload(fmt, tmp)
+        info: dict[str, Any] = {"method": method, "per_step": True, "batch_sizes": [1]}
+        if loaded is None:
+            info.update(
+                max_abs_diff=None,
+                verified=False,
+                reason="onnxruntime not installed: written but not verified",
+            )
+            return info
+        diff = _diff(_steps(loaded, clip, state0), want)
+        if not diff <= atol:
+            raise WalkIntentError(
+                f"{fmt} per-step export differs from the eager clip forward by "
+                f"{diff:.3g} (> atol {atol:g}); nothing was written to {Path(out_dir)}"
+            )
+        info.update(max_abs_diff=diff, verified=True, verified_steps=verify_steps)
+        return info
 
-def wrap_stateful(step: StepFn, contract: PreprocessingContract) -> StatefulModel:
-    """A loaded per-step file as the window → logits callable the online decoder calls, its
-    state starting at zeros of the contract's ``state_shape``."""
-    shape = contract.extra.get("state_shape")
-    if not isinstance(shape, list) or not all(isinstance(v, int) and v > 0 for v in shape):
-        raise WalkIntentError(f"a stateful model's contract needs a state_shape, got {shape!r}")
-    return StatefulModel(step, torch.zeros(shape))
+    record = {
+        "contract": spec.to_dict(),
+        "input_shape": input_shape,
+        "state_shape": spec.extra["state_shape"],
+        "atol": atol,
+    }
+    return export_formats(out_dir, formats, stage, record)
