@@ -75,7 +75,7 @@ TEMPORAL_INPUTS: tuple[str, ...] = ("frames", "kinematics")
 KINEMATIC_SOURCES: tuple[str, ...] = ("depth", "truth")
 #: The formats :func:`walkintent.export.export_model` writes, in the order it writes them.
 EXPORT_FORMATS: tuple[str, ...] = ("torchscript", "export", "onnx")
-#: The quantised ONNX export, made from ``onnx`` by :mod:`walkintent.quantize`.
+#: The quantised ONNX export, made from ``onnx`` by :mod:`walkintent.export.int8`.
 INT8_FORMAT = "onnx-int8"
 
 #: The mask sources (:mod:`walkintent.masks.registry` builds them; plug-ins add theirs).
