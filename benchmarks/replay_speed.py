@@ -31,7 +31,6 @@ import torch
 
 from walkintent.data.api import load_recordings
 from walkintent.data.cache import FrameCache
-from walkintent.online.decoder import StreamingDecoder
 from walkintent.replay.batched import (
     DEFAULT_BATCH,
     ReplayTiming,
@@ -47,7 +46,8 @@ from walkintent.replay.run import (
     trial_streams,
 )
 from walkintent.replay.simulate import TrialResult, simulate_trials
-from walkintent.run_folder import RunFolder
+from walkintent.run.folder import RunFolder
+from walkintent.run.source import streaming_decoder
 
 
 def _spread(items: list[Any], count: int | None) -> list[Any]:
@@ -88,7 +88,7 @@ def main() -> None:
     online = dict(config.get("online") or {}) if config is not None else None
     rule = simulation_rule(None, None, None, online)
     data_dir = run.dataset(args.data) if run is not None else args.data
-    decoder = StreamingDecoder.from_path(args.source, rule)  # what --stream replays
+    decoder = streaming_decoder(args.source, rule)  # what --stream replays
     batch_decoder, factory, note = replay_decoder(args.source, rule)  # and the batched replay
     recordings = load_recordings(data_dir, progress=False)
     participants, _ = _participants(recordings, args.test, config, decoder.contract)

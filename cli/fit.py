@@ -68,7 +68,7 @@ def fit(
     quiet: Quiet = False,
 ) -> None:
     """Train an approach, pick its best checkpoint, test it and export it."""
-    from walkintent.experiment import FitOptions, fit_from_options
+    from walkintent.run.options import FitOptions, fit_from_options
 
     result = fit_from_options(
         FitOptions(
@@ -110,7 +110,7 @@ def test(
     quiet: Quiet = False,
 ) -> None:
     """Re-evaluate a run's best checkpoint on the test participants (prints JSON)."""
-    from walkintent.training import evaluate_run
+    from walkintent.run.fit import evaluate_run
 
     typer.echo(json.dumps(evaluate_run(run_dir, data_dir=data, progress=not quiet), indent=2))
 
@@ -147,7 +147,7 @@ def export(
     each verified (int8: against fp32 on the test split, kept only within the tolerance)."""
     from walkintent.errors import WalkIntentError
     from walkintent.export.int8 import int8_summary
-    from walkintent.training import export_run_formats
+    from walkintent.run.export import export_run_formats
 
     chosen = [f.strip() for f in formats.split(",") if f.strip()]
     results = export_run_formats(

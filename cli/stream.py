@@ -57,10 +57,10 @@ def stream(
 
     Ctrl-C or the end of the video stops the stream; a summary line goes to stderr.
     """
-    from walkintent.online import StreamingDecoder, open_source, run_stream
+    from walkintent.online import open_source, run_stream
     from walkintent.online.decoder import torch_threads
-    from walkintent.online.rules import online_section
     from walkintent.online.stream import configured_rule
+    from walkintent.run.source import online_section, streaming_decoder
 
     decider = configured_rule(
         rule,
@@ -70,7 +70,7 @@ def stream(
         settings or (),
     )
     with torch_threads(threads):
-        decoder = StreamingDecoder.from_path(model_file, decider, device)
+        decoder = streaming_decoder(model_file, decider, device)
         summary = run_stream(
             decoder,
             open_source(source, source_fps),

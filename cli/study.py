@@ -91,11 +91,11 @@ def study(
     remade from the finished cells without training. --beyond adds approach 4, which never
     takes part in the selection or the paper's tables.
     """
-    from walkintent.experiment import default_preset
+    from walkintent.run.options import default_preset
     from walkintent.study.grid import beyond_cells, select_cells, study_grid
 
     if list_cells:
-        from walkintent.run_folder import RunFolder
+        from walkintent.run.folder import RunFolder
         from walkintent.study.results import run_dir_of
         from walkintent.study.runner import default_study_dir
 
@@ -155,7 +155,7 @@ def cv(
 
     Rerunning skips finished folds and resumes interrupted ones.
     """
-    from walkintent.experiment import FitOptions
+    from walkintent.run.options import FitOptions
     from walkintent.study.cv import run_cv
 
     result = run_cv(

@@ -131,7 +131,7 @@ def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def make_fake_run(run_dir: Path, contract: dict, model: str = "resnet18") -> Path:
     """A finished run folder without training: config.yaml, metrics.json and a best checkpoint
-    of a randomly initialised ``model``, as :meth:`walkintent.run_folder.RunFolder.classifier`
+    of a randomly initialised ``model``, as :meth:`walkintent.run.folder.RunFolder.classifier`
     reads it."""
     import json
 

@@ -17,9 +17,11 @@ from walkintent.errors import ConfigError
 from walkintent.export import load_exported
 from walkintent.models.temporal import StatefulModel, TemporalDecoder
 from walkintent.online import StreamingDecoder
-from walkintent.run_folder import RunFolder
+from walkintent.run.fit import fit
+from walkintent.run.folder import RunFolder
+from walkintent.run.recipe import load_classifier
+from walkintent.run.source import streaming_decoder
 from walkintent.tasks import TemporalClassifier
-from walkintent.training import fit
 
 TINY4 = {
     "seed": 2,
@@ -69,7 +71,7 @@ def test_fit_approach4_writes_a_run_with_a_per_step_export(run4: Path) -> None:
     contract = json.loads((run4 / "contract.json").read_text())
     assert contract["contract"]["stateful"] is True
     assert contract["exports"]["torchscript"]["per_step"] is True
-    module = run.classifier()
+    module = load_classifier(run)
     assert isinstance(module, TemporalClassifier) and isinstance(module.net, TemporalDecoder)
     assert (run4 / "curves.png").is_file()
 
@@ -90,9 +92,9 @@ def test_streaming_a_trial_equals_the_batched_clip_forward(
     run4: Path, tiny_synthetic: Path, source: str
 ) -> None:
     """Frame by frame through the StreamingDecoder (eager or exported) = one clip forward."""
-    net = RunFolder(run4).classifier().net
+    net = load_classifier(RunFolder(run4)).net
     if source == "checkpoint":
-        decoder = StreamingDecoder.from_run(run4)
+        decoder = streaming_decoder(run4, checkpoint=True)
     else:
         decoder = StreamingDecoder.from_exported(run4 / source)
         assert isinstance(load_exported(run4 / source).model, StatefulModel)
@@ -125,7 +127,7 @@ def test_approach4_config_checks() -> None:
     with pytest.raises(ConfigError, match="temporal.head"):
         tiny4(**{"temporal.head": "lstm"})
     with pytest.raises(ConfigError, match="warm-up"):
-        from walkintent.recipe import clip_options
+        from walkintent.run.recipe import clip_options
 
         clip_options(tiny4(**{"temporal.clip_len": 6}))  # warm-up 6 needs clips > 6
 
@@ -145,12 +147,12 @@ def test_init_from_an_approach2_run(tiny_synthetic: Path, tmp_path: Path) -> Non
     )
     a2 = tmp_path / "a2"
     fit(base, data_dir=tiny_synthetic, out=a2, progress=False)
-    from walkintent.recipe import build_datamodule, preprocessing_contract, temporal_module
+    from walkintent.run.recipe import build_datamodule, preprocessing_contract, temporal_module
 
     config = tiny4(**{"temporal.init_from": str(a2)})
     dm = build_datamodule(config, tiny_synthetic)
     module = temporal_module(config, preprocessing_contract(config, dm))
-    source = RunFolder(a2).classifier().net.state_dict()
+    source = load_classifier(RunFolder(a2)).net.state_dict()
     for key, value in source.items():
         assert torch.equal(module.net.encoder.state_dict()[key], value), key
     assert module.hparams.model_spec["encoder_from"].endswith(".ckpt")

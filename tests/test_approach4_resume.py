@@ -26,7 +26,7 @@ sys.path.insert(0, sys.argv[1])
 args = json.loads(sys.argv[2])
 from test_approach4 import tiny4
 from walkintent.callbacks.checkpoint_io import AtomicCheckpointIO
-from walkintent.training import fit
+from walkintent.run.fit import fit
 
 if args["kill_after_epoch"] is not None:
     save = AtomicCheckpointIO.save_checkpoint

@@ -133,7 +133,7 @@ def test_evaluate_focus_on_a_tiny_run(tiny_synthetic, tmp_path) -> None:  # type
     from test_training import tiny_config
 
     from walkintent.focus import evaluate_focus
-    from walkintent.training import fit
+    from walkintent.run.fit import fit
 
     run_dir = tmp_path / "run"
     fit(tiny_config(), data_dir=tiny_synthetic, out=run_dir, progress=False)

@@ -19,7 +19,8 @@ from walkintent.config import load_config, with_overrides
 from walkintent.errors import ConfigError
 from walkintent.export import INT8_FILE, load_exported, ort_session, read_contract
 from walkintent.export.int8 import balanced_indices, compare_decisions
-from walkintent.training import calibration_datamodule, export_run_formats, fit
+from walkintent.run.export import calibration_datamodule, export_run_formats
+from walkintent.run.fit import fit
 
 pytest.importorskip("onnxruntime")
 pytest.importorskip("onnxscript")
@@ -133,7 +134,7 @@ def test_int8_export_writes_verifies_and_carries_the_contract(run2: Path, tmp_pa
 
     # re-exporting another format keeps the verified int8 file's record; a record whose file
     # is gone is dropped
-    from walkintent.training import export_run
+    from walkintent.run.export import export_run
 
     export_run(run2, formats=["torchscript"])
     exports = json.loads((run2 / "contract.json").read_text())["exports"]
@@ -176,7 +177,7 @@ def _constant(label: int) -> Any:
 def test_a_failed_check_keeps_fp32_and_says_by_how_much(
     run2: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from walkintent.run_folder import RunFolder
+    from walkintent.run.folder import RunFolder
 
     # always the rarest test class: its F1 (macro recall 1/4, precision f/4) is below any
     # other constant's, and below an untrained network's unless that network is this constant

@@ -20,7 +20,9 @@ from walkintent.models import get_model
 from walkintent.models.kinematic import KinematicDecoder
 from walkintent.models.temporal import StatefulModel, stateful_model
 from walkintent.replay.run import run_simulation
-from walkintent.training import fit
+from walkintent.run.fit import fit
+from walkintent.run.folder import RunFolder
+from walkintent.run.recipe import load_classifier
 
 TINYK = {
     "seed": 3,
@@ -104,7 +106,6 @@ def test_missing_values_are_flagged_not_guessed() -> None:
 
 def test_fit_writes_a_kinematic_run_with_verified_per_step_exports(runk: Path) -> None:
     from walkintent.export import load_exported
-    from walkintent.run_folder import RunFolder
 
     metrics = json.loads((runk / "metrics.json").read_text())
     assert metrics["approach"] == 4 and 0.0 <= metrics["test"]["acc"] <= 1.0
@@ -119,7 +120,7 @@ def test_fit_writes_a_kinematic_run_with_verified_per_step_exports(runk: Path) -
     for fmt in ("torchscript", "onnx"):
         assert contract["exports"][fmt]["verified"] is True
         assert contract["exports"][fmt]["max_abs_diff"] <= 1e-4
-    net = RunFolder(runk).classifier().net.eval()
+    net = load_classifier(RunFolder(runk)).net.eval()
     assert isinstance(net, KinematicDecoder)
     clip = net.example_clip(20, torch.Generator().manual_seed(5))
     with torch.no_grad():
@@ -135,8 +136,7 @@ def test_fit_writes_a_kinematic_run_with_verified_per_step_exports(runk: Path) -
 def test_int8_per_step_export_of_the_kinematic_decoder(runk: Path, tmp_path: Path) -> None:
     from walkintent.export import load_exported
     from walkintent.export.int8 import export_int8
-    from walkintent.run_folder import RunFolder
-    from walkintent.training import calibration_datamodule
+    from walkintent.run.export import calibration_datamodule
 
     run = tmp_path / "k"
     shutil.copytree(runk, run)

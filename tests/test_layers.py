@@ -24,14 +24,20 @@ def imported_by(module: str) -> set[str]:
     ("module", "forbidden"),
     [
         # reading a run never needs the training pipeline
-        ("walkintent.run_folder", ("walkintent.training", "walkintent.focus")),
-        ("walkintent.online.decoder", ("walkintent.training",)),
-        ("walkintent.replay.run", ("walkintent.training",)),
-        ("walkintent.bench.runtimes", ("walkintent.training",)),
-        ("walkintent.focus.evaluate", ("walkintent.training",)),
+        ("walkintent.run.folder", ("walkintent.run.fit", "walkintent.focus")),
+        ("walkintent.online.decoder", ("walkintent.run.",)),
+        # the export library knows a network, a contract and a DataModule: no run, no config
+        (
+            "walkintent.export",
+            ("walkintent.run.", "walkintent.config", "walkintent.tasks", "walkintent.callbacks"),
+        ),
+        ("walkintent.export.int8", ("walkintent.run.", "walkintent.config", "walkintent.tasks")),
+        ("walkintent.replay.run", ("walkintent.run.fit",)),
+        ("walkintent.bench.runtimes", ("walkintent.run.fit",)),
+        ("walkintent.focus.evaluate", ("walkintent.run.fit",)),
         # the focus callback takes Grad-CAM from a low-level module, not the focus command's
-        ("walkintent.callbacks.focus", ("walkintent.focus", "walkintent.training")),
-        ("walkintent.config", ("walkintent.training", "walkintent.data")),
+        ("walkintent.callbacks.focus", ("walkintent.focus", "walkintent.run.fit")),
+        ("walkintent.config", ("walkintent.run.fit", "walkintent.data")),
     ],
 )
 def test_module_does_not_import_higher_layers(module: str, forbidden: tuple[str, ...]) -> None:

@@ -53,7 +53,7 @@ args = json.loads(sys.argv[2])
 from test_training import tiny_config
 from walkintent import atomic
 from walkintent.callbacks.checkpoint_io import AtomicCheckpointIO
-from walkintent.training import fit
+from walkintent.run.fit import fit
 
 kill = args["kill"]
 if kill is not None:

@@ -13,8 +13,9 @@ import torch
 from test_training import tiny_config
 
 from walkintent.errors import ConfigError, WalkIntentError
-from walkintent.run_folder import RunFolder
-from walkintent.training import evaluate_run, fit
+from walkintent.run.fit import evaluate_run, fit
+from walkintent.run.folder import RunFolder
+from walkintent.run.recipe import load_classifier
 
 
 @pytest.fixture(scope="module")
@@ -130,6 +131,6 @@ def test_an_unfinished_run_cannot_be_read_as_finished(tmp_path: Path) -> None:
     folder = RunFolder(tmp_path)
     (tmp_path / "config.yaml").write_text("name: x\n")
     with pytest.raises(ConfigError, match="has not finished"):
-        folder.classifier()
+        load_classifier(folder)
     with pytest.raises(ConfigError, match="not a run folder"):
         RunFolder(tmp_path / "nothing").metrics()

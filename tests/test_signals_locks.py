@@ -59,7 +59,7 @@ def pause():
 
 if args.get("pause_epoch") is not None:
     import lightning.pytorch as L
-    import walkintent.training as training
+    import walkintent.run.fit as training
 
     class Pause(L.Callback):
         def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
@@ -68,7 +68,7 @@ if args.get("pause_epoch") is not None:
 
     training.focus_callbacks = lambda *a, **k: [Pause()]
 if args.get("pause_in_lock"):
-    import walkintent.training as training
+    import walkintent.run.fit as training
 
     open_run = training._open_run
 
@@ -308,8 +308,8 @@ def _interrupted_run_without_checkpoint(data: Path, run: Path) -> None:
     """A run folder as a fit stopped before its first checkpoint leaves it."""
     from test_training import tiny_config
 
-    from walkintent.recipe import config_split, open_recordings
-    from walkintent.run_folder import RunFolder
+    from walkintent.run.folder import RunFolder
+    from walkintent.run.recipe import config_split, open_recordings
 
     config = tiny_config()
     recordings = open_recordings(data)

@@ -13,6 +13,7 @@ from sklearn.metrics import average_precision_score
 from torch import nn
 from typer.testing import CliRunner
 
+import walkintent.replay.run as replay_run
 from walkintent.data.cache import FrameCache
 from walkintent.data.datasets import TrialWindowDataset
 from walkintent.data.format import open_dataset
@@ -330,7 +331,7 @@ def _run_with_online(tmp_path: Path, online: str, monkeypatch: pytest.MonkeyPatc
         assert Path(source) == run
         return StreamingDecoder(TinyNet(), contract(), rule)
 
-    monkeypatch.setattr(StreamingDecoder, "from_path", staticmethod(from_path))
+    monkeypatch.setattr(replay_run, "streaming_decoder", from_path)
     return run
 
 

@@ -32,6 +32,8 @@ from walkintent.online import (
     run_stream,
     video_frames,
 )
+from walkintent.run.recipe import load_classifier
+from walkintent.run.source import streaming_decoder
 
 HEIGHT, WIDTH = 24, 32
 SIZE = 16
@@ -188,16 +190,16 @@ def test_exported_model_decodes_like_the_eager_one(export_dir: Path, name: str) 
 
 
 def test_run_folder_uses_its_checkpoint_or_its_export(tmp_path: Path) -> None:
-    from walkintent.run_folder import RunFolder
+    from walkintent.run.folder import RunFolder
 
     contract = PreprocessingContract(input_form="add", image_size=32)
-    net = RunFolder(make_fake_run(tmp_path, contract.to_dict())).classifier().net
+    net = load_classifier(RunFolder(make_fake_run(tmp_path, contract.to_dict()))).net
 
     frames = random_frames(6, seed=2)
     stream = list(zip(frames, times(6), strict=True))
     want = list(StreamingDecoder(net, contract).decode(stream))
 
-    from_checkpoint = StreamingDecoder.from_path(tmp_path)  # no export yet
+    from_checkpoint = streaming_decoder(tmp_path)  # no export yet
     assert from_checkpoint.contract.image_size == 32
     np.testing.assert_allclose(
         [d.probabilities for d in from_checkpoint.decode(stream)],
@@ -206,7 +208,7 @@ def test_run_folder_uses_its_checkpoint_or_its_export(tmp_path: Path) -> None:
     )
 
     export_model(net, torch.rand(2, 3, 32, 32), tmp_path, contract, ("torchscript",))
-    from_export = StreamingDecoder.from_path(tmp_path)
+    from_export = streaming_decoder(tmp_path)
     assert isinstance(from_export.model, torch.jit.ScriptModule)
     np.testing.assert_allclose(
         [d.probabilities for d in from_export.decode(stream)],
@@ -311,8 +313,8 @@ def _run_with_online(tmp_path: Path, online: str) -> Path:
 def test_configured_rule_from_a_run_folder_and_overrides(tmp_path: Path, export_dir: Path) -> None:
     from walkintent.errors import ConfigError
     from walkintent.online import ProbabilisticFilter
-    from walkintent.online.rules import online_section
     from walkintent.online.stream import configured_rule
+    from walkintent.run.source import online_section
 
     run = _run_with_online(tmp_path, "  rule: filter\n  min_duration_s: 1.0\n  filter:\n"
                                      "    dwell_s: 1.5\n")  # fmt: skip

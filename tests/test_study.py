@@ -22,7 +22,7 @@ from typer.testing import CliRunner
 from walkintent_cli.main import app
 
 from walkintent.errors import ConfigError
-from walkintent.experiment import FitOptions
+from walkintent.run.options import FitOptions
 from walkintent.study import Candidate, run_cv, run_study, select_best, select_cells, study_grid
 from walkintent.study.grid import Cell, beyond_cells, cell_config, encoder_cell, override_scope
 from walkintent.study.results import CellResult, best_cell
@@ -736,7 +736,7 @@ def _fake_focus(run_dir: Path, out: Path | None = None, **_: Any) -> dict[str, A
 
 def _fake_simulation_by_rule(source: Path, *, out: Path, **kwargs: Any) -> dict[str, Any]:
     """``_fake_simulation`` with the run config's rule and the per-rule figures."""
-    from walkintent.run_folder import RunFolder
+    from walkintent.run.folder import RunFolder
 
     summary = _fake_simulation(source, out=out, **kwargs)
     rule = RunFolder(source).config()["online"]["rule"]

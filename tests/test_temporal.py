@@ -16,9 +16,10 @@ from walkintent.models import get_model
 from walkintent.models.temporal import (
     StatefulModel,
     TemporalDecoder,
-    load_encoder_from_run,
+    load_encoder,
     stateful_model,
 )
+from walkintent.run.recipe import init_from_checkpoint
 from walkintent.tasks.losses import anticipation_loss, clip_cross_entropy
 
 SIZE = 32
@@ -171,16 +172,16 @@ def test_encoder_init_from_a_checkpoint_and_a_mismatch(tmp_path: Path) -> None:
     ckpt = tmp_path / "best.ckpt"
     torch.save({"state_dict": {f"net.{k}": v for k, v in source.state_dict().items()}}, ckpt)
     net = _decoder("tcn")
-    assert load_encoder_from_run(net, ckpt) == ckpt
+    assert load_encoder(net, ckpt) == ckpt
     for key, value in source.state_dict().items():
         assert torch.equal(net.encoder.state_dict()[key], value)
     other = tmp_path / "other.ckpt"
     wrong = get_model("resnet18_ca", num_classes=4)
     torch.save({"state_dict": {f"net.{k}": v for k, v in wrong.state_dict().items()}}, other)
     with pytest.raises(ConfigError, match="does not match"):
-        load_encoder_from_run(net, other)
+        load_encoder(net, other)
     with pytest.raises(ConfigError, match="not a run folder or a checkpoint"):
-        load_encoder_from_run(net, tmp_path / "missing.ckpt")
+        init_from_checkpoint(tmp_path / "missing.ckpt")
 
 
 def test_unknown_head_is_a_config_error() -> None:

@@ -15,14 +15,15 @@ import torch
 
 from walkintent.config import load_config, with_overrides
 from walkintent.errors import OutputExistsError
-from walkintent.run_folder import RunFolder
-from walkintent.training import (
+from walkintent.run.fit import (
     LOG_HISTORY,
     _restore_log_history,
     _save_log_history,
     evaluate_run,
     fit,
 )
+from walkintent.run.folder import RunFolder
+from walkintent.run.recipe import load_classifier
 
 TINY = {
     "seed": 3,
@@ -95,7 +96,7 @@ def test_test_command_reproduces_the_run(finished_run: Path, tiny_data: Path) ->
 
 @pytest.mark.slow
 def test_exported_model_matches_best_checkpoint(finished_run: Path) -> None:
-    module = RunFolder(finished_run).classifier()
+    module = load_classifier(RunFolder(finished_run))
     x = torch.rand(3, 3, 32, 32)
     scripted = torch.jit.load(str(finished_run / "model.ts"))
     with torch.no_grad():

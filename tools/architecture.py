@@ -57,11 +57,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
         "run",
         (
             "walkintent.run",
-            "walkintent.run_folder",
-            "walkintent.recipe",
             "walkintent.input_check",
-            "walkintent.training",
-            "walkintent.experiment",
             "walkintent.focus",
             "walkintent.replay",
             "walkintent.bench",
@@ -164,7 +160,7 @@ def build_graph() -> Graph:
             graph.edges[module].update(targets)
             if id(node) in inside and targets:
                 graph.lazy.append((module, node.lineno, ", ".join(sorted(set(targets)))))
-        if module not in {"walkintent.config", "walkintent.recipe", "walkintent.run.recipe"}:
+        if module not in {"walkintent.config", "walkintent.run.recipe"}:
             for node in ast.walk(tree):
                 if (
                     isinstance(node, ast.Subscript)

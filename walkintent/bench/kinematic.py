@@ -25,9 +25,17 @@ import torch
 
 from walkintent.bench.compute import MATMUL_REPEATS, MATMUL_SIZE, matmul_gflops_per_s
 from walkintent.bench.latency import LatencyReport, LatencyRow, torch_threads
+from walkintent.data.api import load_recordings
+from walkintent.data.cache import PrepParams
 from walkintent.errors import ConfigError, WalkIntentError
+from walkintent.export import load_exported, read_contract
+from walkintent.kinematics.depth import LegKinematics
+from walkintent.masks.depth import floor_plane
 from walkintent.models.temporal import StatefulModel, stateful_model
 from walkintent.online.rules import decision_rule, rule_decide
+from walkintent.replay.kinematic import load_kinematic_model
+from walkintent.run.folder import RunFolder
+from walkintent.run.source import source_config
 
 __all__ = ["bench_kinematic_latency", "is_kinematic_target", "kinematic_runtimes"]
 
@@ -39,12 +47,10 @@ FILES = (("torchscript", "model.ts"), ("export", "model.pt2"), ("onnxruntime", "
 def is_kinematic_target(target: Path | str) -> bool:
     """Whether ``target`` (a run folder, an export folder or a model file) is a kinematic
     decoder, told by its config or its contract without loading a network."""
-    from walkintent.export import read_contract
-    from walkintent.run_folder import RunFolder
-
     target = Path(target)
-    if target.is_dir() and RunFolder.is_run(target):
-        temporal = RunFolder(target).config().get("temporal") or {}
+    config = source_config(target)
+    if config is not None:
+        temporal = config.get("temporal") or {}
         return temporal.get("inputs", "frames") == "kinematics"
     file = target / "model.onnx" if target.is_dir() else target
     for candidate in (file, target / "model.ts") if target.is_dir() else (file,):
@@ -56,10 +62,6 @@ def is_kinematic_target(target: Path | str) -> bool:
 def kinematic_runtimes(target: Path) -> tuple[Any, list[tuple[str, str, StatefulModel]]]:
     """The contract and ``(name, source, step)`` of every runtime of a kinematic run folder,
     export folder or per-step file."""
-    from walkintent.export import load_exported
-    from walkintent.replay.kinematic import load_kinematic_model
-    from walkintent.run_folder import RunFolder
-
     model = load_kinematic_model(target)
     if model is None:
         raise ConfigError(f"{target}: not a kinematic decoder (temporal.inputs: kinematics)")
@@ -76,17 +78,12 @@ def kinematic_runtimes(target: Path) -> tuple[Any, list[tuple[str, str, Stateful
                 step = load_exported(folder / file, threads=torch.get_num_threads()).model
                 assert isinstance(step, StatefulModel)
                 runtimes.append((name, file, step))
-    _ = RunFolder  # the run folder is recognised by load_kinematic_model
     return model.contract, runtimes
 
 
 def _depth_frames(target: Path, data_dir: Path | str | None, limit: int) -> tuple[Any, np.ndarray]:
     """The first trial of the dataset and its depth frames at the model rate (at most
     ``limit``)."""
-    from walkintent.data.api import load_recordings
-    from walkintent.data.cache import PrepParams
-    from walkintent.run_folder import RunFolder
-
     if data_dir is None:
         run_dir = target if target.is_dir() else target.parent
         if not RunFolder.is_run(run_dir):
@@ -100,9 +97,6 @@ def _depth_frames(target: Path, data_dir: Path | str | None, limit: int) -> tupl
 
 
 def _geometry(trial: Any, depth: np.ndarray) -> Any:
-    from walkintent.kinematics.depth import LegKinematics
-    from walkintent.masks.depth import floor_plane
-
     plane = floor_plane(depth[: min(len(depth), 8)], trial.camera)
     return LegKinematics(trial.camera, plane)
 

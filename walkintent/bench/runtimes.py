@@ -27,6 +27,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from walkintent.data.inputs import make_input
 from walkintent.errors import ConfigError, WalkIntentError
 from walkintent.export import (
     ALL_FILE_NAMES,
@@ -40,7 +41,10 @@ from walkintent.export import (
 )
 from walkintent.export.int8 import quantize_onnx
 from walkintent.export.runtimes import openvino_model
-from walkintent.models.temporal import is_stateful
+from walkintent.models import get_model
+from walkintent.models.stateful import is_stateful
+from walkintent.run.folder import RunFolder
+from walkintent.run.source import is_run_folder, run_network
 
 __all__ = [
     "RUNTIME_NAMES",
@@ -168,7 +172,6 @@ def _calibration_feeds(
 ) -> list[dict[str, np.ndarray]]:
     """Windows of the benchmark's frames through the contract's preprocessing (random frames
     when none are given); a per-step file's state starts at zeros."""
-    from walkintent.data.inputs import make_input
 
     if not frames:
         rng = np.random.default_rng(0)
@@ -257,8 +260,6 @@ def runtimes_for_model(
     its eager decoder streamed step by step (``eager+tcn``) and its per-step exports
     (``torchscript+tcn`` ...), the head's default size (``temporal_decoder``'s defaults).
     """
-    from walkintent.models import get_model
-
     contract = PreprocessingContract(input_form=input_form, image_size=image_size, model=name)
     net = get_model(name, num_classes=len(contract.classes), weights="none").eval()
     runtimes = Runtimes(name, [Runtime("eager", net, contract, "in memory")])
@@ -296,12 +297,9 @@ def runtimes_for_path(path: Path, workdir: Path, threads: int | None = None) -> 
     if not path.is_dir():
         raise WalkIntentError(f"{path}: no such model file or folder")
     runtimes = Runtimes(path.name)
-    from walkintent.run_folder import RunFolder
-
-    if RunFolder.is_run(path):
-        module = RunFolder(path).classifier()
-        contract = PreprocessingContract.from_dict(dict(module.hparams.get("contract") or {}))
-        runtimes.items.append(Runtime("eager", module.net, contract, f"{path} (checkpoint)"))
+    if is_run_folder(path):
+        net, contract = run_network(RunFolder(path))
+        runtimes.items.append(Runtime("eager", net, contract, f"{path} (checkpoint)"))
     _add_exports(runtimes, path, threads)
     if not runtimes.items:
         raise ConfigError(f"{path}: holds no exported model and is not a run folder")

@@ -51,7 +51,7 @@ from walkintent.export import (
     export_step_model,
 )
 from walkintent.export.int8 import Int8Refused, export_int8, int8_summary
-from walkintent.models.temporal import is_stateful
+from walkintent.models.stateful import is_stateful
 
 try:
     from typing_extensions import override

@@ -125,12 +125,12 @@ def openvino_model(path: Path, threads: int | None, int8: bool) -> Callable[[Ten
     shape = model.input(0).get_partial_shape()
     shape[0] = 1
     model.reshape({model.input(0): shape})
-    config: dict[str, Any] = {"PERFORMANCE_HINT": "LATENCY", "NUM_STREAMS": 1}
+    properties: dict[str, Any] = {"PERFORMANCE_HINT": "LATENCY", "NUM_STREAMS": 1}
     if threads is not None:
-        config["INFERENCE_NUM_THREADS"] = int(threads)
+        properties["INFERENCE_NUM_THREADS"] = int(threads)
     if not int8:
-        config["INFERENCE_PRECISION_HINT"] = "f32"
-    request = core.compile_model(model, "CPU", config).create_infer_request()
+        properties["INFERENCE_PRECISION_HINT"] = "f32"
+    request = core.compile_model(model, "CPU", properties).create_infer_request()
 
     def run(x: Tensor) -> Tensor:
         request.infer({0: x.detach().cpu().numpy()})

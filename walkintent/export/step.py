@@ -46,7 +46,8 @@ from walkintent.export.runtimes import (
     silence_torchscript_deprecation,
 )
 from walkintent.export.staging import export_formats
-from walkintent.models.temporal import TemporalDecoder, TemporalStep, is_kinematic
+from walkintent.models.stateful import is_kinematic
+from walkintent.models.temporal import TemporalDecoder, TemporalStep
 
 __all__ = ["export_step_model", "stateful_contract"]
 

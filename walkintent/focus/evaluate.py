@@ -30,6 +30,8 @@ from walkintent.focus.plots import plot_focus_grid
 from walkintent.gradcam import GradCAM
 from walkintent.metrics.focus import CamMaskFocus
 from walkintent.metrics.functional.focus import cam_mask_scores, motion_intensity
+from walkintent.run.folder import RunFolder
+from walkintent.run.recipe import build_datamodule, load_classifier
 
 __all__ = ["evaluate_focus", "layer_name"]
 
@@ -57,9 +59,6 @@ def evaluate_focus(
     n_examples: int = 4,
 ) -> dict[str, Any]:
     """Grad-CAM focus figures of a run's best classifier on ``split`` (see module doc)."""
-    from walkintent.recipe import build_datamodule
-    from walkintent.run_folder import RunFolder
-
     if split not in ("train", "val", "test"):
         raise ConfigError(f"split must be train, val or test, got {split!r}")
     if target not in TARGETS:
@@ -68,7 +67,7 @@ def evaluate_focus(
         raise ConfigError(f"threshold must be in [0, 1], got {threshold}")
     run = RunFolder(run_dir)
     config = run.config()
-    module = run.classifier()
+    module = load_classifier(run)
     net = module.net.eval()
     layer = net.cam_layer
     typed = experiment_config(config)

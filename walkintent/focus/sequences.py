@@ -13,9 +13,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from walkintent.data.api import load_recordings
+from walkintent.data.cache import FrameCache
 from walkintent.errors import WalkIntentError
 from walkintent.focus.plots import plot_cam_sequences
 from walkintent.focus.spans import TrialDecisions, transition_spans
+from walkintent.gradcam import GradCAM
+from walkintent.replay.run import trial_stream as replay_trial_stream
+from walkintent.run.folder import RunFolder
+from walkintent.run.recipe import load_classifier
+from walkintent.run.source import open_model
 
 if TYPE_CHECKING:
     from walkintent.data.datasets import TrialWindowDataset
@@ -28,13 +35,6 @@ def trial_stream(
 ) -> TrialWindowDataset:
     """The run's whole-trial window dataset of ``trial_id``, as the simulation builds it
     (:func:`walkintent.replay.run.trial_stream`: the run's export contract, its frame cache)."""
-    from walkintent.data.api import load_recordings
-    from walkintent.data.cache import FrameCache
-    from walkintent.online.decoder import StreamingDecoder
-    from walkintent.online.rules import decision_rule
-    from walkintent.replay.run import trial_stream as replay_trial_stream
-    from walkintent.run_folder import RunFolder
-
     run_dir = Path(run_dir)
     run = RunFolder(run_dir)
     recordings = load_recordings(run.dataset(data_dir), progress=False)
@@ -42,7 +42,7 @@ def trial_stream(
     trial = next((t for t in trials if t.trial_id == trial_id), None)
     if trial is None:
         raise WalkIntentError(f"{recordings.root}: no trial {trial_id}")
-    contract = StreamingDecoder.from_path(run_dir, decision_rule("none")).contract
+    contract = open_model(run_dir).contract
     return replay_trial_stream(trial, contract, FrameCache(run.config()["data"]["cache_dir"]))
 
 
@@ -59,9 +59,6 @@ def trial_cam_figure(
     one simulated trial, drawn one transition per row (:func:`plot_cam_sequences`)."""
     import torch
 
-    from walkintent.gradcam import GradCAM
-    from walkintent.run_folder import RunFolder
-
     run_dir = Path(run_dir)
     stream = trial_stream(run_dir, decisions.trial_id, data_dir)
     if len(stream) != decisions.target.size:
@@ -70,7 +67,7 @@ def trial_cam_figure(
             f"{len(stream)} windows in the data (simulated on other recordings?)"
         )
     spans = transition_spans(decisions, max_frames=max_frames)
-    net = RunFolder(run_dir).classifier().net.eval()
+    net = load_classifier(RunFolder(run_dir)).net.eval()
     cam = GradCAM(net)
     rows = []
     for span in spans:

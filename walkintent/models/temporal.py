@@ -40,9 +40,7 @@ __all__ = [
     "StatefulModel",
     "TemporalDecoder",
     "TemporalStep",
-    "is_kinematic",
-    "is_stateful",
-    "load_encoder_from_run",
+    "load_encoder",
     "stateful_model",
     "temporal_decoder",
 ]
@@ -255,41 +253,16 @@ class StatefulModel:
         return logits
 
 
-def is_stateful(net: Any) -> bool:
-    """Whether ``net`` decodes with a state (approach 4: the window encoder's
-    :class:`TemporalDecoder` or the kinematic decoder) rather than from one window."""
-    from walkintent.models.kinematic import KinematicDecoder
-
-    return isinstance(net, TemporalDecoder | KinematicDecoder)
-
-
-def is_kinematic(net: Any) -> bool:
-    """Whether ``net`` decodes a kinematic stream (features per tick) instead of frames."""
-    from walkintent.models.kinematic import KinematicDecoder
-
-    return isinstance(net, KinematicDecoder)
-
-
 def stateful_model(decoder: nn.Module) -> StatefulModel:
     """An eager decoder streamed step by step, from the start-of-stream state."""
     return StatefulModel(TemporalStep(decoder), decoder.initial_state(1))
 
 
-def _checkpoint_file(path: Path) -> Path:
-    """A checkpoint file, or the best checkpoint of a run folder."""
-    if path.is_dir():
-        from walkintent.run_folder import RunFolder
-
-        return RunFolder(path).best_checkpoint()
-    if not path.is_file():
-        raise ConfigError(f"{path}: temporal.init_from is not a run folder or a checkpoint file")
-    return path
-
-
-def load_encoder_from_run(decoder: TemporalDecoder, source: str | Path) -> Path:
-    """Initialise ``decoder.encoder`` from an approach-1/2 run (its best checkpoint) or a
-    checkpoint file (``weights_only=True``); the backbones must match. Returns the file used."""
-    path = _checkpoint_file(Path(source))
+def load_encoder(decoder: TemporalDecoder, checkpoint: str | Path) -> Path:
+    """Initialise ``decoder.encoder`` from an approach-1/2 checkpoint file (``weights_only=True``;
+    a run folder's best one: :func:`walkintent.run.recipe.init_from_checkpoint`); the backbones
+    must match. Returns the file used."""
+    path = Path(checkpoint)
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=True)
         state = checkpoint["state_dict"]

@@ -14,6 +14,8 @@ The network may be an eager ``nn.Module``, a TorchScript module, a ``torch.expor
 :class:`~walkintent.models.temporal.TemporalDecoder`, or its per-step export) decodes with a
 state: it is wrapped in a :class:`~walkintent.models.temporal.StatefulModel`, which encodes the
 new window once, updates the head's state and keeps it until :meth:`StreamingDecoder.reset`.
+A run folder (its export or its checkpoint) is opened by
+:func:`walkintent.run.source.streaming_decoder`: this module knows no runs.
 """
 
 from __future__ import annotations
@@ -33,7 +35,8 @@ from torch import Tensor, nn
 from walkintent.data.inputs import make_input
 from walkintent.errors import WalkIntentError
 from walkintent.export import ExportedModel, PreprocessingContract, load_exported
-from walkintent.models.temporal import StatefulModel, is_stateful, stateful_model
+from walkintent.models.stateful import is_stateful
+from walkintent.models.temporal import StatefulModel, stateful_model
 from walkintent.online.postprocess import PostProcessor
 from walkintent.online.rules import DecisionRule, rule_decide
 
@@ -146,40 +149,6 @@ class StreamingDecoder:
         if not isinstance(exported, ExportedModel):
             exported = load_exported(exported)
         return cls(exported.model, exported.contract, rule, device)
-
-    @classmethod
-    def from_run(
-        cls,
-        run_dir: Path | str,
-        rule: DecisionRule | PostProcessor | None = None,
-        device: str | torch.device = "cpu",
-    ) -> StreamingDecoder:
-        """The eager network of a run's best checkpoint, with the contract saved in it."""
-        from walkintent.run_folder import RunFolder
-
-        module = RunFolder(run_dir).classifier()
-        contract = PreprocessingContract.from_dict(dict(module.hparams.get("contract") or {}))
-        return cls(module.net, contract, rule, device)
-
-    @classmethod
-    def from_path(
-        cls,
-        path: Path | str,
-        rule: DecisionRule | PostProcessor | None = None,
-        device: str | torch.device = "cpu",
-    ) -> StreamingDecoder:
-        """A model file, an export folder or a run folder.
-
-        A run folder's export is preferred (it is what the walker runs and carries its
-        contract); its best checkpoint is used only when the run holds no export.
-        """
-        path = Path(path)
-        from walkintent.run_folder import RunFolder
-
-        if path.is_dir() and RunFolder.is_run(path):
-            if not any((path / name).is_file() for name in ("model.pt2", "model.ts", "model.onnx")):
-                return cls.from_run(path, rule, device)
-        return cls.from_exported(path, rule, device)
 
     @property
     def postprocessor(self) -> DecisionRule | PostProcessor:

@@ -30,7 +30,6 @@ from __future__ import annotations
 import dataclasses
 import typing
 from collections.abc import Callable, Mapping, Sequence
-from pathlib import Path
 from typing import Any, ClassVar, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
@@ -48,7 +47,6 @@ __all__ = [
     "RawArgmax",
     "decision_rule",
     "list_rules",
-    "online_section",
     "parse_rule_params",
     "register_rule",
     "resolve_rule",
@@ -216,17 +214,6 @@ def rule_defaults(
     as :func:`decision_rule` takes them."""
     typed = _typed(online)
     return {name: rule_params(name, typed) for name in _RULES}
-
-
-def online_section(source: str | Path) -> dict[str, Any] | None:
-    """The ``online`` section of a run folder's config (validated); None for a model file or
-    an export folder, which carry no config."""
-    from walkintent.run_folder import RunFolder
-
-    source = Path(source)
-    if not (source.is_dir() and RunFolder.is_run(source)):
-        return None
-    return dict(RunFolder(source).config().get("online") or {})
 
 
 def parse_rule_params(items: Sequence[str] | None) -> dict[str, str]:

@@ -314,7 +314,7 @@ def replay_trials(
 
     ``workers`` > 1 replays the trials in that many worker processes (spawned, so torch and
     ONNX Runtime start clean), each building its own decoder with ``factory`` (picklable, e.g.
-    ``functools.partial(StreamingDecoder.from_path, path, rule)``) and running ``threads``
+    ``functools.partial(walkintent.run.source.streaming_decoder, path, rule)``) and running ``threads``
     torch threads (default 1); the trials are independent (decoder reset per trial), so the
     results do not depend on the number of workers. ``progress`` wraps the list of streams.
     """

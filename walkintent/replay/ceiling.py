@@ -21,7 +21,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from walkintent.config import load_config, validate, with_overrides
 from walkintent.data.format import Recordings, TrialRecording
+from walkintent.data.splits import PAPER_SPLIT
+from walkintent.errors import ConfigError
+from walkintent.run.folder import RunFolder
+from walkintent.run.recipe import config_split
+from walkintent.synthetic.truth import truth_path
 
 __all__ = [
     "CEILING_DIR",
@@ -56,8 +62,6 @@ CEILING_OVERRIDES: dict[str, Any] = {
 
 def has_truth(trials: Sequence[TrialRecording]) -> bool:
     """Whether every trial carries the generator's truth (synthetic data made with it)."""
-    from walkintent.synthetic.truth import truth_path
-
     return bool(trials) and all(truth_path(t.path).is_file() for t in trials)
 
 
@@ -66,8 +70,6 @@ def _split_without(split: dict[str, Any], simulated: Sequence[int], recordings: 
 ]:  # fmt: skip
     """The run's split with the simulated participants out of train and val (never train on
     the trials that are scored)."""
-    from walkintent.recipe import config_split
-
     resolved = config_split({"split": {"train": None, "val": None, "test": None, **split}},
                             recordings)  # fmt: skip
     out = set(simulated)
@@ -92,8 +94,6 @@ def ceiling_config(
 ) -> dict[str, Any]:
     """The ceiling's validated config: approach 4's quick preset, :data:`CEILING_OVERRIDES`,
     the run's seed, split (without the simulated participants) and cache settings."""
-    from walkintent.config import load_config, validate, with_overrides
-
     config = load_config("approach4", preset="quick")
     run_config = run_config or {}
     split = dict(run_config.get("split") or {})
@@ -119,8 +119,7 @@ def train_ceiling(
 ) -> Path:
     """The ceiling's run folder in ``out_dir``: reused when finished with the same config,
     else trained (``walkintent fit`` of :func:`ceiling_config`)."""
-    from walkintent.run_folder import RunFolder
-    from walkintent.training import fit
+    from walkintent.run.fit import fit  # the training stack, only when a ceiling is trained
 
     config = ceiling_config(run_config, recordings, simulated)
     run_dir = Path(out_dir) / CEILING_DIR
@@ -135,9 +134,6 @@ def train_ceiling(
 def check_ceiling_run(run_dir: Path, simulated: Sequence[int]) -> Path:
     """A given ceiling run: finished, a kinematic decoder on the truth, and none of the
     simulated participants in its train or validation split (one-line errors otherwise)."""
-    from walkintent.errors import ConfigError
-    from walkintent.run_folder import RunFolder
-
     if not (RunFolder.is_run(run_dir) and RunFolder(run_dir).state() == "finished"):
         raise ConfigError(f"{run_dir}: not a finished run folder (--ceiling-run)")
     config = RunFolder(run_dir).config()
@@ -145,8 +141,6 @@ def check_ceiling_run(run_dir: Path, simulated: Sequence[int]) -> Path:
     if temporal.get("inputs") != "kinematics" or temporal.get("kinematics") != "truth":
         raise ConfigError(f"{run_dir}: a ceiling run decodes the truth (temporal.inputs: "
                           "kinematics, temporal.kinematics: truth)")  # fmt: skip
-    from walkintent.data.splits import PAPER_SPLIT
-
     split = config.get("split") or {}
     train = split.get("train") or [p for p in range(1, 100) if p not in
                                    (split.get("val") or PAPER_SPLIT.val) and p not in

@@ -37,10 +37,12 @@ from walkintent.data.labels import snapped_joy
 from walkintent.data.sequences import trial_window_ends
 from walkintent.errors import WalkIntentError
 from walkintent.export import PreprocessingContract
-from walkintent.models.temporal import StatefulModel, is_kinematic, stateful_model
+from walkintent.models.stateful import is_kinematic
+from walkintent.models.temporal import StatefulModel, stateful_model
 from walkintent.online.rules import DecisionRule
 from walkintent.replay.delays import ground_truth_transitions, onset_transitions
 from walkintent.replay.simulate import TrialResult, _post_figures, apply_rule, online_figures
+from walkintent.run.source import open_model
 
 __all__ = [
     "KinematicModel",
@@ -86,23 +88,17 @@ class KinematicModel:
 def load_kinematic_model(path: Path | str) -> KinematicModel | None:
     """The kinematic decoder of a run folder (its best checkpoint, eager), an export folder or
     a per-step file; None when ``path`` holds another kind of model."""
-    from walkintent.export import load_exported
-    from walkintent.run_folder import RunFolder
-
-    path = Path(path)
-    if path.is_dir() and RunFolder.is_run(path):
-        module = RunFolder(path).classifier()
-        if not is_kinematic(module.net):
+    opened = open_model(path, checkpoint=True)
+    if opened.eager:
+        if not is_kinematic(opened.network):
             return None
-        contract = PreprocessingContract.from_dict(dict(module.hparams.get("contract") or {}))
-        return KinematicModel(contract, net=module.net.eval())
-    exported = load_exported(path)
-    if not is_kinematic_contract(exported.contract):
+        return KinematicModel(opened.contract, net=opened.network.eval())
+    if not is_kinematic_contract(opened.contract):
         return None
-    model = exported.model
+    model = opened.network
     if not isinstance(model, StatefulModel):
         raise WalkIntentError(f"{path}: a kinematic model file must be a per-step export")
-    return KinematicModel(exported.contract, step=model)
+    return KinematicModel(opened.contract, step=model)
 
 
 @dataclass(frozen=True)

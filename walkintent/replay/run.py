@@ -27,14 +27,16 @@ import functools
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from walkintent.config import OnlineConfig, online_config
+from walkintent.data.api import load_recordings
 from walkintent.data.cache import FrameCache, PrepParams
 from walkintent.data.datasets import TrialWindowDataset
 from walkintent.data.format import Recordings, TrialRecording
 from walkintent.data.splits import PAPER_SPLIT
 from walkintent.errors import ConfigError, OutputExistsError
+from walkintent.export import PreprocessingContract, read_contract
 from walkintent.ids import parse_ids
 from walkintent.online.decoder import StreamingDecoder, torch_threads
 from walkintent.online.rules import (
@@ -71,13 +73,13 @@ from walkintent.replay.report import (
 )
 from walkintent.replay.scoring import rule_report
 from walkintent.replay.simulate import TrialResult, reapply_rule, simulate_trials
+from walkintent.run.folder import RunFolder
+from walkintent.run.recipe import config_split
+from walkintent.run.source import is_run_folder, streaming_decoder
 from walkintent.timing import DEFAULT_BRIDGE_TICKS
 
 #: A run's ``online`` config section: typed, a mapping, or None (the schema's defaults).
 Online = OnlineConfig | Mapping[str, Any] | None
-
-if TYPE_CHECKING:
-    from walkintent.export import PreprocessingContract
 
 __all__ = [
     "BY_RULE",
@@ -108,8 +110,6 @@ class ReplayCache:
     _recordings: dict[str, Recordings] = field(default_factory=dict)
 
     def recordings(self, data_dir: str | Path | None, progress: bool) -> Recordings:
-        from walkintent.data.api import load_recordings
-
         key = str(Path(data_dir).resolve()) if data_dir is not None else ""
         if key not in self._recordings:
             self._recordings[key] = load_recordings(data_dir, progress=progress)
@@ -141,8 +141,6 @@ def _participants(
     if test is not None:
         ids, origin = parse_ids(test), "--test"
     elif run_config is not None:
-        from walkintent.recipe import config_split
-
         ids, origin = tuple(config_split(run_config, recordings).test), "the run's test split"
     elif contract is not None and (contract.split or {}).get("test"):
         ids, origin = tuple(contract.split["test"]), "the test split in the model's contract"
@@ -212,8 +210,6 @@ def _kinematic_model(source: Path, run_config: dict[str, Any] | None) -> Kinemat
         if temporal.get("inputs", "frames") != "kinematics":
             return None
     elif source.is_file():
-        from walkintent.export import read_contract
-
         if not is_kinematic_contract(read_contract(source)):
             return None
     return load_kinematic_model(source)
@@ -370,8 +366,6 @@ def _ceiling(
         raise ConfigError(f"{run_dir}: not a kinematic decoder; a ceiling run decodes the truth")
     results = simulate_kinematic_trials(model, trials, live, params=prep)
     write_decisions_csv(run_dir / "decisions.csv", results, model.classes)
-    from walkintent.run_folder import RunFolder
-
     split = RunFolder(run_dir).config()["split"]
     return {
         "label": CEILING_LABEL,
@@ -396,18 +390,16 @@ def replay_decoder(
     (not ``stream``) of such a run takes its best checkpoint instead, whose eager network runs
     the clip forward (the per-step export was verified against it; the tests compare the two
     replays' decisions)."""
-    from walkintent.run_folder import RunFolder
-
-    factory = functools.partial(StreamingDecoder.from_path, source, rule, device)
+    factory = functools.partial(streaming_decoder, source, rule, device)
     decoder = factory()
-    is_run = source.is_dir() and RunFolder.is_run(source)
+    is_run = is_run_folder(source)
     if stream or not is_run or not steps_only(decoder):
         return decoder, factory, ""
     try:
         RunFolder(source).best_checkpoint()
     except ConfigError:
         return decoder, factory, ""  # no checkpoint: step the export
-    factory = functools.partial(StreamingDecoder.from_run, source, rule, device)
+    factory = functools.partial(streaming_decoder, source, rule, device, checkpoint=True)
     note = " (the run's best checkpoint: its per-step export can only be stepped)"
     return factory(), factory, note
 
@@ -463,9 +455,6 @@ def _run_simulation(
     ceiling_run: str | Path | None = None,
     settings: Sequence[str] = (),
 ) -> dict[str, Any]:
-    from walkintent.data.api import load_recordings
-    from walkintent.run_folder import RunFolder
-
     source = Path(source)
     if not source.exists():
         raise ConfigError(f"{source}: no such run folder or model file")

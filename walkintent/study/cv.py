@@ -30,9 +30,9 @@ from walkintent import atomic
 from walkintent.config import with_overrides
 from walkintent.data.splits import Split, loso_fold
 from walkintent.errors import ConfigError
-from walkintent.experiment import FitOptions, resolve_config
 from walkintent.ids import parse_ids
-from walkintent.run_folder import RunFolder
+from walkintent.run.folder import RunFolder
+from walkintent.run.options import FitOptions, resolve_config
 from walkintent.study.grid import cell_of_config
 from walkintent.study.markdown import Table, pct
 from walkintent.study.runs import ensure_run

@@ -229,7 +229,7 @@ def cell_config(
     the cell's own); ``init_from``: an approach-4 cell's ``temporal.init_from`` (the run folder of
     its :func:`encoder_cell`).
     """
-    from walkintent.experiment import FitOptions, resolve_config
+    from walkintent.run.options import FitOptions, resolve_config
 
     if approaches is None:
         approaches = tuple(dict.fromkeys((*APPROACHES, cell.approach)))

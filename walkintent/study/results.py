@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from walkintent.run_folder import RunFolder
+from walkintent.run.folder import RunFolder
 from walkintent.study.grid import APPROACHES, Cell
 from walkintent.study.selection import Candidate, select_best
 

@@ -63,7 +63,7 @@ from walkintent import atomic
 from walkintent.errors import ConfigError
 from walkintent.focus import evaluate_focus
 from walkintent.replay.run import ReplayCache, run_simulation
-from walkintent.run_folder import RunFolder
+from walkintent.run.folder import RunFolder
 from walkintent.study.compare import (
     cell_comparisons,
     headline_table,
@@ -289,7 +289,7 @@ def _simulate(
 def _provenance(
     preset: str, data: str, overrides: Sequence[str], config: dict[str, Any], data_dir: Any
 ) -> dict[str, Any]:
-    from walkintent.recipe import resolve_data
+    from walkintent.run.recipe import resolve_data
 
     _, split = resolve_data(config, data_dir)
     return {
@@ -325,7 +325,7 @@ def run_study(
     ``callbacks`` are given to every ``fit`` (e.g. custom logging); ``trials``: the
     representative trials (default the paper's A and B, :func:`paper_trials`).
     """
-    from walkintent.experiment import default_preset
+    from walkintent.run.options import default_preset
 
     preset = preset or default_preset()
     out = Path(out) if out is not None else default_study_dir(preset)

@@ -1,6 +1,6 @@
 """Run a config into a folder once: skip it when finished, resume it when interrupted.
 
-The state of a run is :meth:`walkintent.run_folder.RunFolder.state`:
+The state of a run is :meth:`walkintent.run.folder.RunFolder.state`:
 
 * ``finished`` — skipped;
 * ``interrupted`` — ``fit(..., resume=True)`` continues from its last checkpoint (or trains from
@@ -25,8 +25,8 @@ import lightning as L
 
 from walkintent.config import validate
 from walkintent.errors import ConfigError, OutputExistsError
-from walkintent.run_folder import RunFolder
-from walkintent.training import fit
+from walkintent.run.fit import fit
+from walkintent.run.folder import RunFolder
 
 __all__ = ["RunOutcome", "ensure_run"]
 

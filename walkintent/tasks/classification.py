@@ -7,7 +7,7 @@ stepped at each epoch's last batch, before the epoch's checkpoints, so a resumed
 learning rate: see :mod:`walkintent.tasks.base`). The best checkpoint is chosen by
 the validation F1 of Keras' thresholded precision and recall (``val/f1_keras``, the F1 column
 of the paper's tables), which the training pipeline monitors
-(:data:`walkintent.training.CLASSIFIER_MONITOR`).
+(:data:`walkintent.run.fit.CLASSIFIER_MONITOR`).
 """
 
 from __future__ import annotations

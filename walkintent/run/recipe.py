@@ -4,42 +4,55 @@ One place builds them, so ``fit``, ``test``, ``focus``, ``simulate-trials`` and 
 same things from the same config. Each config section maps straight onto its constructor: the
 ``data`` section is ``WalkIntentDataModule``'s arguments, ``optim`` the classifier's,
 ``trainer`` Lightning's. The preprocessing contract that checkpoints and exports carry is built
-here once per dataset and passed on.
+here once per dataset and passed on. The way back is here too: a run's classifier from its best
+checkpoint (:func:`load_classifier`), and approach 4's ``temporal.init_from``
+(:func:`init_from_checkpoint`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+import lightning as L
+import torch
+from lightning.pytorch.callbacks import (
+    LearningRateMonitor,
+    ModelCheckpoint,
+    RichProgressBar,
+    Timer,
+)
+
+from walkintent import __version__
+from walkintent.callbacks.export import ExportCallback
+from walkintent.callbacks.focus import FocusCallback
+from walkintent.callbacks.precise_bn import PreciseBatchNorm
+from walkintent.data.api import load_recordings, resolve_split
+from walkintent.data.clip_datamodule import ClipDataModule
+from walkintent.data.datamodule import WalkIntentDataModule
+from walkintent.data.format import Recordings
+from walkintent.data.kinematic_clips import KinematicClipDataModule, stream_info
 from walkintent.data.schema import CLASSES
 from walkintent.data.splits import Split
 from walkintent.errors import ConfigError
 from walkintent.export.contract import NORMALISATION
-
-if TYPE_CHECKING:
-    import lightning as L
-    import torch
-
-    from walkintent.data.datamodule import WalkIntentDataModule
-    from walkintent.data.format import Recordings
-    from walkintent.tasks import (
-        EncoderClassifier,
-        IntentClassifier,
-        LegSegmenter,
-        TemporalClassifier,
-    )
-
+from walkintent.models import get_model
+from walkintent.models.temporal import load_encoder
+from walkintent.run.folder import RunFolder
+from walkintent.synthetic import generate_default_dataset
+from walkintent.tasks import (
+    EncoderClassifier,
+    IntentClassifier,
+    LegSegmenter,
+    TemporalClassifier,
+)
 
 # --------------------------------------------------------------------------- data
 
 
 def open_recordings(data_dir: str | Path | None, *, progress: bool = True) -> Recordings:
     """The dataset at ``data_dir``, or the synthetic default (generated on first use)."""
-    from walkintent.data.api import load_recordings
-    from walkintent.synthetic import generate_default_dataset
-
     return load_recordings(data_dir, progress=progress, generate=generate_default_dataset)
 
 
@@ -49,8 +62,6 @@ def config_split(config: dict[str, Any], recordings: Recordings) -> Split:
     All None is the paper's split; ``split.val``/``split.test`` without ``split.train`` means
     "train on everyone else".
     """
-    from walkintent.data.api import resolve_split
-
     split = config["split"]
     train, val, test = split["train"], split["val"], split["test"]
     if train is None:
@@ -78,8 +89,6 @@ def build_datamodule(
     """The DataModule a config asks for (``masks`` for approach 3's segmentation stage; the
     whole-trial clips of :class:`~walkintent.data.clip_datamodule.ClipDataModule` for approach
     4)."""
-    from walkintent.data.datamodule import WalkIntentDataModule
-
     recordings = recordings or open_recordings(data_dir)
     data = dict(config["data"])
     if batch_size is not None:
@@ -87,13 +96,9 @@ def build_datamodule(
     extra: dict[str, Any] = {} if masks is None else {"masks": masks}
     module_class: type[WalkIntentDataModule] = WalkIntentDataModule
     if config["approach"] == 4 and masks is None:
-        from walkintent.data.clip_datamodule import ClipDataModule
-
         module_class = ClipDataModule
         extra.update(clip_options(config))
         if kinematic_inputs(config):
-            from walkintent.data.kinematic_clips import KinematicClipDataModule
-
             module_class = KinematicClipDataModule
             temporal = config["temporal"]
             extra.update({k: temporal[k] for k in ("kinematics", "odometry", "pelvis")})
@@ -141,8 +146,6 @@ def clip_options(config: dict[str, Any]) -> dict[str, Any]:
 
 def preprocessing_contract(config: dict[str, Any], dm: WalkIntentDataModule) -> dict[str, Any]:
     """What an exported model expects as input, so the walker can rebuild it exactly."""
-    from walkintent import __version__
-
     info = dm.recordings.info
     data = config["data"]
     return {
@@ -171,8 +174,6 @@ def _kinematic_contract(config: dict[str, Any], dm: WalkIntentDataModule) -> dic
     """What a kinematic decoder's input is: the stream's source and its feature names."""
     if not kinematic_inputs(config):
         return {}
-    from walkintent.data.kinematic_clips import stream_info
-
     dm.num_features()  # type: ignore[attr-defined]  # reads a trial: the names are known
     temporal = config["temporal"]
     return dict(stream_info(dm.feature_names, temporal["kinematics"], temporal["odometry"],
@@ -216,8 +217,6 @@ def model_spec(config: dict[str, Any], num_features: int | None = None) -> dict[
 
 
 def build_net(spec: dict[str, Any]) -> torch.nn.Module:
-    from walkintent.models import get_model
-
     options = dict(spec)
     return get_model(options.pop("name"), **options)
 
@@ -227,8 +226,6 @@ def build_net(spec: dict[str, Any]) -> torch.nn.Module:
 
 def classifier_module(config: dict[str, Any], contract: dict[str, Any]) -> IntentClassifier:
     """Approaches 1 and 2: the config's network in the paper's classification recipe."""
-    from walkintent.tasks import IntentClassifier
-
     spec = model_spec(config)
     return IntentClassifier(build_net(spec), contract=contract, model_spec=spec, **config["optim"])
 
@@ -239,9 +236,6 @@ def temporal_module(
     """Approach 4: the temporal decoder in the paper's optimiser recipe, its encoder initialised
     from ``temporal.init_from`` (an approach-1/2 run) when given; a kinematic decoder takes its
     feature count and standardisation from ``dm``'s training split."""
-    from walkintent.models.temporal import load_encoder_from_run
-    from walkintent.tasks import TemporalClassifier
-
     temporal = config["temporal"]
     if kinematic_inputs(config):
         if dm is None:
@@ -253,7 +247,8 @@ def temporal_module(
         spec = model_spec(config)
         net = build_net(spec)
     if temporal["init_from"]:
-        spec["encoder_from"] = str(load_encoder_from_run(net, temporal["init_from"]))
+        source = init_from_checkpoint(temporal["init_from"])
+        spec["encoder_from"] = str(load_encoder(net, source))
     return TemporalClassifier(
         net,
         loss=temporal["loss"],
@@ -270,8 +265,6 @@ def unet_spec(config: dict[str, Any]) -> dict[str, Any]:
 
 def segmenter_module(config: dict[str, Any], contract: dict[str, Any]) -> LegSegmenter:
     """Approach 3, stage 1: the UNET that learns the legs."""
-    from walkintent.tasks import LegSegmenter
-
     spec = unet_spec(config)
     lr = config["segmentation"]["lr"]
     return LegSegmenter(build_net(spec), lr=lr, model_spec=spec, contract=contract)
@@ -281,14 +274,40 @@ def encoder_module(
     config: dict[str, Any], contract: dict[str, Any], segmenter_checkpoint: str | Path
 ) -> EncoderClassifier:
     """Approach 3, stage 2: the trained UNET's encoder classifies."""
-    from walkintent.tasks import EncoderClassifier
-
     return EncoderClassifier.from_segmenter(
         segmenter_checkpoint,
         model_options=dict(config["model"]["options"]),
         contract=contract,
         **config["optim"],
     )
+
+
+# --------------------------------------------------------------------------- a run's network
+
+
+def init_from_checkpoint(source: str | Path) -> Path:
+    """``temporal.init_from``: a checkpoint file, or the best checkpoint of a run folder."""
+    path = Path(source)
+    if path.is_dir():
+        return RunFolder(path).best_checkpoint()
+    if not path.is_file():
+        raise ConfigError(f"{path}: temporal.init_from is not a run folder or a checkpoint file")
+    return path
+
+
+def load_classifier(run: RunFolder) -> IntentClassifier:
+    """A run's best classifier, rebuilt from its checkpoint (``weights_only=True``)."""
+    checkpoint = torch.load(run.best_checkpoint(), map_location="cpu", weights_only=True)
+    hparams = dict(checkpoint["hyper_parameters"])
+    spec = dict(hparams["model_spec"])
+    spec.pop("unet_weights", None)
+    spec.pop("encoder_from", None)  # a record of where approach 4's encoder started
+    spec["weights"] = "none"  # the checkpoint holds every weight
+    temporal = spec["name"] in ("temporal_decoder", "kinematic_decoder")
+    task = TemporalClassifier if temporal else IntentClassifier
+    module = task(build_net(spec), **hparams)
+    module.load_state_dict(checkpoint["state_dict"])
+    return module.eval()
 
 
 # --------------------------------------------------------------------------- callbacks
@@ -305,16 +324,9 @@ def stage_callbacks(
 ) -> list[L.Callback]:
     """The callbacks of one training stage: best and last checkpoints, LR monitor, timer,
     precise BN, the progress bar and, for classifiers, the export."""
-    from lightning.pytorch.callbacks import (
-        LearningRateMonitor,
-        ModelCheckpoint,
-        RichProgressBar,
-        Timer,
-    )
-
     callbacks: list[L.Callback] = [
         ModelCheckpoint(
-            dirpath=stage_dir / "checkpoints",
+            dirpath=RunFolder(stage_dir).checkpoints_dir,
             filename="best-{epoch:03d}",
             monitor=monitor,
             mode=mode,
@@ -323,7 +335,7 @@ def stage_callbacks(
         # Lightning 2.6's save_last only refreshes last.ckpt when a best checkpoint is saved;
         # a monitor-less checkpoint keeps the latest epoch, which --resume needs.
         ModelCheckpoint(
-            dirpath=stage_dir / "checkpoints",
+            dirpath=RunFolder(stage_dir).checkpoints_dir,
             filename="last",
             monitor=None,
             save_top_k=1,
@@ -336,14 +348,10 @@ def stage_callbacks(
     ]
     precise_bn = config["callbacks"]["precise_bn_batches"]
     if precise_bn > 0:
-        from walkintent.callbacks.precise_bn import PreciseBatchNorm
-
         callbacks.append(PreciseBatchNorm(precise_bn))
     if progress:
         callbacks.append(RichProgressBar())
     if export is not None:
-        from walkintent.callbacks.export import ExportCallback
-
         callbacks.append(
             ExportCallback(
                 stage_dir,
@@ -363,8 +371,6 @@ def focus_callbacks(
     focus = config["focus"]
     if focus["every_n_epochs"] <= 0:
         return []
-    from walkintent.callbacks.focus import FocusCallback
-
     masked = build_datamodule(config, data_dir, masks=focus["masks"], recordings=recordings)
     return [
         FocusCallback(
@@ -394,6 +400,8 @@ def trainer_options(config: dict[str, Any], *, training: bool) -> dict[str, Any]
 __all__: Sequence[str] = [
     "build_datamodule",
     "build_net",
+    "init_from_checkpoint",
+    "load_classifier",
     "classifier_module",
     "clip_options",
     "clip_warmup",

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from walkintent.config import load_config, with_overrides
-from walkintent.training import RunResult, fit
+from walkintent.run.fit import RunResult, fit
 
 
 def default_preset() -> str:

@@ -37,14 +37,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
-from walkintent import atomic
+from walkintent import __version__, atomic
+from walkintent.config import dump, read_config_file
+from walkintent.data.format import Recordings, open_dataset
 from walkintent.errors import ConfigError
-from walkintent.run_lock import pid_alive
+from walkintent.interrupt import Interrupted
+from walkintent.run_lock import LOCK_NAME, pid_alive
 
 if TYPE_CHECKING:
-    from walkintent.data.format import Recordings
     from walkintent.data.splits import Split
-    from walkintent.tasks import IntentClassifier
 
 RunState = Literal["new", "running", "interrupted", "finished", "failed"]
 
@@ -65,10 +66,8 @@ class DatasetRecord:
 
 
 def versions() -> dict[str, str]:
-    import lightning
+    import lightning  # third-party, heavy: only a fit records them
     import torch
-
-    from walkintent import __version__
 
     return {
         "walkintent": __version__,
@@ -78,7 +77,7 @@ def versions() -> dict[str, str]:
 
 
 class RunFolder:
-    """A run's folder: paths, state, provenance and the trained classifier."""
+    """A run's folder: paths, state and provenance (its network: :mod:`walkintent.run.recipe`)."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
@@ -178,8 +177,6 @@ class RunFolder:
 
     def config(self) -> dict[str, Any]:
         """The run's config, validated against today's schema."""
-        from walkintent.config import read_config_file
-
         if not self.config_file.is_file():
             raise ConfigError(f"{self.path}: not a run folder (no config.yaml)")
         return read_config_file(self.config_file)
@@ -220,8 +217,6 @@ class RunFolder:
                 f"{self.path} was trained on {path}, which is missing now; pass --data to use "
                 "another dataset"
             )
-        from walkintent.data.format import open_dataset
-
         now = open_dataset(path).fingerprint()
         if now != recorded.get("fingerprint"):
             raise ConfigError(
@@ -235,8 +230,6 @@ class RunFolder:
 
     def contents(self) -> list[Path]:
         """What the folder holds, less the lock file of a fit (``[]`` when it does not exist)."""
-        from walkintent.run_lock import LOCK_NAME
-
         if not self.path.is_dir():
             return []
         return sorted(p for p in self.path.iterdir() if p.name != LOCK_NAME)
@@ -257,8 +250,6 @@ class RunFolder:
         resume: bool,
     ) -> None:
         """Write the config (new runs) and mark the run as running, with its provenance."""
-        from walkintent.config import dump
-
         self.path.mkdir(parents=True, exist_ok=True)
         if not resume:
             atomic.write_text(self.config_file, dump(config))
@@ -287,8 +278,6 @@ class RunFolder:
         self._mark("finished")
 
     def fail(self, error: BaseException) -> None:
-        from walkintent.interrupt import Interrupted
-
         message = str(error).splitlines()[0] if str(error) else type(error).__name__
         if isinstance(error, Interrupted):
             self.interrupt(error.signal_name)
@@ -303,7 +292,7 @@ class RunFolder:
         ``last.ckpt`` of the stage trained last (approach 3's classifier after its segmentation
         stage), else the newest checkpoint; the epoch is read without loading the weights.
         """
-        import torch
+        import torch  # heavy: RunFolder also serves `study --status`, which loads no weights
 
         checkpoints = self.checkpoints()
         if not checkpoints:
@@ -332,27 +321,6 @@ class RunFolder:
             f"{self.path} keeps {path.relative_to(self.path)}{at}; continue with: walkintent "
             f"fit --resume --out {self.path}"
         )
-
-    # -- the trained network -------------------------------------------------------------------
-
-    def classifier(self) -> IntentClassifier:
-        """The best classifier, rebuilt from its checkpoint (``weights_only=True``)."""
-        import torch
-
-        from walkintent.recipe import build_net
-        from walkintent.tasks import IntentClassifier, TemporalClassifier
-
-        checkpoint = torch.load(self.best_checkpoint(), map_location="cpu", weights_only=True)
-        hparams = dict(checkpoint["hyper_parameters"])
-        spec = dict(hparams["model_spec"])
-        spec.pop("unet_weights", None)
-        spec.pop("encoder_from", None)  # a record of where approach 4's encoder started
-        spec["weights"] = "none"  # the checkpoint holds every weight
-        temporal = spec["name"] in ("temporal_decoder", "kinematic_decoder")
-        task = TemporalClassifier if temporal else IntentClassifier
-        module = task(build_net(spec), **hparams)
-        module.load_state_dict(checkpoint["state_dict"])
-        return module.eval()
 
 
 def _now() -> str:

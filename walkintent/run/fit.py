@@ -1,13 +1,15 @@
-"""``fit`` and its stages, ``test`` and ``export``: one run of an approach into a run folder.
+"""``fit`` and its stages, and ``test``: one run of an approach into a run folder.
 
-The objects come from :mod:`walkintent.recipe`; the folder's layout and state from
-:class:`walkintent.run_folder.RunFolder`. Every checkpoint is read with ``weights_only=True``.
+The objects come from :mod:`walkintent.run.recipe`; the folder's layout and state from
+:class:`walkintent.run.folder.RunFolder`; the run-level export is :mod:`walkintent.run.export`.
+Every checkpoint is read with ``weights_only=True``.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import shutil
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -16,36 +18,32 @@ from typing import Any
 
 import lightning as L
 import torch
+from lightning.pytorch.callbacks import Timer
+from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 
 from walkintent import atomic
+from walkintent.callbacks.checkpoint_io import (
+    AtomicCheckpointIO,
+    FlushLoggersOnCheckpoint,
+    RestoreRngState,
+    resumable_checkpoint,
+)
 from walkintent.config import validate
 from walkintent.data.datamodule import WalkIntentDataModule
 from walkintent.data.format import Recordings
 from walkintent.data.schema import CLASSES
 from walkintent.errors import ConfigError, OutputExistsError, WalkIntentError
-from walkintent.export import (
-    DEFAULT_FORMATS,
-    FILE_NAMES,
-    INT8_FORMAT,
-    export_model,
-    export_step_model,
-)
-from walkintent.export.int8 import (
-    DEFAULT_CALIBRATION,
-    DEFAULT_TOLERANCE_POINTS,
-    Int8Refused,
-    export_int8,
-    update_int8_record,
-)
-from walkintent.image_size import DEFAULT_IMAGE_SIZE
-from walkintent.models.temporal import is_stateful
-from walkintent.recipe import (
+from walkintent.interrupt import Interrupted, signals_raise
+from walkintent.plots import plot_confusion, plot_training_curves
+from walkintent.run.folder import SEGMENTATION_STAGE, RunFolder
+from walkintent.run.recipe import (
     build_datamodule,
     classifier_module,
     clip_warmup,
     config_split,
     encoder_module,
     focus_callbacks,
+    load_classifier,
     open_recordings,
     preprocessing_contract,
     segmenter_module,
@@ -53,7 +51,7 @@ from walkintent.recipe import (
     temporal_module,
     trainer_options,
 )
-from walkintent.run_folder import SEGMENTATION_STAGE, RunFolder
+from walkintent.run_lock import hold_run_lock
 
 CLASSIFICATION_APPROACHES = (1, 2)
 TEMPORAL_APPROACH = 4
@@ -85,17 +83,10 @@ def _trainer(
     export: dict[str, Any] | None = None,
     extra_callbacks: Sequence[L.Callback] = (),
 ) -> L.Trainer:
-    from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
-
-    from walkintent.callbacks.checkpoint_io import (
-        AtomicCheckpointIO,
-        FlushLoggersOnCheckpoint,
-        RestoreRngState,
-    )
-
     callbacks = stage_callbacks(
         config, stage_dir, monitor=monitor, mode=mode, progress=progress, export=export
     )
+    logs = RunFolder(stage_dir).logs_dir
     return L.Trainer(
         default_root_dir=stage_dir,
         max_epochs=max_epochs,
@@ -104,8 +95,8 @@ def _trainer(
         plugins=[AtomicCheckpointIO()],
         callbacks=[*callbacks, FlushLoggersOnCheckpoint(), RestoreRngState(), *extra_callbacks],
         logger=[
-            CSVLogger(save_dir=stage_dir, name="logs", version=""),
-            TensorBoardLogger(save_dir=stage_dir / "logs", name="tensorboard", version=""),
+            CSVLogger(save_dir=stage_dir, name=logs.name, version=""),
+            TensorBoardLogger(save_dir=logs, name="tensorboard", version=""),
         ],
         enable_progress_bar=progress,
         enable_model_summary=progress,
@@ -147,14 +138,12 @@ def _train_stage(
     extra_callbacks: Sequence[L.Callback] = (),
 ) -> StageResult:
     """Fit (or resume), then evaluate the best checkpoint on validation and test."""
-    from walkintent.callbacks.checkpoint_io import resumable_checkpoint
-
     stage_dir.mkdir(parents=True, exist_ok=True)
     atomic.remove_stale_temps(stage_dir)  # what a killed run left half-written
+    stage_run = RunFolder(stage_dir)
     # last.ckpt, or the newest checkpoint that loads when it does not (a warning says so)
-    resumed = resumable_checkpoint(stage_dir / "checkpoints") if resume else None
+    resumed = resumable_checkpoint(stage_run.checkpoints_dir) if resume else None
     ckpt_path = None if resumed is None else str(resumed)
-    timing_file = stage_dir / "timing.json"
     trainer = _trainer(
         config,
         stage_dir,
@@ -165,8 +154,8 @@ def _train_stage(
         export=export,
         extra_callbacks=extra_callbacks,
     )
-    log_csv = stage_dir / "logs" / "metrics.csv"
-    history = stage_dir / "logs" / LOG_HISTORY
+    log_csv = stage_run.log_csv
+    history = stage_run.logs_dir / LOG_HISTORY
     if not ckpt_path:
         history.unlink(missing_ok=True)  # a fresh start keeps nothing of an earlier run's log
     elif trainer.is_global_zero:
@@ -178,7 +167,7 @@ def _train_stage(
     train_time = _timer(trainer).time_elapsed("train")
     if trainer.is_global_zero:
         _restore_log_history(log_csv, history)
-        atomic.write_json(timing_file, {"train_time_s": train_time})
+        atomic.write_json(stage_run.timing_file, {"train_time_s": train_time})
     best = trainer.checkpoint_callback.best_model_path  # type: ignore[union-attr]
     if not best:
         raise WalkIntentError(f"{stage_dir}: training produced no checkpoint")
@@ -203,8 +192,6 @@ LOG_HISTORY = "metrics-before-resume.csv"
 
 
 def _timer(trainer: L.Trainer) -> Any:
-    from lightning.pytorch.callbacks import Timer
-
     return next(c for c in trainer.callbacks if isinstance(c, Timer))  # type: ignore[attr-defined]
 
 
@@ -245,14 +232,11 @@ def _restore_log_history(log_csv: Path, history: Path) -> None:
     history.unlink()
 
 
-def _plots(stage_dir: Path, pairs: tuple[tuple[str, str], ...], confusion: Any | None) -> None:
-    from walkintent.plots import plot_confusion, plot_training_curves
-
-    csv = stage_dir / "logs" / "metrics.csv"
-    if csv.is_file():
-        plot_training_curves(csv, stage_dir / "curves.png", pairs=pairs)
+def _plots(stage: RunFolder, pairs: tuple[tuple[str, str], ...], confusion: Any | None) -> None:
+    if stage.log_csv.is_file():
+        plot_training_curves(stage.log_csv, stage.curves_png, pairs=pairs)
     if confusion is not None:
-        plot_confusion(confusion, list(CLASSES), stage_dir / "confusion.png")
+        plot_confusion(confusion, list(CLASSES), stage.confusion_png)
 
 
 def _classification_summary(stage: StageResult) -> dict[str, Any]:
@@ -300,8 +284,6 @@ def _open_run(run: RunFolder, resume: bool, force: bool) -> None:
                 f"{run.path} already holds a run (use --resume to continue it, --force to "
                 "replace it, or --out for another folder)"
             )
-        import shutil
-
         for path in contents:  # everything but the lock this fit holds
             if path.is_dir() and not path.is_symlink():
                 shutil.rmtree(path)
@@ -328,9 +310,6 @@ def fit(
     last checkpoint kept (the exception's ``detail`` says which, and how to resume).
     ``callbacks`` are added to every training stage's Trainer (e.g. for custom logging).
     """
-    from walkintent.interrupt import Interrupted, signals_raise
-    from walkintent.run_lock import hold_run_lock
-
     with signals_raise():
         run = RunFolder(run_directory(config, out))
         _check_out(run, resume)
@@ -408,7 +387,7 @@ def _train_classifier_stage(
         extra_callbacks=callbacks,
     )
     pairs = (("train/acc", "val/acc"), ("train/loss", "val/loss"))
-    _plots(run.path, pairs, stage.test.get("confusion"))
+    _plots(run, pairs, stage.test.get("confusion"))
     return _classification_summary(stage)
 
 
@@ -482,7 +461,7 @@ def _fit_segmentation_then_classifier(
             progress=progress,
             extra_callbacks=callbacks,
         )
-        _plots(seg_run.path, (("train/dice", "val/dice"), ("train/loss", "val/loss")), None)
+        _plots(seg_run, (("train/dice", "val/dice"), ("train/loss", "val/loss")), None)
         seg_summary = {
             "val": seg.val,
             "test": seg.test,
@@ -507,7 +486,7 @@ def evaluate_run(
     ``data_dir`` is given); returns the test figures."""
     run = RunFolder(run_dir)
     config = run.config()
-    module = run.classifier()
+    module = load_classifier(run)
     dm = build_datamodule(config, run.dataset(data_dir))
     trainer = L.Trainer(
         accelerator=config["trainer"]["accelerator"],
@@ -518,70 +497,3 @@ def evaluate_run(
     )
     trainer.test(module, datamodule=dm, verbose=False)
     return dict(module.last_results["test"])
-
-
-# --------------------------------------------------------------------------- export
-
-
-def export_run(run_dir: str | Path, *, formats: Sequence[str] = DEFAULT_FORMATS) -> dict[str, Any]:
-    """Export a finished run's best network (what the ExportCallback does at the end of fit)."""
-    run = RunFolder(run_dir)
-    module = run.classifier()
-    contract = dict(module.hparams.get("contract") or {})
-    if is_stateful(module.net):  # approach 4: the per-step module
-        return export_step_model(module.net, run.path, contract, formats=tuple(formats))
-    size = int(contract.get("image_size", DEFAULT_IMAGE_SIZE))
-    example = torch.rand(2, 3, size, size, generator=torch.Generator().manual_seed(0))
-    return export_model(module.net, example, run.path, contract, formats=tuple(formats))
-
-
-def calibration_datamodule(run: RunFolder, data_dir: str | Path | None) -> WalkIntentDataModule:
-    """The run's DataModule on its dataset (or ``data_dir``): int8 calibration and check data."""
-    return build_datamodule(run.config(), run.dataset(data_dir))
-
-
-def export_run_formats(
-    run_dir: Path | str,
-    formats: Sequence[str],
-    *,
-    calibration: int | None = None,
-    tolerance_points: float | None = None,
-    data_dir: Path | str | None = None,
-) -> dict[str, dict[str, Any]]:
-    """``walkintent export``: the fp32 formats (:func:`export_run`), then ``onnx-int8`` when
-    asked (``model.onnx`` exported too when the run has none).
-
-    ``calibration`` and ``tolerance_points`` default to the run config's ``export`` section.
-    A refused int8 file is ``{"refused": message}`` in the answer (the fp32 ones stand).
-    """
-    unknown = [f for f in formats if f not in (*FILE_NAMES, INT8_FORMAT)]
-    if unknown or not formats:
-        choices = ", ".join([*FILE_NAMES, INT8_FORMAT])
-        raise ConfigError(f"unknown export format(s) {unknown}; choose from {choices}")
-    run = RunFolder(run_dir)
-    fp32 = [f for f in dict.fromkeys(formats) if f != INT8_FORMAT]
-    int8 = INT8_FORMAT in formats
-    if int8 and "onnx" not in fp32 and not (run.path / FILE_NAMES["onnx"]).is_file():
-        fp32.append("onnx")
-    results: dict[str, dict[str, Any]] = dict(export_run(run.path, formats=fp32)) if fp32 else {}
-    if not int8:
-        return results
-    if "skipped" in results.get("onnx", {}):
-        results[INT8_FORMAT] = {"skipped": f"no model.onnx ({results['onnx']['skipped']})"}
-        update_int8_record(run.path, results[INT8_FORMAT])
-        return results
-    section = dict(run.config().get("export") or {})
-    if calibration is None:
-        calibration = int(section.get("int8_calibration") or DEFAULT_CALIBRATION)
-    if tolerance_points is None:
-        tolerance_points = float(section.get("int8_tolerance", DEFAULT_TOLERANCE_POINTS))
-    try:
-        results[INT8_FORMAT] = export_int8(
-            run.path,
-            calibration_datamodule(run, data_dir),
-            calibration=calibration,
-            tolerance_points=tolerance_points,
-        )
-    except Int8Refused as exc:
-        results[INT8_FORMAT] = {"refused": str(exc), **exc.check.to_dict()}
-    return results
