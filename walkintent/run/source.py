@@ -21,7 +21,8 @@ from torch import Tensor, nn
 
 from walkintent.export import FILE_NAMES, ORT_CPU, PreprocessingContract, load_exported
 from walkintent.online.decoder import StreamingDecoder
-from walkintent.online.rules import DecisionRule, PostProcessor
+from walkintent.online.postprocess import PostProcessor
+from walkintent.online.rules import DecisionRule
 from walkintent.run.folder import RunFolder
 from walkintent.run.recipe import load_classifier
 
