@@ -313,10 +313,10 @@ def replay_trials(
     called (:attr:`BatchedReplay.network`).
 
     ``workers`` > 1 replays the trials in that many worker processes (spawned, so torch and
-    ONNX Runtime start clean), each building its own decoder with ``factory`` (picklable, e.g.
-    ``functools.partial(walkintent.run.source.streaming_decoder, path, rule)``) and running ``threads``
-    torch threads (default 1); the trials are independent (decoder reset per trial), so the
-    results do not depend on the number of workers. ``progress`` wraps the list of streams.
+    ONNX Runtime start clean), each building its own decoder with ``factory`` (picklable,
+    e.g. ``functools.partial(walkintent.run.source.streaming_decoder, path, rule)``) and running
+    ``threads`` torch threads (default 1); the trials are independent (decoder reset per trial),
+    so the results do not depend on the number of workers. ``progress`` wraps the list of streams.
     """
     streams = list(streams)
     replay = BatchedReplay(decoder, batch_size, inputs)
