@@ -125,6 +125,7 @@ def openvino_model(path: Path, threads: int | None, int8: bool) -> Callable[[Ten
     shape = model.input(0).get_partial_shape()
     shape[0] = 1
     model.reshape({model.input(0): shape})
+    # OpenVINO's compile properties (not an experiment config)
     properties: dict[str, Any] = {"PERFORMANCE_HINT": "LATENCY", "NUM_STREAMS": 1}
     if threads is not None:
         properties["INFERENCE_NUM_THREADS"] = int(threads)
