@@ -1,6 +1,6 @@
 """Plot the class probabilities around the latest-detected transitions of a simulation.
 
-    python benchmarks/late_transition.py RUN/simulation [--type stop] [--out late.png]
+    python benchmarks/late_transition.py RUN/replay [--type stop] [--out late.png]
 
 Reads the simulation's ``decisions.csv`` and ``trials.csv`` (and the kinematic ceiling's
 ``ceiling/decisions.csv`` when there is one): for the transition type given (default: the type

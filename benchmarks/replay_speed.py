@@ -42,10 +42,10 @@ from walkintent.replay.run import (
     _cache_options,
     _participants,
     replay_decoder,
-    simulation_rule,
+    replay_rule,
     trial_streams,
 )
-from walkintent.replay.simulate import TrialResult, simulate_trials
+from walkintent.replay.streaming import TrialResult, stream_trials
 from walkintent.run.folder import RunFolder
 from walkintent.run.source import streaming_decoder
 
@@ -86,7 +86,7 @@ def main() -> None:
     run = RunFolder(args.source) if RunFolder.is_run(args.source) else None
     config = run.config() if run is not None else None
     online = dict(config.get("online") or {}) if config is not None else None
-    rule = simulation_rule(None, None, None, online)
+    rule = replay_rule(None, None, None, online)
     data_dir = run.dataset(args.data) if run is not None else args.data
     decoder = streaming_decoder(args.source, rule)  # what --stream replays
     batch_decoder, factory, note = replay_decoder(args.source, rule)  # and the batched replay
@@ -124,7 +124,7 @@ def main() -> None:
             batch_decoder, streams, batch_size=args.batch_size, workers=args.workers,
             factory=factory, threads=args.threads)[0])  # fmt: skip
     if not args.no_stream:
-        timed("stream", lambda: simulate_trials(decoder, streams))
+        timed("stream", lambda: stream_trials(decoder, streams))
     stream_row = next((r for r in rows if r["mode"] == "stream"), None)
     print(f"batched network: {network}")
     print(f"{'mode':<22}{'wall s':>9}{'s/min':>9}{'x real time':>13}{'speed-up':>10}")

@@ -1,6 +1,6 @@
 """Re-score a simulation from its ``decisions.csv`` alone (an independent check of summary.json).
 
-    python benchmarks/score_decisions.py RUN/simulation
+    python benchmarks/score_decisions.py RUN/replay
 
 Per trial, the accepted decisions (``post``) and the ground truth (``target``) at each decision
 time give the transitions (the longest-run anchors of :mod:`walkintent.replay.delays`), each

@@ -75,7 +75,7 @@ def simulate_trials(
     data: RunDataOption = None,
     out: Annotated[
         Path | None,
-        typer.Option(help="Output folder (default: <run>/simulation, or beside a model file)."),
+        typer.Option(help="Output folder (default: <run>/replay, or beside a model file)."),
     ] = None,
     test: Annotated[
         str | None,
@@ -153,12 +153,12 @@ def simulate_trials(
     from rich.progress import track
 
     from walkintent.replay.report import rules_text, rules_with_ceiling
-    from walkintent.replay.run import run_simulation
+    from walkintent.replay.run import run_replay
 
     def bar(streams):  # type: ignore[no-untyped-def]
         return track(streams, description="simulating trials", transient=True)
 
-    s = run_simulation(
+    s = run_replay(
         source,
         data_dir=data,
         out=out,

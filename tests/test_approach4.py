@@ -113,9 +113,9 @@ def test_streaming_a_trial_equals_the_batched_clip_forward(
 
 
 def test_simulate_trials_with_the_filter_on_an_approach4_run(run4: Path, tmp_path: Path) -> None:
-    from walkintent.replay.run import run_simulation
+    from walkintent.replay.run import run_replay
 
-    summary = run_simulation(run4, out=tmp_path / "sim", rule="filter", plots=False)
+    summary = run_replay(run4, out=tmp_path / "sim", rule="filter", plots=False)
     assert summary["rule"] == "filter"
     assert summary["trials"] == 12  # participant 3's trials
     assert (tmp_path / "sim" / "trials.csv").is_file()
@@ -165,11 +165,11 @@ def test_batched_replay_of_a_run_runs_the_clip_forward_of_its_checkpoint(
     instead, and decides as the streamed export does."""
     from test_replay_batched import assert_same_csv, assert_same_summary
 
-    from walkintent.replay.run import run_simulation
+    from walkintent.replay.run import run_replay
 
     common = {"rule": "filter", "plots": False, "threads": 1}
-    streamed = run_simulation(run4, out=tmp_path / "s", stream=True, **common)
-    batched = run_simulation(run4, out=tmp_path / "b", **common)
+    streamed = run_replay(run4, out=tmp_path / "s", stream=True, **common)
+    batched = run_replay(run4, out=tmp_path / "b", **common)
     assert batched["replay"]["network"].startswith("clip forward")
     assert "best checkpoint" in batched["replay"]["network"]
     assert_same_summary(batched, streamed)

@@ -11,7 +11,7 @@ from walkintent.data.schema import Circuit, TrialMeta
 from walkintent.metrics.functional.online import online_curves
 from walkintent.replay.report import rules_rows, summarize_results
 from walkintent.replay.scoring import rule_report
-from walkintent.replay.simulate import METRIC_KEYS, TrialResult, online_figures
+from walkintent.replay.streaming import METRIC_KEYS, TrialResult, online_figures
 
 # --- the two readings of w in summary.json -----------------------------------------------------
 

@@ -19,7 +19,7 @@ from walkintent.errors import ConfigError
 from walkintent.models import get_model
 from walkintent.models.kinematic import KinematicDecoder
 from walkintent.models.temporal import StatefulModel, stateful_model
-from walkintent.replay.run import run_simulation
+from walkintent.replay.run import run_replay
 from walkintent.run.fit import fit
 from walkintent.run.folder import RunFolder
 from walkintent.run.recipe import load_classifier
@@ -162,8 +162,8 @@ def test_simulation_of_a_kinematic_run_reports_joy_onsets_per_speed_and_the_ceil
                        ("temporal.hidden", 16), ("temporal.layers", 2)):  # fmt: skip
         monkeypatch.setitem(ceiling_module.CEILING_OVERRIDES, key, value)  # a small ceiling
     out = tmp_path / "sim"
-    assert "ceiling" not in run_simulation(runk, out=out, plots=False)  # a library call asks
-    s = run_simulation(runk, out=out, plots=False, ceiling=True, force=True)
+    assert "ceiling" not in run_replay(runk, out=out, plots=False)  # a library call asks
+    s = run_replay(runk, out=out, plots=False, ceiling=True, force=True)
     assert s["inputs"] == "kinematics" and s["rule"] == "paper"  # the kinematic default
     decisions = list(csv.DictReader((out / "decisions.csv").open()))
     assert len(decisions) == sum(1 for _ in decisions) > 0
@@ -198,21 +198,21 @@ def test_simulation_of_a_kinematic_run_reports_joy_onsets_per_speed_and_the_ceil
     assert {"none_acc", "paper_onset_within_window", "filter_onset_delay_stop_s"} <= set(trials[0])
     # the ceiling is reused while its config is unchanged
     stamp = (out / "ceiling" / "metrics.json").stat().st_mtime_ns
-    run_simulation(runk, out=out, plots=False, force=True, ceiling=True)
+    run_replay(runk, out=out, plots=False, force=True, ceiling=True)
     assert (out / "ceiling" / "metrics.json").stat().st_mtime_ns == stamp
 
 
 def test_batched_and_streamed_kinematic_replays_agree(runk: Path, tiny_synthetic: Path) -> None:
     from walkintent.data.api import load_recordings
     from walkintent.online.rules import decision_rule
-    from walkintent.replay.kinematic import load_kinematic_model, simulate_kinematic_trial
+    from walkintent.replay.kinematic import load_kinematic_model, replay_kinematic_trial
 
     trial = load_recordings(tiny_synthetic).trials_of([3])[0]
     rule = decision_rule("filter")
     eager = load_kinematic_model(runk)
-    batched = simulate_kinematic_trial(eager, trial, rule)
-    streamed = simulate_kinematic_trial(eager, trial, rule, stream=True)
-    onnx = simulate_kinematic_trial(load_kinematic_model(runk / "model.onnx"), trial, rule)
+    batched = replay_kinematic_trial(eager, trial, rule)
+    streamed = replay_kinematic_trial(eager, trial, rule, stream=True)
+    onnx = replay_kinematic_trial(load_kinematic_model(runk / "model.onnx"), trial, rule)
     for other in (streamed, onnx):
         np.testing.assert_allclose(other.probabilities, batched.probabilities, atol=1e-5)
         np.testing.assert_array_equal(other.post, batched.post)
@@ -234,7 +234,7 @@ def test_no_truth_means_no_ceiling(
     run = tmp_path / "run"
     config = tinyk(**{"temporal.kinematics": "depth", "export.formats": ["torchscript"]})
     fit(config, data_dir=data, out=run, progress=False)
-    s = run_simulation(run, out=tmp_path / "sim", plots=False, ceiling=True)
+    s = run_replay(run, out=tmp_path / "sim", plots=False, ceiling=True)
     assert "ceiling" not in s and s["within_window"] is not None
     assert not (tmp_path / "sim" / "ceiling").exists()
     rules = [r["rule"] for r in csv.DictReader((tmp_path / "sim" / "rules.csv").open())]

@@ -20,7 +20,7 @@ NOTEBOOKS = sorted(NOTEBOOKS_DIR.glob("*.ipynb"))
 EXPECTED = [
     "01_recordings_and_inputs.ipynb",
     "02_train_evaluate_export.ipynb",
-    "03_trial_simulation.ipynb",
+    "03_trial_replay.ipynb",
 ]
 KERNEL_NAME = "walkintent-notebook-test"
 CELL_TIMEOUT_S = 600

@@ -27,8 +27,8 @@ from walkintent.models.temporal import CausalConvHead, GRUHead, TemporalDecoder
 from walkintent.models.unet import unet_classifier
 from walkintent.online import StreamingDecoder, decision_rule
 from walkintent.replay.batched import BatchedReplay, InputCache, window_inputs
-from walkintent.replay.run import run_simulation, trial_streams
-from walkintent.replay.simulate import TrialResult, simulate_trial
+from walkintent.replay.run import run_replay, trial_streams
+from walkintent.replay.streaming import TrialResult, stream_trial
 
 SIZE = 32  # tiny_synthetic's frames
 TRIALS = 3  # trials of participant 3 compared per network
@@ -169,7 +169,7 @@ def test_batched_replay_equals_streaming(
     decoder = StreamingDecoder(network(approach, windows), contract(), decision_rule(rule))
     replay = BatchedReplay(decoder, batch_size=24)  # not a divisor of any trial's windows
     for stream in _streams(tiny_synthetic, decoder):
-        assert_same(simulate_trial(decoder, stream), replay.replay(stream))
+        assert_same(stream_trial(decoder, stream), replay.replay(stream))
     expected = "clip forward" if approach.startswith("4") else "windows in batches of 24"
     assert replay.network.startswith(expected)
 
@@ -199,7 +199,7 @@ def test_approach4_across_format_11_gaps(tmp_path: Path, windows: torch.Tensor) 
     assert ticks is not None and (np.diff(ticks) > 1).any()  # at least the burst
     for approach in ("4-tcn", "4-gru"):
         decoder = StreamingDecoder(network(approach, windows), contract(), decision_rule("filter"))
-        assert_same(simulate_trial(decoder, stream), BatchedReplay(decoder, 16).replay(stream))
+        assert_same(stream_trial(decoder, stream), BatchedReplay(decoder, 16).replay(stream))
 
 
 def test_exported_window_files_and_int8(
@@ -216,7 +216,7 @@ def test_exported_window_files_and_int8(
         decoder = StreamingDecoder.from_exported(tmp_path / name)
         replay = BatchedReplay(decoder, 32)
         for stream in _streams(tiny_synthetic, decoder, 2):
-            assert_same(simulate_trial(decoder, stream), replay.replay(stream))
+            assert_same(stream_trial(decoder, stream), replay.replay(stream))
         assert replay.network == "windows in batches of 32", name
 
 
@@ -230,7 +230,7 @@ def test_exported_per_step_file_is_stepped(
     decoder = StreamingDecoder.from_exported(tmp_path / "model.ts", decision_rule("filter"))
     replay = BatchedReplay(decoder, 32)
     for stream in _streams(tiny_synthetic, decoder, 2):
-        assert_same(simulate_trial(decoder, stream), replay.replay(stream))
+        assert_same(stream_trial(decoder, stream), replay.replay(stream))
     assert replay.network.startswith("per step")
 
 
@@ -249,7 +249,7 @@ def test_a_network_that_refuses_batches_is_called_per_window(tiny_synthetic: Pat
     decoder = StreamingDecoder(OneAtATime(), contract())
     replay = BatchedReplay(decoder, 16)
     for stream in _streams(tiny_synthetic, decoder, 1):
-        assert_same(simulate_trial(decoder, stream), replay.replay(stream))
+        assert_same(stream_trial(decoder, stream), replay.replay(stream))
     assert replay.network.startswith("one window at a time (a batch of 16 gave (1, 4))")
 
 
@@ -278,7 +278,7 @@ def test_input_cache_gives_the_same_results(tiny_synthetic: Path) -> None:
     assert small.nbytes == 0  # a trial that does not fit is not kept
 
 
-# -- run_simulation and the CLI ---------------------------------------------------------------
+# -- run_replay and the CLI ---------------------------------------------------------------
 
 
 @pytest.fixture(scope="module")
@@ -350,8 +350,8 @@ def test_summary_is_the_streaming_one_apart_from_timing(
     tiny_synthetic: Path, model_file: Path, tmp_path: Path
 ) -> None:
     common = {"data_dir": tiny_synthetic, "test": "3", "plots": False, "threads": 1}
-    streamed = run_simulation(model_file, out=tmp_path / "s", stream=True, **common)
-    batched = run_simulation(model_file, out=tmp_path / "b", batch_size=20, **common)
+    streamed = run_replay(model_file, out=tmp_path / "s", stream=True, **common)
+    batched = run_replay(model_file, out=tmp_path / "b", batch_size=20, **common)
     assert_same_summary(batched, streamed)
     assert batched["latency_ms"] == {"median": None, "p95": None, "max": None}
     assert streamed["latency_ms"]["median"] > 0
@@ -373,8 +373,8 @@ def test_summary_is_the_streaming_one_apart_from_timing(
 @pytest.mark.slow  # spawns two worker processes (each imports torch: ~10 s on a busy machine)
 def test_workers_give_the_same_results(tiny_synthetic: Path, model_file: Path, tmp_path: Path):
     common = {"data_dir": tiny_synthetic, "test": "3", "plots": False, "threads": 1}
-    alone = run_simulation(model_file, out=tmp_path / "w0", **common)
-    pooled = run_simulation(model_file, out=tmp_path / "w2", workers=2, **common)
+    alone = run_replay(model_file, out=tmp_path / "w0", **common)
+    pooled = run_replay(model_file, out=tmp_path / "w2", workers=2, **common)
     assert _without_timing(pooled) == _without_timing(alone)
     assert pooled["replay"]["workers"] == 2 and alone["replay"]["workers"] == 0
     for name in ("trials.csv", "decisions.csv", "rules.csv"):

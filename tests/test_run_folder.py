@@ -12,7 +12,9 @@ import pytest
 import torch
 from test_training import tiny_config
 
-from walkintent.errors import ConfigError, WalkIntentError
+from walkintent.errors import ConfigError, OutputExistsError, WalkIntentError
+from walkintent.replay.folder import replay_folder
+from walkintent.replay.run import run_replay
 from walkintent.run.fit import evaluate_run, fit
 from walkintent.run.folder import RunFolder
 from walkintent.run.recipe import load_classifier
@@ -134,3 +136,20 @@ def test_an_unfinished_run_cannot_be_read_as_finished(tmp_path: Path) -> None:
         load_classifier(folder)
     with pytest.raises(ConfigError, match="not a run folder"):
         RunFolder(tmp_path / "nothing").metrics()
+
+
+def test_a_replay_folder_of_the_old_name_is_still_found(tmp_path: Path) -> None:
+    """simulate-trials writes <run>/replay; a run (or study) folder that holds only the older
+    simulation/ is read there, by RunFolder, by replay_folder and by the command itself."""
+    run = RunFolder(tmp_path)
+    assert run.replay_dir == tmp_path / "replay"
+    assert replay_folder(tmp_path, "-a2") == tmp_path / "replay-a2"
+    (tmp_path / "simulation").mkdir()
+    (tmp_path / "simulation-a2").mkdir()
+    (tmp_path / "simulation" / "summary.json").write_text("{}")
+    assert run.replay_dir == tmp_path / "simulation"
+    assert replay_folder(tmp_path, "-a2") == tmp_path / "simulation-a2"
+    with pytest.raises(OutputExistsError, match="simulation"):
+        run_replay(tmp_path)  # found: a finished replay is not overwritten without force
+    (tmp_path / "replay").mkdir()
+    assert run.replay_dir == tmp_path / "replay"  # both: the current name wins

@@ -23,9 +23,9 @@ from walkintent.export import PreprocessingContract, export_model
 from walkintent.online import PostProcessor, StreamingDecoder, decision_rule
 from walkintent.replay.delays import false_switches, within_window
 from walkintent.replay.report import summarize_results
-from walkintent.replay.run import compare_rules, run_simulation, trial_streams
+from walkintent.replay.run import compare_rules, run_replay, trial_streams
 from walkintent.replay.scoring import rule_report
-from walkintent.replay.simulate import reapply_rule, simulate_trial
+from walkintent.replay.streaming import reapply_rule, stream_trial
 
 SIZE = 32  # tiny_synthetic's frames
 
@@ -95,7 +95,7 @@ def _stream(data: Path, trial_index: int = 0) -> TrialWindowDataset:
 def test_oracle_scores_perfectly_and_detects_on_time(tiny_synthetic: Path) -> None:
     stream = _stream(tiny_synthetic)
     oracle = Oracle(stream.labels)
-    result = simulate_trial(StreamingDecoder(oracle, contract(), PostProcessor(0.0)), stream)
+    result = stream_trial(StreamingDecoder(oracle, contract(), PostProcessor(0.0)), stream)
     assert oracle.i == len(stream) == result.target.size
     np.testing.assert_allclose(result.times_s, stream.times_s)
     assert result.acc_raw == result.acc_post == 1.0
@@ -110,7 +110,7 @@ def test_oracle_scores_perfectly_and_detects_on_time(tiny_synthetic: Path) -> No
 def test_decisions_match_a_batched_run(tiny_synthetic: Path) -> None:
     stream = _stream(tiny_synthetic, 1)
     net = TinyNet().eval()
-    result = simulate_trial(StreamingDecoder(net, contract()), stream)
+    result = stream_trial(StreamingDecoder(net, contract()), stream)
     with torch.no_grad():
         batch = torch.stack([stream[i][0] for i in range(len(stream))])
         probs = torch.softmax(net(batch), dim=1).numpy()
@@ -119,9 +119,9 @@ def test_decisions_match_a_batched_run(tiny_synthetic: Path) -> None:
     np.testing.assert_array_equal(result.target, stream.labels)
 
 
-def test_run_simulation_writes_every_file(tiny_synthetic: Path, model_file: Path, tmp_path: Path):
+def test_run_replay_writes_every_file(tiny_synthetic: Path, model_file: Path, tmp_path: Path):
     out = tmp_path / "sim"
-    summary = run_simulation(model_file, data_dir=tiny_synthetic, out=out, test="3")
+    summary = run_replay(model_file, data_dir=tiny_synthetic, out=out, test="3")
     assert summary["trials"] == 12 and summary["participants"] == [3]
     for key in ("ia", "wia", "ip", "cip", "acc_raw", "acc_post", "within_budget"):
         assert 0.0 <= summary[key] <= 1.0
@@ -138,9 +138,9 @@ def test_run_simulation_writes_every_file(tiny_synthetic: Path, model_file: Path
     assert json.loads((out / "summary.json").read_text())["trials"] == 12
     # the same model and trials give the same numbers; an existing result needs --force
     with pytest.raises(OutputExistsError):
-        run_simulation(model_file, data_dir=tiny_synthetic, out=out, test="3")
+        run_replay(model_file, data_dir=tiny_synthetic, out=out, test="3")
     first = (out / "trials.csv").read_text()
-    run_simulation(model_file, data_dir=tiny_synthetic, out=out, test="3", force=True, plots=False)
+    run_replay(model_file, data_dir=tiny_synthetic, out=out, test="3", force=True, plots=False)
     assert (out / "trials.csv").read_text() == first
 
 
@@ -148,11 +148,11 @@ def test_missing_participants_and_sources_are_one_line_errors(
     tiny_synthetic: Path, model_file: Path, tmp_path: Path
 ) -> None:
     with pytest.raises(ConfigError, match="no participant 9"):
-        run_simulation(model_file, data_dir=tiny_synthetic, out=tmp_path / "a", test="9")
+        run_replay(model_file, data_dir=tiny_synthetic, out=tmp_path / "a", test="9")
     with pytest.raises(ConfigError, match="no participant 8, 11, 15"):  # the paper's default
-        run_simulation(model_file, data_dir=tiny_synthetic, out=tmp_path / "b")
+        run_replay(model_file, data_dir=tiny_synthetic, out=tmp_path / "b")
     with pytest.raises(ConfigError, match="no such run folder or model file"):
-        run_simulation(tmp_path / "nothing.ts", data_dir=tiny_synthetic)
+        run_replay(tmp_path / "nothing.ts", data_dir=tiny_synthetic)
 
 
 def test_cli(
@@ -187,7 +187,7 @@ def test_rules_filter_and_none(tiny_synthetic: Path, model_file: Path, tmp_path:
     paper rule's (only the accepted class differs); rule none gives post == raw; the CLI too."""
     from walkintent_cli.main import app
 
-    summary = run_simulation(
+    summary = run_replay(
         model_file, data_dir=tiny_synthetic, out=tmp_path / "f", test="3", rule="filter",
         rule_params={"dwell_s": 1.0}, plots=False,
     )  # fmt: skip
@@ -195,9 +195,9 @@ def test_rules_filter_and_none(tiny_synthetic: Path, model_file: Path, tmp_path:
     assert summary["rule_params"]["dwell_s"] == 1.0 and summary["trials"] == 12
     assert 0.0 <= summary["acc_post"] <= 1.0
     stream = _stream(tiny_synthetic)
-    raw = simulate_trial(StreamingDecoder(TinyNet(), contract(), decision_rule("none")), stream)
+    raw = stream_trial(StreamingDecoder(TinyNet(), contract(), decision_rule("none")), stream)
     np.testing.assert_array_equal(raw.post, raw.raw)
-    filtered = simulate_trial(
+    filtered = stream_trial(
         StreamingDecoder(TinyNet(), contract(), rule=decision_rule("filter")), stream
     )
     np.testing.assert_array_equal(filtered.raw, raw.raw)
@@ -225,7 +225,7 @@ RULE_CASES = [
 
 def _noisy(stream: TrialWindowDataset, name: str, params: dict) -> object:
     rule = decision_rule(name, **params)
-    return simulate_trial(StreamingDecoder(NoisyOracle(stream.labels), contract(), rule), stream)
+    return stream_trial(StreamingDecoder(NoisyOracle(stream.labels), contract(), rule), stream)
 
 
 def test_reapplying_a_rule_offline_gives_the_live_decisions(tiny_synthetic: Path) -> None:
@@ -295,11 +295,11 @@ def test_summary_figures_by_rule_and_frame_map(tiny_synthetic: Path) -> None:
     )
 
 
-def test_run_simulation_writes_the_new_figures(
+def test_run_replay_writes_the_new_figures(
     tiny_synthetic: Path, model_file: Path, tmp_path: Path
 ) -> None:
     out = tmp_path / "sim"
-    summary = run_simulation(model_file, data_dir=tiny_synthetic, out=out, test="3", plots=False)
+    summary = run_replay(model_file, data_dir=tiny_synthetic, out=out, test="3", plots=False)
     saved = json.loads((out / "summary.json").read_text())
     for key in ("within_window", "missed", "false_switches", "false_switches_per_trial"):
         assert saved[key] == summary[key] is not None, key
@@ -342,21 +342,21 @@ def test_run_folder_config_gives_the_default_rule_and_parameters(
     online += "    class_prior: [0.4, 0.3, 0.15, 0.15]\n"
     run = _run_with_online(tmp_path, online, monkeypatch)
     common = {"data_dir": tiny_synthetic, "test": "3", "plots": False, "force": True}
-    summary = run_simulation(run, out=tmp_path / "a", **common)
+    summary = run_replay(run, out=tmp_path / "a", **common)
     assert summary["rule"] == "filter" and summary["min_duration_s"] is None
     assert summary["rule_params"]["dwell_s"] == 1.5
     assert summary["rule_params"]["class_prior"] == [0.4, 0.3, 0.15, 0.15]
     assert summary["by_rule"]["paper"]["params"]["min_duration_s"] == 1.0  # the config's
     # --rule wins over the config; the config still gives its parameters; --rule-param wins
-    paper = run_simulation(run, out=tmp_path / "b", rule="paper", **common)
+    paper = run_replay(run, out=tmp_path / "b", rule="paper", **common)
     assert paper["rule"] == "paper" and paper["min_duration_s"] == 1.0
     assert paper["by_rule"]["filter"]["params"]["dwell_s"] == 1.5
-    shorter = run_simulation(
+    shorter = run_replay(
         run, out=tmp_path / "c", rule="paper", rule_params={"min_duration_s": "0.5"}, **common
     )
     assert shorter["min_duration_s"] == 0.5
     with pytest.raises(ConfigError, match="--min-duration is the paper rule's"):
-        run_simulation(run, out=tmp_path / "d", min_duration_s=1.0, **common)  # config: filter
+        run_replay(run, out=tmp_path / "d", min_duration_s=1.0, **common)  # config: filter
 
 
 def test_rule_params_on_the_command_line(

@@ -1,9 +1,9 @@
 """``walkintent study`` and ``walkintent cv`` on the tiny synthetic dataset: the grid, the
 selection rule, tables and report, skipping and resuming, cross-validation figures, errors.
 
-The study's simulation step is replaced by a stand-in that writes the files ``run_simulation``
+The study's simulation step is replaced by a stand-in that writes the files ``run_replay``
 writes: replaying every test trial window by window costs minutes even on the tiny dataset, and
-``run_simulation`` itself is tested in tests/test_simulate_trials.py.
+``run_replay`` itself is tested in tests/test_simulate_trials.py.
 """
 
 from __future__ import annotations
@@ -154,7 +154,7 @@ def test_tables_keep_the_papers_layout() -> None:
 
 
 def _summary(rule: str, params: dict[str, Any], **extra: Any) -> dict[str, Any]:
-    """A simulation summary as run_simulation writes it, with made-up figures."""
+    """A simulation summary as run_replay writes it, with made-up figures."""
     delay = {"median_s": 0.2, "mean_s": 0.25, "detected": 2, "missed": 0, "within_budget": 1.0,
              "within_window": 0.5}  # fmt: skip
     return {
@@ -296,7 +296,7 @@ def _fake_decisions(source: Path, out: Path) -> None:
 
 
 def _fake_simulation(source: Path, *, out: Path, **_: Any) -> dict[str, Any]:
-    """Writes what run_simulation writes (summary.json last), with made-up figures."""
+    """Writes what run_replay writes (summary.json last), with made-up figures."""
     out = Path(out)
     (out / "trials").mkdir(parents=True, exist_ok=True)
     rows = ["trial_id,speed_mps", "P03_T01,0.5", "P03_T02,1.0"]
@@ -326,7 +326,7 @@ def _fake_simulation_with_decisions(source: Path, *, out: Path, **kwargs: Any) -
     for trial_id in FAKE_TRIALS:
         (Path(out) / "trials" / f"{trial_id}.png").write_bytes(b"png")
     summary.update(w_reading="per_class")
-    (Path(out) / "summary.json").write_text(json.dumps(summary))  # last, as run_simulation
+    (Path(out) / "summary.json").write_text(json.dumps(summary))  # last, as run_replay
     return summary
 
 
@@ -355,7 +355,7 @@ def study(tiny_synthetic: Path, tmp_path_factory: pytest.TempPathFactory) -> Ite
     first: list[str] = []
     second: list[str] = []
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr("walkintent.study.runner.run_simulation", _fake_simulation_with_decisions)
+        mp.setattr("walkintent.study.runner.run_replay", _fake_simulation_with_decisions)
         with pytest.raises(RuntimeError, match="simulated interruption"):
             _study(out, tiny_synthetic, first, callbacks=[_CrashAfterTraining(CELLS[1])])
         interrupted = out / "runs" / CELLS[1]
@@ -423,7 +423,7 @@ def test_study_writes_the_papers_tables_and_a_report(study: dict) -> None:
     report = (out / "report.md").read_text()
     assert "quick" in report and result.best.cell.name in report
     links = [part.split(")")[0] for part in report.split("](")[1:]]
-    assert "simulation/delays.png" in links and "simulation/trials/P03_T02.png" in links
+    assert "replay/delays.png" in links and "replay/trials/P03_T02.png" in links
     assert f"runs/{CELLS[1]}/focus.png" in links and "tables/validation.csv" in links
     assert f"runs/{CELLS[1]}/focus-test/focus.png" in links
     for link in links:
@@ -437,12 +437,12 @@ def test_study_writes_the_papers_tables_and_a_report(study: dict) -> None:
     # trials A and B: not in the tiny data, so the nearest, said so; their delays and Grad-CAMs
     assert "the simulated trials have no participant 11, turn left at 0.5 m/s" in report
     assert "figures/gradcam-trial-A.png" in links and "figures/gradcam-trial-B.png" in links
-    assert "simulation/trials/P03_T04.png" in links
+    assert "replay/trials/P03_T04.png" in links
     with (tables / "trials.csv").open() as handle:
         trials = list(csv.DictReader(handle))
     assert [(r["label"], r["trial_id"], r["exact"]) for r in trials] == [
         ("A", "P03_T02", "false"), ("B", "P03_T04", "false")]  # fmt: skip
-    with (out / "simulation" / "trials.csv").open() as handle:
+    with (out / "replay" / "trials.csv").open() as handle:
         simulated = {r["trial_id"]: r for r in csv.DictReader(handle)}
     for r in trials:
         for name in ("walk", "turn", "walk_after_turn", "stop"):
@@ -467,7 +467,7 @@ def test_rerunning_a_finished_study_trains_nothing(
     def refuse(*args: Any, **kwargs: Any) -> None:
         raise AssertionError("nothing should be trained, evaluated or simulated again")
 
-    for target in ("study.runs.fit", "study.runner.evaluate_focus", "study.runner.run_simulation",
+    for target in ("study.runs.fit", "study.runner.evaluate_focus", "study.runner.run_replay",
                    "focus.sequences.trial_cam_figure"):  # fmt: skip
         monkeypatch.setattr(f"walkintent.{target}", refuse)
     before = {cell: _mtimes(study["out"] / "runs" / cell) for cell in CELLS}
@@ -498,7 +498,7 @@ def test_the_report_stage_alone_trains_nothing(
     def refuse(*args: Any, **kwargs: Any) -> None:
         raise AssertionError("the report stage trains, evaluates and simulates nothing here")
 
-    for target in ("study.runs.fit", "study.runner.evaluate_focus", "study.runner.run_simulation",
+    for target in ("study.runs.fit", "study.runner.evaluate_focus", "study.runner.run_replay",
                    "study.runner.train_cells", "focus.sequences.trial_cam_figure"):  # fmt: skip
         monkeypatch.setattr(f"walkintent.{target}", refuse)
     out = study["out"]
@@ -510,6 +510,32 @@ def test_the_report_stage_alone_trains_nothing(
     assert result.report == out / "report.md" and result.report.is_file()
     assert [r.cell.name for r in result.results] == list(CELLS)
     assert json.loads((out / "study.json").read_text())["best"] == result.best.cell.name
+
+
+@pytest.mark.slow
+def test_a_study_folder_of_an_older_version_is_still_read(
+    study: dict, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A study folder whose replay is the older simulation/: the report stage finds it, reuses
+    it (nothing simulated again) and links to it; no replay/ folder appears."""
+
+    def refuse(*args: Any, **kwargs: Any) -> None:
+        raise AssertionError("the old folder's simulation should be reused")
+
+    monkeypatch.setattr("walkintent.study.runner.run_replay", refuse)
+    monkeypatch.setattr("walkintent.focus.sequences.trial_cam_figure", refuse)
+    out = study["out"]
+    info = json.loads((out / "study.json").read_text())
+    (out / "replay").rename(out / "simulation")
+    try:
+        lines: list[str] = []
+        result = make_report(out, "quick", info, data_dir=study["data"], echo=lines.append)
+        assert lines == [f"simulation of {result.best.cell.name}: skipped (done)"]
+        links = result.report.read_text()
+        assert "simulation/delays.png" in links and "replay/" not in links
+        assert not (out / "replay").exists() and set(result.trials.cams) == {"A", "B"}
+    finally:
+        (out / "simulation").rename(out / "replay")
 
 
 @pytest.mark.slow
@@ -751,7 +777,7 @@ def test_study_beyond_runs_approach_4_from_the_studys_own_approach_2(
     calls: list[dict[str, Any]] = []
     monkeypatch.setattr("walkintent.study.runs.fit", _fake_fit(calls))
     monkeypatch.setattr("walkintent.study.runner.evaluate_focus", _fake_focus)
-    monkeypatch.setattr("walkintent.study.runner.run_simulation", _fake_simulation_by_rule)
+    monkeypatch.setattr("walkintent.study.runner.run_replay", _fake_simulation_by_rule)
     overrides = [*TINY, "temporal.loss=anticipation"]
 
     def study(only: list[str], lines: list[str], beyond: bool = True):  # type: ignore[no-untyped-def]
@@ -783,8 +809,8 @@ def test_study_beyond_runs_approach_4_from_the_studys_own_approach_2(
     assert [r.cell.name for r in result.results] == [A2]
     assert [r.cell.name for r in result.beyond] == [A4]
     assert result.beyond_simulations[A4]["rule"] == "filter"
-    assert (tmp_path / "simulation" / "summary.json").is_file()
-    assert (tmp_path / f"simulation-{A4}" / "summary.json").is_file()
+    assert (tmp_path / "replay" / "summary.json").is_file()
+    assert (tmp_path / f"replay-{A4}" / "summary.json").is_file()
     tables = tmp_path / "tables"
     with (tables / "validation.csv").open() as handle:
         assert [r["cell"] for r in csv.DictReader(handle)] == [A2]  # not in the paper's tables
@@ -804,7 +830,7 @@ def test_study_beyond_runs_approach_4_from_the_studys_own_approach_2(
     assert "Approach 4: window-level results over whole trials" in beyond_part
     assert "Beyond the paper: approach 4" not in report.split("## Beyond the paper", 1)[0]
     links = [part.split(")")[0] for part in report.split("](")[1:]]
-    assert "tables/beyond.csv" in links and f"simulation-{A4}/summary.json" in links
+    assert "tables/beyond.csv" in links and f"replay-{A4}/summary.json" in links
     for link in links:
         assert (tmp_path / link).is_file(), link
 
@@ -812,7 +838,7 @@ def test_study_beyond_runs_approach_4_from_the_studys_own_approach_2(
     def refuse(*args: Any, **kwargs: Any) -> None:
         raise AssertionError("nothing should be trained, evaluated or simulated again")
 
-    for target in ("study.runs.fit", "study.runner.evaluate_focus", "study.runner.run_simulation"):
+    for target in ("study.runs.fit", "study.runner.evaluate_focus", "study.runner.run_replay"):
         monkeypatch.setattr(f"walkintent.{target}", refuse)
     lines.clear()
     study([f"{A2},{A4}"], lines)
@@ -839,7 +865,7 @@ def test_a_cell_finished_before_the_test_focus_gets_it_without_training(
 
     monkeypatch.setattr("walkintent.study.runs.fit", _fake_fit(calls))
     monkeypatch.setattr("walkintent.study.runner.evaluate_focus", focus)
-    monkeypatch.setattr("walkintent.study.runner.run_simulation", _fake_simulation_by_rule)
+    monkeypatch.setattr("walkintent.study.runner.run_replay", _fake_simulation_by_rule)
     kwargs: dict[str, Any] = dict(data_dir=tiny_synthetic, preset="quick", out=tmp_path,
                                   overrides=TINY, only=[A2], progress=False)  # fmt: skip
     run_study(echo=lambda line: None, **kwargs)
@@ -882,15 +908,15 @@ def test_the_papers_cell_is_simulated_beside_the_best_and_alone_compared_with_th
 
     monkeypatch.setattr("walkintent.study.runs.fit", fit_dif_best)
     monkeypatch.setattr("walkintent.study.runner.evaluate_focus", _fake_focus)
-    monkeypatch.setattr("walkintent.study.runner.run_simulation", simulation)
+    monkeypatch.setattr("walkintent.study.runner.run_replay", simulation)
     lines: list[str] = []
     result = run_study(data_dir=tiny_synthetic, preset="quick", out=tmp_path, overrides=TINY,
                        only=[CELLS[0], PAPERS], progress=False, echo=lines.append)  # fmt: skip
     assert result.best is not None and result.best.cell.name == CELLS[0]
     assert result.papers is not None and result.papers.cell.name == PAPERS
     assert simulated == [CELLS[0], PAPERS]
-    assert (tmp_path / "simulation" / "summary.json").is_file()
-    assert (tmp_path / f"simulation-{PAPERS}" / "summary.json").is_file()
+    assert (tmp_path / "replay" / "summary.json").is_file()
+    assert (tmp_path / f"replay-{PAPERS}" / "summary.json").is_file()
     tables = tmp_path / "tables"
     # both cells in the online tables, each with its role
     with (tables / "simulation.csv").open() as handle:
@@ -920,7 +946,7 @@ def test_the_papers_cell_is_simulated_beside_the_best_and_alone_compared_with_th
     assert f"Simulated as well: **{PAPERS}**" in report
     assert "walkintent data inputs" in report and "3 of its 8" in report
     links = [part.split(")")[0] for part in report.split("](")[1:]]
-    assert f"simulation-{PAPERS}/delays.png" in links and "simulation/delays.png" in links
+    assert f"replay-{PAPERS}/delays.png" in links and "replay/delays.png" in links
     for link in links:
         assert (tmp_path / link).is_file(), link
     # rerun: both simulations are reused

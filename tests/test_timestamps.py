@@ -284,12 +284,12 @@ def test_simulation_makes_no_window_across_a_gap(
     from test_simulate_trials import TinyNet, contract
 
     from walkintent.online import StreamingDecoder
-    from walkintent.replay.simulate import simulate_trial
+    from walkintent.replay.streaming import stream_trial
 
     root, _ = dropped
     trial = open_dataset(root).trials[0]
     stream = TrialWindowDataset(trial, FrameCache(tmp_path).trial_frames(trial), "dif", 16)
-    result = simulate_trial(StreamingDecoder(TinyNet(), contract()), stream)
+    result = stream_trial(StreamingDecoder(TinyNet(), contract()), stream)
     assert len(result.times_s) == len(stream)  # one decision per gap-free window
     np.testing.assert_allclose(result.times_s, stream.times_s)
 
@@ -633,7 +633,7 @@ def test_clips_windows_and_the_replay_bridge_the_same_gaps(tmp_path: Path) -> No
 
     from walkintent.data.clips import ClipDataset
     from walkintent.online import StreamingDecoder
-    from walkintent.replay.simulate import simulate_trial
+    from walkintent.replay.streaming import stream_trial
 
     full = make_trial("P01_T01", 1, "right", tag=3)
     n = full.meta.n_frames
@@ -665,5 +665,5 @@ def test_clips_windows_and_the_replay_bridge_the_same_gaps(tmp_path: Path) -> No
     for i in range(len(clips)):
         real = entry.ticks[clips.window_ends(i)[: int(clips.clips[i, 2])]]
         assert (np.diff(real) == 1).all()
-    result = simulate_trial(StreamingDecoder(TinyNet(), contract()), windows)
+    result = stream_trial(StreamingDecoder(TinyNet(), contract()), windows)
     np.testing.assert_allclose(result.times_s, windows.times_s)  # one decision per window

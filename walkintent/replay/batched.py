@@ -1,7 +1,7 @@
 """Batched trial replays: every window of a trial classified in batches, the same decisions as
 the streaming decoder at a fraction of its cost.
 
-:func:`walkintent.replay.simulate.simulate_trial` pushes a trial's frames one at a time into the
+:func:`walkintent.replay.streaming.stream_trial` pushes a trial's frames one at a time into the
 :class:`~walkintent.online.StreamingDecoder`, as the walker would: one network call per window,
 batch 1. A replay of recorded trials needs none of that: every window is known in advance. Here,
 per trial,
@@ -29,7 +29,7 @@ per trial,
      stepped window by window over the batch-prepared inputs (only the preprocessing is
      batched);
 
-3. the decision rule runs over the probability sequence (:func:`~walkintent.replay.simulate.
+3. the decision rule runs over the probability sequence (:func:`~walkintent.replay.streaming.
    apply_rule`), exactly as the decoder calls it window by window.
 
 The result is the streaming decoder's: the same decisions, probabilities within float rounding
@@ -58,7 +58,7 @@ from walkintent.data.inputs import make_inputs
 from walkintent.errors import WalkIntentError
 from walkintent.models.temporal import StatefulModel, TemporalDecoder, TemporalStep
 from walkintent.online.decoder import StreamingDecoder
-from walkintent.replay.simulate import TrialResult, check_frames, trial_result
+from walkintent.replay.streaming import TrialResult, check_frames, trial_result
 
 __all__ = [
     "DEFAULT_BATCH",
@@ -267,7 +267,7 @@ class BatchedReplay:
     # -- a whole trial -------------------------------------------------------------------------
 
     def replay(self, stream: TrialWindowDataset) -> TrialResult:
-        """One trial's :class:`~walkintent.replay.simulate.TrialResult`, as the streaming
+        """One trial's :class:`~walkintent.replay.streaming.TrialResult`, as the streaming
         replay makes it (``latency_ms`` NaN: no decision was timed alone)."""
         probabilities = self.probabilities(stream)
         return trial_result(stream, probabilities, self.decoder.rule, self.decoder.classes)

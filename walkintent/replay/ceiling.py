@@ -11,7 +11,7 @@ The gap between the ceiling and a model is what perception loses; a ceiling far 
 within ±0.64 s on the synthetic default means the ceiling itself is wrong.
 
 It is **synthetic-only**: real recordings have no truth, so there is no ceiling (the summary
-has no ``ceiling`` key). The trained ceiling is kept in ``<simulation>/ceiling`` and reused
+has no ``ceiling`` key). The trained ceiling is kept in ``<replay>/ceiling`` and reused
 while its config is unchanged (it trains in about a minute on 2 cores).
 """
 

@@ -41,15 +41,15 @@ from walkintent.models.stateful import is_kinematic
 from walkintent.models.temporal import StatefulModel, stateful_model
 from walkintent.online.rules import DecisionRule
 from walkintent.replay.delays import ground_truth_transitions, onset_transitions
-from walkintent.replay.simulate import TrialResult, _post_figures, apply_rule, online_figures
+from walkintent.replay.streaming import TrialResult, _post_figures, apply_rule, online_figures
 from walkintent.run.source import open_model
 
 __all__ = [
     "KinematicModel",
     "is_kinematic_contract",
     "load_kinematic_model",
-    "simulate_kinematic_trial",
-    "simulate_kinematic_trials",
+    "replay_kinematic_trial",
+    "replay_kinematic_trials",
     "window_features",
 ]
 
@@ -164,7 +164,7 @@ def _probabilities(model: KinematicModel, features: np.ndarray, stream: bool) ->
     return np.asarray(probs, dtype=np.float32).reshape(n, k), np.asarray(latency, dtype=np.float64)
 
 
-def simulate_kinematic_trial(
+def replay_kinematic_trial(
     model: KinematicModel,
     trial: TrialRecording,
     rule: DecisionRule,
@@ -202,7 +202,7 @@ def simulate_kinematic_trial(
     )
 
 
-def simulate_kinematic_trials(
+def replay_kinematic_trials(
     model: KinematicModel,
     trials: Sequence[TrialRecording],
     rule: DecisionRule,
@@ -211,9 +211,9 @@ def simulate_kinematic_trials(
     stream: bool = False,
     progress: Callable[[Sequence[Any]], Iterable[Any]] | None = None,
 ) -> list[TrialResult]:
-    """:func:`simulate_kinematic_trial` on every trial, in order."""
+    """:func:`replay_kinematic_trial` on every trial, in order."""
     trials = list(trials)
     return [
-        simulate_kinematic_trial(model, t, rule, params=params, stream=stream)
+        replay_kinematic_trial(model, t, rule, params=params, stream=stream)
         for t in (progress(trials) if progress else trials)
     ]

@@ -12,7 +12,7 @@ from matplotlib.figure import Figure
 from walkintent.data.schema import TRANSITIONS
 from walkintent.plots import _save
 from walkintent.replay.delays import DELAY_BUDGET_S
-from walkintent.replay.simulate import TrialResult
+from walkintent.replay.streaming import TrialResult
 
 __all__ = ["plot_delays", "plot_trial"]
 

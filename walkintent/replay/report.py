@@ -60,7 +60,7 @@ from walkintent.data.schema import CLASSES, TRANSITIONS
 from walkintent.metrics.functional.detection import frame_average_precision
 from walkintent.replay.delays import DELAY_BUDGET_S, delay_summary, within_window
 from walkintent.replay.scoring import trial_figures
-from walkintent.replay.simulate import METRIC_KEYS, TrialResult
+from walkintent.replay.streaming import METRIC_KEYS, TrialResult
 
 __all__ = [
     "frame_map",

@@ -7,7 +7,8 @@ participants: ``test`` when given, else the run's test split, else the split a m
 contract carries (a warning when the dataset's fingerprint is not the contract's), else the
 paper's (8, 11, 15); ``summary.json``'s ``participants_from`` says which.
 
-Writes into ``out`` (default ``<run>/simulation``, or ``simulation/`` beside a model file):
+Writes into ``out`` (default ``<run>/replay``, or ``replay/`` beside a model file; a folder that
+holds only the older ``simulation/`` is found there, :mod:`walkintent.replay.folder`):
 ``summary.json``, ``trials.csv``, ``decisions.csv``, ``rules.csv``, ``delays.png`` and
 ``trials/<id>.png``.
 
@@ -56,11 +57,12 @@ from walkintent.replay.batched import (
     replay_trials,
     steps_only,
 )
+from walkintent.replay.folder import replay_folder
 from walkintent.replay.kinematic import (
     KinematicModel,
     is_kinematic_contract,
     load_kinematic_model,
-    simulate_kinematic_trials,
+    replay_kinematic_trials,
 )
 from walkintent.replay.plots import plot_delays, plot_trial
 from walkintent.replay.report import (
@@ -72,7 +74,7 @@ from walkintent.replay.report import (
     write_trials_csv,
 )
 from walkintent.replay.scoring import rule_report
-from walkintent.replay.simulate import TrialResult, reapply_rule, simulate_trials
+from walkintent.replay.streaming import TrialResult, reapply_rule, stream_trials
 from walkintent.run.folder import RunFolder
 from walkintent.run.recipe import config_split
 from walkintent.run.source import is_run_folder, streaming_decoder
@@ -87,8 +89,8 @@ __all__ = [
     "replay_decoder",
     "compare_rules",
     "rescore_rules",
-    "run_simulation",
-    "simulation_rule",
+    "run_replay",
+    "replay_rule",
     "trial_stream",
     "trial_streams",
 ]
@@ -216,10 +218,10 @@ def _kinematic_model(source: Path, run_config: dict[str, Any] | None) -> Kinemat
 
 
 def _default_out(source: Path) -> Path:
-    return source / "simulation" if source.is_dir() else source.parent / "simulation"
+    return replay_folder(source if source.is_dir() else source.parent)
 
 
-def run_simulation(
+def run_replay(
     source: str | Path,
     *,
     data_dir: str | Path | None = None,
@@ -270,20 +272,20 @@ def run_simulation(
     online.filter.dwell_s=1.5``) override that ``online`` section first, for every rule.
     """
     with torch_threads(threads):
-        return _run_simulation(
+        return _run_replay(
             source, data_dir, out, test, (rule, rule_params, min_duration_s), plots, force,
             progress, device, _Replay(stream, workers, batch_size, threads, cache),
             ceiling, ceiling_run, settings,
         )  # fmt: skip
 
 
-def simulation_rule(
+def replay_rule(
     rule: str | DecisionRule | None,
     params: dict[str, Any] | None,
     min_duration_s: float | None,
     online: Online,
 ) -> DecisionRule:
-    """The rule of a simulation (see :func:`run_simulation`); ``online`` is the run config's
+    """The rule of a simulation (see :func:`run_replay`); ``online`` is the run config's
     section (None: the schema's defaults)."""
     if rule is not None and not isinstance(rule, str):
         if params or min_duration_s is not None:
@@ -364,7 +366,7 @@ def _ceiling(
     model = load_kinematic_model(run_dir)
     if model is None:
         raise ConfigError(f"{run_dir}: not a kinematic decoder; a ceiling run decodes the truth")
-    results = simulate_kinematic_trials(model, trials, live, params=prep)
+    results = replay_kinematic_trials(model, trials, live, params=prep)
     write_decisions_csv(run_dir / "decisions.csv", results, model.classes)
     split = RunFolder(run_dir).config()["split"]
     return {
@@ -406,7 +408,7 @@ def replay_decoder(
 
 @dataclass(frozen=True)
 class _Replay:
-    """How the trials are replayed (see :func:`run_simulation`)."""
+    """How the trials are replayed (see :func:`run_replay`)."""
 
     stream: bool
     workers: int
@@ -421,7 +423,7 @@ class _Replay:
         """The results and ``summary.json``'s ``replay`` record (mode, network, timing)."""
         with Stopwatch() as watch:
             if self.stream:
-                results = simulate_trials(decoder, streams, progress)
+                results = stream_trials(decoder, streams, progress)
                 network = "one window per pushed frame (the streaming decoder)"
             else:
                 results, network = replay_trials(
@@ -440,7 +442,7 @@ class _Replay:
         return results, record
 
 
-def _run_simulation(
+def _run_replay(
     source: str | Path,
     data_dir: str | Path | None,
     out: str | Path | None,
@@ -467,7 +469,7 @@ def _run_simulation(
     run_config = run.config() if run is not None else None
     # the typed online section every rule is built from (the schema's for a model file)
     online = online_config(run_config.get("online") if run_config is not None else None, settings)
-    rule = simulation_rule(*rule_request, online)
+    rule = replay_rule(*rule_request, online)
     if run is not None:
         data_dir = run.dataset(data_dir)  # the run's own recordings unless --data is given
     if replay.workers < 0 or replay.batch_size < 1:
@@ -484,7 +486,7 @@ def _run_simulation(
         trials = recordings.trials_of(list(participants))
         prep = replace(prep, window=contract.window)
         with Stopwatch() as watch:
-            results = simulate_kinematic_trials(kinematic, trials, rule, params=prep,
+            results = replay_kinematic_trials(kinematic, trials, rule, params=prep,
                                                 progress=progress)  # fmt: skip
         timing = ReplayTiming(watch.seconds, sum(t.meta.n_frames / t.fps for t in trials))
         replay_record = {

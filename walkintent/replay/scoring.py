@@ -27,7 +27,7 @@ import numpy as np
 from walkintent.data.schema import STOP, TRANSITIONS
 from walkintent.metrics.functional.detection import frame_average_precision
 from walkintent.replay.delays import delay_summary, false_switches
-from walkintent.replay.simulate import METRIC_KEYS, TrialResult, online_figures
+from walkintent.replay.streaming import METRIC_KEYS, TrialResult, online_figures
 
 __all__ = ["onset_targets", "reference_block", "rule_report", "trial_figures"]
 

@@ -12,7 +12,8 @@
       metrics.json       val/test figures of the best checkpoint (written last by fit)
       model.ts, model.pt2, model.onnx, contract.json    the exports
       segmentation/      approach 3's first stage, laid out the same way
-      simulation/, focus.json, focus.png                 what later commands add
+      replay/, focus.json, focus.png                     what later commands add (replay/:
+                         simulation/ in older runs, still read)
       run.lock           while a fit runs: its flock (walkintent.run_lock)
 
 Every command that reads a run (``test``, ``export``, ``focus``, ``simulate-trials``,
@@ -42,6 +43,7 @@ from walkintent.config import dump, read_config_file
 from walkintent.data.format import Recordings, open_dataset
 from walkintent.errors import ConfigError
 from walkintent.interrupt import Interrupted
+from walkintent.replay.folder import replay_folder
 from walkintent.run_lock import LOCK_NAME, pid_alive
 
 if TYPE_CHECKING:
@@ -128,8 +130,9 @@ class RunFolder:
         return self.path / "confusion.png"
 
     @property
-    def simulation_dir(self) -> Path:
-        return self.path / "simulation"
+    def replay_dir(self) -> Path:
+        """``simulate-trials``' folder (an older run's ``simulation/`` when only that exists)."""
+        return replay_folder(self.path)
 
     @property
     def focus_file(self) -> Path:

@@ -52,30 +52,30 @@ def _current(png: Path, summary: Path) -> bool:
 def trial_figures(
     out: Path,
     best: CellResult | None,
-    sim_dir: Path,
+    replay_dir: Path,
     specs: Sequence[TrialSpec],
     *,
     data_dir: str | Path | None = None,
     say: Echo = print,
     max_frames: int = 8,
 ) -> TrialFigures:
-    """Choose the trials of ``specs`` in ``sim_dir`` and make (or keep) their Grad-CAM figures
+    """Choose the trials of ``specs`` in ``replay_dir`` and make (or keep) their Grad-CAM figures
     under ``<out>/figures/``; see the module doc."""
     from walkintent.focus.sequences import trial_cam_figure
     from walkintent.focus.spans import read_trial_decisions
 
     found = TrialFigures()
-    summary = sim_dir / "summary.json"
+    summary = replay_dir / "summary.json"
     if best is None or not summary.is_file():
         return found
-    found.chosen = choose_trials(_rows(sim_dir / "trials.csv"), specs)
+    found.chosen = choose_trials(_rows(replay_dir / "trials.csv"), specs)
     found.notes = [c.note for c in found.chosen]
     for c in found.chosen:
         png = out / FIGURES / f"gradcam-trial-{c.spec.label}.png"
         if _current(png, summary):
             found.cams[c.spec.label] = png
             continue
-        decisions = read_trial_decisions(sim_dir / "decisions.csv", c.trial_id)
+        decisions = read_trial_decisions(replay_dir / "decisions.csv", c.trial_id)
         if decisions is None:
             found.notes.append(
                 f"No Grad-CAM sequence for trial {c.spec.label}: the simulation's decisions.csv "

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from walkintent import atomic
+from walkintent.replay.folder import replay_folder
 from walkintent.study.figures import TrialFigures
 from walkintent.study.grid import Cell
 from walkintent.study.markdown import MISSING, Table
@@ -128,25 +129,25 @@ def _figures(out: Path, results: Sequence[CellResult]) -> list[str]:
     return lines
 
 
-def _trial_png(sim_dir: Path, trial_id: str) -> Path:
-    return sim_dir / "trials" / f"{trial_id}.png"
+def _trial_png(replay_dir: Path, trial_id: str) -> Path:
+    return replay_dir / "trials" / f"{trial_id}.png"
 
 
-def _one_simulation(out: Path, sim_dir: Path, cell: str, role: str) -> list[str]:
-    folder = sim_dir.relative_to(out).as_posix()
+def _one_replay(out: Path, replay_dir: Path, cell: str, role: str) -> list[str]:
+    folder = replay_dir.relative_to(out).as_posix()
     lines = [f"Decisions of {cell} ({role}) on every test trial (`{folder}/`)."]
-    if (sim_dir / "rules.csv").is_file():
-        link = _link(out, sim_dir / "rules.csv", "rules.csv")
+    if (replay_dir / "rules.csv").is_file():
+        link = _link(out, replay_dir / "rules.csv", "rules.csv")
         lines += ["", f"The decision rules side by side on the same probabilities: {link}."]
-    delays = sim_dir / "delays.png"
+    delays = replay_dir / "delays.png"
     if delays.is_file():
         lines += ["", f"![delays per transition, {cell}]({delays.relative_to(out).as_posix()})"]
     return lines
 
 
-def _simulation(
+def _replays_section(
     out: Path,
-    sim_dir: Path | None,
+    replay_dir: Path | None,
     best: CellResult | None,
     trials: TrialFigures,
     papers: CellResult | None = None,
@@ -155,11 +156,11 @@ def _simulation(
 ) -> list[str]:
     if best is None:
         return ["No cell has finished yet, so nothing was simulated."]
-    if sim_dir is None or not (sim_dir / "summary.json").is_file():
+    if replay_dir is None or not (replay_dir / "summary.json").is_file():
         return [f"The selected cell {best.cell.name} was not simulated (`--no-simulate`)."]
     both = papers is not None and papers_dir is not None
     role = "the study's selected cell" + ("" if both else ", the one beside the paper's")
-    lines = _one_simulation(out, sim_dir, best.cell.name, role)
+    lines = _one_replay(out, replay_dir, best.cell.name, role)
     if papers is not None and papers_dir is not None:
         lines += [
             "",
@@ -168,9 +169,9 @@ def _simulation(
             "online range and trials A and B (the headline and `paper_online` / `paper_trials` "
             "tables):",
             "",
-            *_one_simulation(out, papers_dir, papers.cell.name, "the paper's selected cell"),
+            *_one_replay(out, papers_dir, papers.cell.name, "the paper's selected cell"),
         ]
-    trial_dir = sim_dir
+    trial_dir = replay_dir
     if papers is not None and papers_dir is not None and trials_cell == papers.cell.name:
         trial_dir = papers_dir
     if trials.chosen and trials_cell:
@@ -268,7 +269,7 @@ def _beyond(
             "| --- | --- | --- | --- | --- |",
         ]
         for r in results:
-            sim = out / f"simulation-{r.cell.name}"
+            sim = replay_folder(out, f"-{r.cell.name}")
             links = [
                 _link(out, r.run_dir / "curves.png", "curves"),
                 _link(out, r.run_dir / "confusion.png", "confusion"),
@@ -287,7 +288,7 @@ def write_report(
     results: Sequence[CellResult],
     best: CellResult | None,
     tables: dict[str, tuple[Path, Path, Table]],
-    sim_dir: Path | None,
+    replay_dir: Path | None,
     beyond_cells: Sequence[Cell] = (),
     beyond: Sequence[CellResult] = (),
     beyond_tables: dict[str, tuple[Path, Path, Table]] | None = None,
@@ -332,7 +333,7 @@ def write_report(
         lines += ["", "## The paper beside the study", "", *_paper(out, info, paper_tables)]
     lines += ["", "## Figures", "", *_figures(out, results)]
     shown = trials or TrialFigures()
-    simulations = _simulation(out, sim_dir, best, shown, papers, papers_dir, trials_cell)
+    simulations = _replays_section(out, replay_dir, best, shown, papers, papers_dir, trials_cell)
     lines += ["", "## Trial simulations", "", *simulations]
     if beyond_cells:
         section = _beyond(out, beyond_cells, beyond, best, beyond_tables or {})

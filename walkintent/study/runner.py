@@ -11,10 +11,12 @@ Everything lands in one folder (default ``runs/study-<preset>``)::
                          of the last invocation; the cells' own folders are the state)
       runs/<cell>/       one ``walkintent fit`` run per cell, plus focus.json / focus.png
                          (validation) and focus-test/ (the same on the test split)
-      simulation/        ``walkintent simulate-trials`` of the selected cell (batched replay;
+      replay/            ``walkintent simulate-trials`` of the selected cell (batched replay;
                          the simulations of one invocation share a ReplayCache)
-      simulation-<cell>/ the same of the paper's selected cell (approach 2, ADD, crop) when it
-                         is not the selected one, and of each beyond-the-paper cell
+      replay-<cell>/     the same of the paper's selected cell (approach 2, ADD, crop) when it
+                         is not the selected one, and of each beyond-the-paper cell (a study
+                         folder of an older version holds simulation/ and simulation-<cell>/
+                         instead: they are found and reused, :mod:`walkintent.replay.folder`)
       figures/           the Grad-CAM sequences of trials A and B (gradcam-trial-<label>.png)
       tables/*.md|csv    the paper's tables (walkintent.study.tables) with trials.md (the
                          delays of trials A and B), the paper's published figures beside the
@@ -62,7 +64,8 @@ import lightning as L
 from walkintent import atomic
 from walkintent.errors import ConfigError
 from walkintent.focus import evaluate_focus
-from walkintent.replay.run import ReplayCache, run_simulation
+from walkintent.replay.folder import replay_folder
+from walkintent.replay.run import ReplayCache, run_replay
 from walkintent.run.folder import RunFolder
 from walkintent.study.compare import (
     cell_comparisons,
@@ -244,9 +247,9 @@ def _check_encoders(out: Path, chosen: Sequence[Cell]) -> None:
         )
 
 
-def _simulate(
+def _replay_cell(
     best: CellResult,
-    sim_dir: Path,
+    replay_dir: Path,
     *,
     data_dir: str | Path | None,
     run: bool,
@@ -258,7 +261,7 @@ def _simulate(
     of that very run, else (when ``run``) simulated afresh by the batched replay; ``cache``:
     what the study's simulations share (the recordings, the prepared inputs); ``ceiling``: with
     the kinematic ceiling (synthetic data with the generator's truth)."""
-    summary_file = sim_dir / "summary.json"
+    summary_file = replay_dir / "summary.json"
     if summary_file.is_file():
         summary = json.loads(summary_file.read_text(encoding="utf-8"))
         same_run = Path(summary.get("source", "")).resolve() == best.run_dir.resolve()
@@ -268,10 +271,10 @@ def _simulate(
     if not run:
         return None
     say(f"simulation of {best.cell.name}: started (every test trial, batched replay)")
-    summary = run_simulation(
+    summary = run_replay(
         best.run_dir.resolve(),
         data_dir=data_dir,
-        out=sim_dir,
+        out=replay_dir,
         force=True,
         cache=cache,
         ceiling=ceiling,
@@ -435,23 +438,23 @@ def make_report(
     beyond_extra = beyond_cells(preset)
     results = finished_cells(out, grid)
     best = best_cell(results)
-    sim_dir = out / "simulation"
+    replay_dir = replay_folder(out)
     summary = None
     replays = ReplayCache()  # the simulations below share the recordings and prepared inputs
     if best is not None:
-        summary = _simulate(best, sim_dir, data_dir=data_dir, run=simulate, say=echo,
+        summary = _replay_cell(best, replay_dir, data_dir=data_dir, run=simulate, say=echo,
                             cache=replays)  # fmt: skip
     simulation = (best.cell.name, summary) if best is not None and summary is not None else None
     # the paper's selected cell (approach 2, ADD, crop) is simulated too: only its simulation
     # stands beside the paper's online range and trials A and B
     papers = _papers_cell(results, best)
-    papers_dir = None if papers is None else out / f"simulation-{papers.cell.name}"
+    papers_dir = None if papers is None else replay_folder(out, f"-{papers.cell.name}")
     papers_summary = None
     if papers is not None and papers_dir is not None:
-        papers_summary = _simulate(
+        papers_summary = _replay_cell(
             papers, papers_dir, data_dir=data_dir, run=simulate, say=echo, cache=replays
         )
-    beside, beside_dir, beside_summary = best, sim_dir, summary
+    beside, beside_dir, beside_summary = best, replay_dir, summary
     if papers is not None and papers_summary is not None:
         beside, beside_dir, beside_summary = papers, papers_dir, papers_summary
     shown = trial_figures(
@@ -465,8 +468,8 @@ def make_report(
     beyond_results = finished_beyond(out, beyond_extra)
     beyond_sims: dict[str, dict[str, Any]] = {}
     for r in beyond_results:
-        sim = out / f"simulation-{r.cell.name}"
-        found = _simulate(
+        sim = replay_folder(out, f"-{r.cell.name}")
+        found = _replay_cell(
             r, sim, data_dir=data_dir, run=simulate and beyond, say=echo, cache=replays,
             ceiling=True,
         )  # fmt: skip
@@ -494,7 +497,7 @@ def make_report(
         results=results,
         best=best,
         tables=tables,
-        sim_dir=sim_dir,
+        replay_dir=replay_dir,
         papers=None if papers_summary is None else papers,
         papers_dir=papers_dir,
         trials_cell=None if beside is None else beside.cell.name,

@@ -1,4 +1,4 @@
-"""Trial simulations: replay whole, untrimmed trials frame by frame through the online decoder.
+"""Streamed trial replays: whole, untrimmed trials frame by frame through the online decoder.
 
 Each test trial's frames, down-sampled to the model's rate exactly as for training (the frame
 cache's whole-trial entries), are pushed one at a time into a
@@ -52,8 +52,8 @@ __all__ = [
     "check_frames",
     "online_figures",
     "reapply_rule",
-    "simulate_trial",
-    "simulate_trials",
+    "stream_trial",
+    "stream_trials",
     "trial_result",
 ]
 
@@ -162,7 +162,7 @@ def _post_figures(
     }
 
 
-def simulate_trial(decoder: StreamingDecoder, stream: TrialWindowDataset) -> TrialResult:
+def stream_trial(decoder: StreamingDecoder, stream: TrialWindowDataset) -> TrialResult:
     """Replay one trial (all its target-rate frames) through ``decoder`` (reset first)."""
     check_frames(stream, decoder)
     frames = stream.cached.frames()
@@ -200,7 +200,7 @@ def trial_result(
 ) -> TrialResult:
     """The :class:`TrialResult` of one trial from its per-window ``probabilities [N, K]`` (in
     the order of ``stream``'s windows, at ``stream.times_s``): the raw argmax, ``rule`` (reset
-    first) over the sequence, and every figure, as :func:`simulate_trial` computes them from the
+    first) over the sequence, and every figure, as :func:`stream_trial` computes them from the
     streamed decisions. ``latency_ms``: per decision, NaN when not given (no decision was
     timed alone). Any source of probabilities (a batched network, another decoder) ends here."""
     probabilities = np.asarray(probabilities, dtype=np.float32)
@@ -280,11 +280,11 @@ def reapply_rule(result: TrialResult, rule: DecisionRule) -> TrialResult:
     return replace(result, **figures)
 
 
-def simulate_trials(
+def stream_trials(
     decoder: StreamingDecoder,
     streams: Iterable[TrialWindowDataset],
     progress: Callable[[Sequence[TrialWindowDataset]], Iterable[TrialWindowDataset]] | None = None,
 ) -> list[TrialResult]:
-    """:func:`simulate_trial` on every stream, in order (``progress`` wraps the list)."""
+    """:func:`stream_trial` on every stream, in order (``progress`` wraps the list)."""
     streams = list(streams)
-    return [simulate_trial(decoder, s) for s in (progress(streams) if progress else streams)]
+    return [stream_trial(decoder, s) for s in (progress(streams) if progress else streams)]
