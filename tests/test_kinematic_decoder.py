@@ -226,7 +226,7 @@ def test_no_truth_means_no_ceiling(
     without a ceiling."""
     from kinematic_fakes import fake_stream
 
-    import walkintent.data.kinematic_clips as kinematic_clips
+    import walkintent.kinematics.clips as kinematic_clips
 
     monkeypatch.setattr(kinematic_clips, "kinematic_stream", fake_stream)
     data = tmp_path / "no-truth"

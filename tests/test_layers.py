@@ -44,3 +44,55 @@ def test_module_does_not_import_higher_layers(module: str, forbidden: tuple[str,
     loaded = imported_by(module)
     wrong = sorted(m for m in loaded if m.startswith(forbidden))
     assert not wrong, f"{module} imports {wrong}"
+
+
+def _architecture():  # type: ignore[no-untyped-def]
+    """tools/architecture.py, loaded from the checkout (it is not part of the package)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "tools" / "architecture.py"
+    spec = importlib.util.spec_from_file_location("architecture", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["architecture"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+#: The arrows allowed to climb, each documented in docs/architecture.md ("The allowed exceptions").
+ALLOWED_CLIMBS = {("walkintent.data.cache", "walkintent.masks.registry")}
+
+
+def test_no_import_circle_between_files() -> None:
+    """Counting in-function imports too: a circle closed by a lazy import is still a circle."""
+    arch = _architecture()
+    assert arch.circles(arch.build_graph().edges) == []
+
+
+def test_only_the_documented_arrows_climb() -> None:
+    arch = _architecture()
+    graph = arch.build_graph()
+    assert all(arch.layer_of(m) < len(arch.LAYERS) for m in graph.files), "a file has no layer"
+    assert set(arch.climbing(graph.edges)) <= ALLOWED_CLIMBS
+
+
+def test_the_export_library_knows_no_run_and_no_config() -> None:
+    arch = _architecture()
+    graph = arch.build_graph()
+    above = ("walkintent.run", "walkintent.config", "walkintent.tasks", "walkintent.callbacks",
+             "walkintent.training", "walkintent.online")  # fmt: skip
+    for module, targets in graph.edges.items():
+        if module.startswith("walkintent.export"):
+            assert not [t for t in targets if t.startswith(above)], module
+
+
+def test_the_architecture_tool_finds_a_circle_and_a_climb() -> None:
+    """The checks above could pass by finding nothing: the tool must see a planted circle."""
+    arch = _architecture()
+    edges = {
+        "walkintent.models.a": {"walkintent.run.b"},
+        "walkintent.run.b": {"walkintent.models.a"},
+    }
+    assert arch.circles(edges) == [["walkintent.models.a", "walkintent.run.b"]]
+    assert arch.climbing(edges) == [("walkintent.models.a", "walkintent.run.b")]

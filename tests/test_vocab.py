@@ -24,8 +24,9 @@ def accepts(key: str, value: object, approach: int = 2) -> bool:
 
 def owners() -> list[tuple[str, int, Iterable[str], Iterable[str]]]:
     """(config key, approach, the owner's names, the vocabulary the config checks against)."""
-    from walkintent.data import inputs, kinematic_clips, labels, sequences
+    from walkintent.data import inputs, labels, sequences
     from walkintent.export import ALL_FILE_NAMES
+    from walkintent.kinematics import clips as kinematic_clips
     from walkintent.masks.registry import MASK_SOURCES
     from walkintent.online.rules import list_rules
     from walkintent.tasks.losses import LOSSES

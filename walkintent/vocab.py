@@ -70,7 +70,7 @@ TEMPORAL_HEADS: tuple[str, ...] = ("tcn", "gru")
 TEMPORAL_LOSSES: tuple[str, ...] = ("ce", "anticipation")
 #: What approach 4 decodes: the frames through a window encoder, or a kinematic stream alone.
 TEMPORAL_INPUTS: tuple[str, ...] = ("frames", "kinematics")
-#: Where approach 4's kinematic stream comes from (:mod:`walkintent.data.kinematic_clips`):
+#: Where approach 4's kinematic stream comes from (:mod:`walkintent.kinematics.clips`):
 #: measured from depth, or the generator's truth.
 KINEMATIC_SOURCES: tuple[str, ...] = ("depth", "truth")
 #: The formats :func:`walkintent.export.export_model` writes, in the order it writes them.

@@ -5,7 +5,7 @@ The decisions are those of the frame models, at the same windows: one per stride
 trial's kept 15 Hz frames (``window`` frames, none across a gap), at the time of its last frame,
 scored against the same ground truth (JOY snapped to the foot contacts; the true onsets on
 synthetic data). The decoder's input at a window is the kinematic feature vector of its last
-tick (:func:`walkintent.data.kinematic_clips.tick_features`), as in training.
+tick (:func:`walkintent.kinematics.clips.tick_features`), as in training.
 
 Two ways, the same numbers (tested):
 
@@ -29,14 +29,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from walkintent.data import kinematic_clips
 from walkintent.data.cache import PrepParams
 from walkintent.data.format import TrialRecording
-from walkintent.data.kinematic_clips import tick_features
 from walkintent.data.labels import snapped_joy
 from walkintent.data.sequences import trial_window_ends
 from walkintent.errors import WalkIntentError
 from walkintent.export import PreprocessingContract
+from walkintent.kinematics import clips as kinematic_clips
+from walkintent.kinematics.clips import tick_features
 from walkintent.models.stateful import is_kinematic
 from walkintent.models.temporal import StatefulModel, stateful_model
 from walkintent.online.rules import DecisionRule

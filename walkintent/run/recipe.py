@@ -32,11 +32,11 @@ from walkintent.data.api import load_recordings, resolve_split
 from walkintent.data.clip_datamodule import ClipDataModule
 from walkintent.data.datamodule import WalkIntentDataModule
 from walkintent.data.format import Recordings
-from walkintent.data.kinematic_clips import KinematicClipDataModule, stream_info
 from walkintent.data.schema import CLASSES
 from walkintent.data.splits import Split
 from walkintent.errors import ConfigError
 from walkintent.export.contract import NORMALISATION
+from walkintent.kinematics.clips import KinematicClipDataModule, stream_info
 from walkintent.models import get_model
 from walkintent.models.temporal import load_encoder
 from walkintent.run.folder import RunFolder
