@@ -41,6 +41,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "walkintent.run_lock",
             "walkintent.plots",
             "walkintent.vocab",
+            "walkintent.parallel",
             "walkintent.image_size",
             "walkintent.ids",
             "walkintent.timing",

@@ -11,14 +11,13 @@ already cached is not sent at all, so a second run costs nothing.
 
 from __future__ import annotations
 
-import multiprocessing
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from walkintent.data.cache import PrepParams, default_cache_dir
 from walkintent.data.format import TrialRecording
 from walkintent.kinematics.cache import cached_depth_stream, has_cached_depth_stream
+from walkintent.parallel import spawned_results
 
 __all__ = ["prepare_depth_streams"]
 
@@ -53,7 +52,9 @@ def prepare_depth_streams(
     missing = [t for t in trials if not has_cached_depth_stream(t, params, root=folder)]
     if not missing:
         return 0
-    results = _run(missing, params, folder, workers)
+    results = spawned_results(
+        _measure, [(t, params, folder) for t in missing], workers, initializer=_single_threaded
+    )
     if progress:
         from rich.progress import Progress
 
@@ -65,22 +66,3 @@ def prepare_depth_streams(
         for _ in results:
             pass
     return len(missing)
-
-
-def _run(trials: Sequence[TrialRecording], params: PrepParams, root: Path, workers: int):  # type: ignore[no-untyped-def]
-    if workers <= 1 or len(trials) == 1:
-        for trial in trials:
-            yield _measure(trial, params, root)
-        return
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(
-        max_workers=min(workers, len(trials)), mp_context=context, initializer=_single_threaded
-    ) as pool:
-        futures = [pool.submit(_measure, trial, params, root) for trial in trials]
-        try:
-            for future in as_completed(futures):
-                yield future.result()
-        except BaseException:
-            for future in futures:
-                future.cancel()
-            raise

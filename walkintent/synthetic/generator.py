@@ -8,10 +8,8 @@ never looks like a complete dataset, and ``write_trial`` makes every trial folde
 
 from __future__ import annotations
 
-import multiprocessing
 import time
 from collections.abc import Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,6 +18,7 @@ import numpy as np
 
 from walkintent.data.schema import CameraInfo, DatasetInfo, TrialData, TrialMeta
 from walkintent.data.writer import prepare_output, write_dataset_info, write_trial
+from walkintent.parallel import spawned_results
 from walkintent.synthetic import gait
 from walkintent.synthetic.camera import Geometry, crop_roi, make_camera
 from walkintent.synthetic.circuits import (
@@ -201,26 +200,8 @@ def _results(
     rgb_format: str,
     workers: int,
 ) -> Iterator[tuple[int, int]]:
-    if workers <= 1:
-        for person, spec in jobs:
-            yield _job(root, person, spec, camera, seed, rgb_format)
-        return
-    # Spawned, not forked: the caller (a test, a notebook, the DataModule) may already run
-    # OpenCV or torch thread pools, and forking those can deadlock the children.
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(
-        max_workers=workers, mp_context=context, initializer=_single_threaded
-    ) as pool:
-        futures = [
-            pool.submit(_job, root, person, spec, camera, seed, rgb_format) for person, spec in jobs
-        ]
-        try:
-            for future in as_completed(futures):
-                yield future.result()
-        except BaseException:
-            for future in futures:
-                future.cancel()
-            raise
+    args = [(root, person, spec, camera, seed, rgb_format) for person, spec in jobs]
+    return spawned_results(_job, args, workers, initializer=_single_threaded)
 
 
 def generate_dataset(
