@@ -462,3 +462,15 @@ def test_int8_is_not_an_export_model_format(tmp_path: Path) -> None:
     net = nn.Sequential(nn.Conv2d(3, 4, 3), nn.Flatten())
     with pytest.raises(ConfigError, match="calibration"):
         export_model(net, torch.rand(2, 3, 16, 16), tmp_path, {"image_size": 16}, ("onnx-int8",))
+
+
+def test_the_export_tolerance_is_relative_to_the_output_scale() -> None:
+    """atol holds for outputs up to 1 and grows with the largest output beyond it (float32
+    rounding does), never below atol itself."""
+    import torch
+
+    from walkintent.export.window import output_scale
+
+    assert output_scale([torch.tensor([0.5, -0.2])]) == 1.0
+    assert output_scale([torch.tensor([[3.0, -20.0]]), torch.tensor([4.0])]) == 20.0
+    assert output_scale([torch.tensor([float("nan")])]) == 1.0

@@ -46,6 +46,7 @@ from walkintent.export.runtimes import (
     silence_torchscript_deprecation,
 )
 from walkintent.export.staging import export_formats
+from walkintent.export.window import output_scale
 from walkintent.models.stateful import is_kinematic
 from walkintent.models.temporal import TemporalDecoder, TemporalStep
 
@@ -138,7 +139,8 @@ def export_step_model(
     verify_steps: int = 12,
 ) -> dict[str, dict[str, Any]]:
     """Export ``decoder``'s step (a CPU eval copy) in ``formats`` to ``out_dir``; each file is
-    verified against the eager clip forward before any is kept (see the module)."""
+    verified against the eager clip forward before any is kept (see the module), within
+    ``atol`` times the output scale (:func:`~walkintent.export.window.output_scale`)."""
     check_formats(formats)
     spec = stateful_contract(decoder, contract)
     size, channels = spec.image_size, spec.in_channels
@@ -154,6 +156,7 @@ def export_step_model(
     with torch.no_grad():
         want = decoder(clip)[0]
     state0 = decoder.initial_state(1)
+    tolerance = atol * output_scale([want])
     extra = spec.to_json()
 
     def stage(fmt: str, tmp: Path) -> dict[str, Any]:
@@ -168,10 +171,11 @@ def export_step_model(
             )
             return info
         diff = _diff(_steps(loaded, clip, state0), want)
-        if not diff <= atol:
+        if not diff <= tolerance:
             raise WalkIntentError(
-                f"{fmt} per-step export differs from the eager clip forward by "
-                f"{diff:.3g} (> atol {atol:g}); nothing was written to {Path(out_dir)}"
+                f"{fmt} per-step export differs from the eager clip forward by {diff:.3g} "
+                f"(> atol {atol:g} x the output scale = {tolerance:.3g}); nothing was written "
+                f"to {Path(out_dir)}"
             )
         info.update(max_abs_diff=diff, verified=True, verified_steps=verify_steps)
         return info
@@ -181,5 +185,6 @@ def export_step_model(
         "input_shape": input_shape,
         "state_shape": spec.extra["state_shape"],
         "atol": atol,
+        "tolerance": tolerance,
     }
     return export_formats(out_dir, formats, stage, record)

@@ -13,6 +13,7 @@
 
 Each file is reloaded and compared with the eager network on the example batch and on a random
 batch of another batch size, and kept only when all requested formats agree within ``atol``
+times the output scale (:func:`output_scale`)
 (:mod:`walkintent.export.staging`). On the walker::
 
     import json, torch
@@ -56,7 +57,15 @@ from walkintent.export.runtimes import (
 )
 from walkintent.export.staging import export_formats
 
-__all__ = ["export_model"]
+__all__ = ["export_model", "output_scale"]
+
+
+def output_scale(outputs: Sequence[Tensor]) -> float:
+    """What ``atol`` is relative to: the largest absolute output, at least 1. Float32 rounding
+    grows with the values, and a runtime's fused kernels reorder the sums (ONNX Runtime), so a
+    network with logits of 10 differs by about ten times what one with logits of 1 does."""
+    peak = max(float(t.detach().float().abs().max()) for t in outputs)
+    return max(1.0, peak) if math.isfinite(peak) else 1.0
 
 
 def _max_abs_diff(got: Any, want: Tensor) -> float:
@@ -110,7 +119,8 @@ def export_model(
     Returns ``{format: {"path", "max_abs_diff", ...}}``; a format that cannot be produced here
     (ONNX without ``onnx``) gets ``{"skipped": reason}`` instead.  Raises
     :class:`~walkintent.errors.WalkIntentError` — with nothing written — when a reloaded export
-    differs from the eager network by more than ``atol``.
+    differs from the eager network by more than ``atol`` times the output scale
+    (:func:`output_scale`: the largest absolute eager output, at least 1).
     """
     check_formats(formats)
     spec = PreprocessingContract.from_dict(contract)
@@ -133,6 +143,7 @@ def export_model(
         (example.shape[0] + 1, *example.shape[1:]), generator=generator, dtype=example.dtype
     )
     want = (_run(net, example), _run(net, second))
+    tolerance = atol * output_scale(want)
     extra = spec.to_json()
 
     def check(_fmt: str, model: Callable[[Tensor], Any], inputs: Sequence[Tensor]) -> float:
@@ -140,16 +151,16 @@ def export_model(
 
     def stage(fmt: str, tmp: Path) -> dict[str, Any]:
         if fmt == "torchscript":
-            info = _stage_torchscript(net, example, second, tmp, extra, check, atol)
+            info = _stage_torchscript(net, example, second, tmp, extra, check, tolerance)
         elif fmt == "export":
             info = _stage_program(net, example, second, tmp, extra, check)
         else:
             info = _stage_onnx(net, example, second, tmp, extra, check)
         diff = info["max_abs_diff"]
-        if diff is not None and not diff <= atol:
+        if diff is not None and not diff <= tolerance:
             raise WalkIntentError(
-                f"{fmt} export differs from the eager model by {diff:.3g} (> atol {atol:g}); "
-                f"nothing was written to {Path(out_dir)}"
+                f"{fmt} export differs from the eager model by {diff:.3g} (> atol {atol:g} x "
+                f"the output scale = {tolerance:.3g}); nothing was written to {Path(out_dir)}"
             )
         return info
 
@@ -157,6 +168,7 @@ def export_model(
         "contract": spec.to_dict(),
         "input_shape": ["batch", *example.shape[1:]],
         "atol": atol,
+        "tolerance": tolerance,
     }
     return export_formats(out_dir, formats, stage, record)
 
