@@ -23,7 +23,6 @@ import numpy as np
 from walkintent.data.cache import PrepParams
 from walkintent.data.schema import CLASSES
 from walkintent.data.sequences import (
-    DEFAULT_BRIDGE_TICKS,
     default_tolerance,
     participant_positions,
     plan_trial,
@@ -32,6 +31,7 @@ from walkintent.data.sequences import (
 from walkintent.synthetic.circuits import schedule
 from walkintent.synthetic.generator import simulate, trial_seed
 from walkintent.synthetic.participants import sample_participants
+from walkintent.timing import DEFAULT_BRIDGE_TICKS
 
 FPS = 30.0
 
