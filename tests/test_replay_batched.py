@@ -131,12 +131,14 @@ def _streams(data: Path, decoder: StreamingDecoder, count: int = TRIALS) -> list
 
 
 def assert_same(streamed: TrialResult, batched: TrialResult) -> None:
-    """The batched result is the streamed one: decisions equal, probabilities within 1e-5."""
+    """The batched result is the streamed one: decisions equal, probabilities within 5e-5 (a
+    batch of 64 and a batch of one run different float32 kernels, which round differently: a
+    TCN head at one thread differed by 1.0e-5; the decisions are what must not change)."""
     np.testing.assert_array_equal(batched.raw, streamed.raw)
     np.testing.assert_array_equal(batched.post, streamed.post)
     np.testing.assert_array_equal(batched.target, streamed.target)
     np.testing.assert_array_equal(batched.times_s, streamed.times_s)
-    np.testing.assert_allclose(batched.probabilities, streamed.probabilities, atol=1e-5, rtol=0)
+    np.testing.assert_allclose(batched.probabilities, streamed.probabilities, atol=5e-5, rtol=0)
     assert batched.means == streamed.means and batched.raw_means == streamed.raw_means
     assert batched.delays == streamed.delays and batched.onset_delays == streamed.onset_delays
     assert batched.false_switches == streamed.false_switches
