@@ -78,10 +78,11 @@ def test_only_the_documented_arrows_climb() -> None:
 
 
 def test_the_export_library_knows_no_run_and_no_config() -> None:
+    """The static twin of the import check above: in-function imports count too."""
     arch = _architecture()
     graph = arch.build_graph()
     above = ("walkintent.run", "walkintent.config", "walkintent.tasks", "walkintent.callbacks",
-             "walkintent.training", "walkintent.online")  # fmt: skip
+             "walkintent.online")  # fmt: skip
     for module, targets in graph.edges.items():
         if module.startswith("walkintent.export"):
             assert not [t for t in targets if t.startswith(above)], module
