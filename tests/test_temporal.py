@@ -20,7 +20,7 @@ from walkintent.models.temporal import (
     stateful_model,
 )
 from walkintent.run.recipe import init_from_checkpoint
-from walkintent.tasks.losses import anticipation_loss, clip_cross_entropy
+from walkintent.tasks.losses import anticipation_loss, clip_cross_entropy, previous_labels
 
 SIZE = 32
 
@@ -118,6 +118,43 @@ def test_anticipation_loss_against_the_formula() -> None:
     assert float(anticipation_loss(logits, labels, mask, zero, ramp)) == pytest.approx(
         float(clip_cross_entropy(logits, labels, mask)), rel=1e-6
     )
+
+
+def test_previous_labels_name_the_action_that_just_ended() -> None:
+    labels = torch.tensor([[1, 1, 0, 0, 2, 2, 2], [3, 3, 3, 3, 3, 3, 3]])
+    expected = [[-1, -1, 1, 1, 0, 0, 0], [-1] * 7]
+    assert previous_labels(labels).tolist() == expected
+
+
+def test_anticipation_loss_forgiving_the_previous_action_against_the_formula() -> None:
+    """Only the action that just ended is forgiven by the ramp; a run that starts the clip (no
+    previous action in view) forgives every wrong class."""
+    g = torch.Generator().manual_seed(5)
+    logits = torch.randn(2, 6, 4, generator=g)
+    labels = torch.tensor([[0, 0, 2, 2, 2, 1], [3, 3, 3, 0, 0, 0]])
+    mask = torch.ones(2, 6, dtype=torch.bool)
+    since = torch.tensor([[5.0, 5.1, 0.0, 0.07, 0.13, 0.0], [0.1, 0.2, 0.3, 0.0, 0.3, 0.9]])
+    ramp = 0.64
+    p = torch.softmax(logits, -1).numpy().astype(np.float64)
+    total = 0.0
+    for b in range(2):
+        previous = -1
+        for t in range(6):
+            if t > 0 and labels[b, t] != labels[b, t - 1]:
+                previous = int(labels[b, t - 1])
+            c = int(labels[b, t])
+            w = min(1.0, float(since[b, t]) / ramp)
+            for k in range(4):
+                if k != c:
+                    weight = w if previous < 0 or k == previous else 1.0
+                    total -= weight * np.log(1 - p[b, t, k])
+            total -= np.log(p[b, t, c])
+    got = float(anticipation_loss(logits, labels, mask, since, ramp, forgive="previous"))
+    assert got == pytest.approx(total / 12, rel=1e-5)
+    # it costs more than forgiving all: the classes it no longer forgives weigh in
+    assert got > float(anticipation_loss(logits, labels, mask, since, ramp))
+    with pytest.raises(ValueError, match="forgive"):
+        anticipation_loss(logits, labels, mask, since, ramp, forgive="some")
 
 
 FORMATS = ["torchscript", "export"] + (

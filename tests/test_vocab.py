@@ -29,13 +29,14 @@ def owners() -> list[tuple[str, int, Iterable[str], Iterable[str]]]:
     from walkintent.kinematics import clips as kinematic_clips
     from walkintent.masks.registry import MASK_SOURCES
     from walkintent.online.rules import list_rules
-    from walkintent.tasks.losses import LOSSES
+    from walkintent.tasks.losses import FORGIVE, LOSSES
 
     return [
         ("data.input_form", 2, inputs.INPUT_FORMS, vocab.INPUT_FORMS),
         ("data.mask_rejection", 2, sequences.MASK_REJECTION_RULES, vocab.MASK_REJECTION_RULES),
         ("temporal.label_source", 4, labels.LABEL_SOURCES, vocab.LABEL_SOURCES),
         ("temporal.loss", 4, LOSSES, vocab.TEMPORAL_LOSSES),
+        ("temporal.forgive", 4, FORGIVE, vocab.ANTICIPATION_FORGIVE),
         ("temporal.kinematics", 4, kinematic_clips.KINEMATIC_SOURCES, vocab.KINEMATIC_SOURCES),
         ("temporal.head", 4, vocab.TEMPORAL_HEADS, vocab.TEMPORAL_HEADS),
         ("export.formats", 2, ALL_FILE_NAMES, (*vocab.EXPORT_FORMATS, vocab.INT8_FORMAT)),

@@ -40,6 +40,7 @@ from walkintent.timing import (
     check_tolerance,
 )
 from walkintent.vocab import (
+    ANTICIPATION_FORGIVE,
     EXPORT_FORMATS,
     INPUT_FORMS,
     INT8_FORMAT,
@@ -317,6 +318,7 @@ class TemporalConfig:
     balanced: bool = True  # class-balanced clip sampling (stop dominates whole trials)
     loss: str = "ce"  # ce, or anticipation (a wrong class costs more as the action goes on)
     anticipation_ramp_s: float = 0.64  # anticipation loss: full weight this long after a change
+    forgive: str = "all"  # anticipation loss: the ramp forgives all wrong classes or the previous
     init_from: str | None = None  # an approach 1/2 run folder or checkpoint for the encoder
     inputs: str = (
         "frames"  # frames (window encoder + head) or kinematics (no CNN: docs/training.md)
@@ -343,6 +345,7 @@ class TemporalConfig:
         _choice("temporal.head", self.head, TEMPORAL_HEADS)
         _choice("temporal.label_source", self.label_source, LABEL_SOURCES)
         _choice("temporal.loss", self.loss, TEMPORAL_LOSSES)
+        _choice("temporal.forgive", self.forgive, ANTICIPATION_FORGIVE)
         _at_least("temporal.hidden", self.hidden, 1)
         _at_least("temporal.layers", self.layers, 1)
         _at_least("temporal.kernel", self.kernel, 2)

@@ -68,6 +68,8 @@ LABEL_SOURCES: tuple[str, ...] = ("joy_snapped", "vel", "later", "onsets")
 TEMPORAL_HEADS: tuple[str, ...] = ("tcn", "gru")
 #: Approach 4's clip losses (:func:`walkintent.tasks.losses.clip_loss`).
 TEMPORAL_LOSSES: tuple[str, ...] = ("ce", "anticipation")
+#: Which wrong classes the anticipation loss forgives right after a change (``temporal.forgive``).
+ANTICIPATION_FORGIVE: tuple[str, ...] = ("all", "previous")
 #: What approach 4 decodes: the frames through a window encoder, or a kinematic stream alone.
 TEMPORAL_INPUTS: tuple[str, ...] = ("frames", "kinematics")
 #: Where approach 4's kinematic stream comes from (:mod:`walkintent.kinematics.clips`):

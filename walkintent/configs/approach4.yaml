@@ -36,6 +36,8 @@ temporal:
   balanced: true          # class-balanced clip sampling
   loss: anticipation      # ce or anticipation
   anticipation_ramp_s: 0.64
+  forgive: all            # anticipation loss: the ramp forgives all wrong classes, or only the
+                          # previous action (docs/training.md)
   init_from: null         # frames: an approach 1/2 run folder (its best checkpoint) for the encoder
 online:
   rule: paper             # kinematics: the paper rule, best on the validation participant

@@ -253,6 +253,7 @@ def temporal_module(
         net,
         loss=temporal["loss"],
         anticipation_ramp_s=temporal["anticipation_ramp_s"],
+        forgive=temporal["forgive"],
         contract=contract,
         model_spec=spec,
         **config["optim"],

@@ -30,6 +30,7 @@ class TemporalClassifier(IntentClassifier):
         *,
         loss: str = "ce",
         anticipation_ramp_s: float = 0.64,
+        forgive: str = "all",
         **kwargs: Any,
     ) -> None:
         if loss not in LOSSES:
@@ -41,7 +42,7 @@ class TemporalClassifier(IntentClassifier):
         clips, labels, mask, since = batch[:4]
         logits = self(clips)
         hp = self.hparams
-        loss = clip_loss(hp.loss, logits, labels, mask, since, hp.anticipation_ramp_s)
+        loss = clip_loss(hp.loss, logits, labels, mask, since, hp.anticipation_ramp_s, hp.forgive)
         keep = mask.reshape(-1)
         flat_logits = logits.reshape(-1, logits.shape[-1])[keep]
         return loss, flat_logits, labels.reshape(-1)[keep]
