@@ -175,6 +175,14 @@ def test_bad_frames_are_refused() -> None:
         decoder.push(np.zeros((HEIGHT + 2, WIDTH, 3), np.uint8), 0.1)
 
 
+def test_a_kinematic_decoder_is_refused_rgb_frames() -> None:
+    """A kinematics-only decoder reads leg-kinematic rows from depth; an RGB stream would feed
+    it windows as if they were rows, so it is a clear error naming what to use instead."""
+    contract = PreprocessingContract(extra={"input_stream": "kinematics", "stateful": True})
+    with pytest.raises(WalkIntentError, match="leg kinematics.*simulate-trials"):
+        StreamingDecoder(TinyNet(), contract)
+
+
 @pytest.mark.parametrize("name", ["model.ts", "model.pt2", "."])
 def test_exported_model_decodes_like_the_eager_one(export_dir: Path, name: str) -> None:
     frames = random_frames(12, seed=1)

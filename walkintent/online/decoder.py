@@ -131,6 +131,15 @@ class StreamingDecoder:
         if rule is not None and postprocessor is not None:
             raise TypeError("pass the decision rule as rule= or postprocessor=, not both")
         rule = rule if rule is not None else postprocessor
+        if contract.extra.get("input_stream") == "kinematics":
+            # Its input is one row of leg kinematics per tick, measured from depth frames: RGB
+            # windows would be fed to it as if they were that row.
+            raise WalkIntentError(
+                "this model decodes leg kinematics measured from depth frames "
+                "(temporal.inputs: kinematics), not RGB video: replay recorded trials with "
+                "`walkintent simulate-trials`, or measure the rows online with "
+                "walkintent.kinematics.depth.LegKinematics (docs/kinematics.md)"
+            )
         self.contract = contract
         self.device = torch.device(device)
         self.model = _prepare(model, self.device)
