@@ -15,7 +15,7 @@ from conftest import SIZE, encoded_frames
 from walkintent.data.augment import Augmenter
 from walkintent.data.cache import FrameCache, PrepParams
 from walkintent.data.clip_datamodule import ClipDataModule
-from walkintent.data.clips import ClipDataset, EpochWeightedSampler, clip_spans
+from walkintent.data.clips import ClipDataset, ClipOptions, EpochWeightedSampler, clip_spans
 from walkintent.data.datamodule import WalkIntentDataModule
 from walkintent.data.datasets import TrialWindowDataset
 from walkintent.data.format import TrialRecording, open_dataset
@@ -163,17 +163,17 @@ def test_dataset_labels_match_the_trial_window_dataset(
     hand_trial: TrialRecording, hand_frames
 ) -> None:
     np.testing.assert_array_equal(hand_frames.camera_frames[3:], WIN_CAM)
-    ds = ClipDataset([hand_trial], [hand_frames], "add", image_size=SIZE, clip_len=27)
+    ds = ClipDataset([hand_trial], [hand_frames], "add", SIZE, options=ClipOptions(clip_len=27))
     assert ds.clips.tolist() == [[0, 0, 27]]
     np.testing.assert_array_equal(ds.clip_labels(0), WIN_SNAPPED)
     trial_ds = TrialWindowDataset(hand_trial, hand_frames, "add", image_size=SIZE)
     np.testing.assert_array_equal(ds.clip_labels(0), trial_ds.labels)
-    ahead = ClipDataset([hand_trial], [hand_frames], "add", image_size=SIZE, clip_len=27,
-                        anticipation_s=0.2)  # fmt: skip
+    ahead = ClipDataset([hand_trial], [hand_frames], "add", SIZE,
+                        options=ClipOptions(clip_len=27, anticipation_s=0.2))  # fmt: skip
     np.testing.assert_array_equal(ahead.clip_labels(0), WIN_SNAPPED_AHEAD)
     for source, camera in (("vel", VEL), ("later", LATER), ("onsets", FROM_ONSETS)):
-        other = ClipDataset([hand_trial], [hand_frames], "add", image_size=SIZE, clip_len=27,
-                            label_source=source)  # fmt: skip
+        other = ClipDataset([hand_trial], [hand_frames], "add", SIZE,
+                            options=ClipOptions(clip_len=27, label_source=source))  # fmt: skip
         np.testing.assert_array_equal(other.clip_labels(0), camera[WIN_CAM])
     # since_s over the clip: the first run from NO_CHANGE_S, then from each change (times cam/30)
     since = ds.clip_since(0)
@@ -196,8 +196,8 @@ def test_training_clips_starts_and_warmup_mask(hand_trial: TrialRecording, hand_
     assert [(f, n) for f, n, _ in clip_spans(27, 8, 6, 2)] == [
         (0, 8), (6, 8), (12, 8), (18, 8), (19, 8)  # last one aligned to the trial's end
     ]  # fmt: skip
-    ds = ClipDataset([hand_trial], [hand_frames], "add", image_size=SIZE, clip_len=8, stride=6,
-                     warmup=2)  # fmt: skip
+    ds = ClipDataset([hand_trial], [hand_frames], "add", SIZE,
+                     options=ClipOptions(clip_len=8, stride=6, warmup=2))  # fmt: skip
     assert ds.clips.tolist() == [[0, 0, 8], [0, 6, 8], [0, 12, 8], [0, 18, 8], [0, 19, 8]]
     first = [True] * 8
     later = [False, False] + [True] * 6
@@ -216,8 +216,8 @@ def test_training_clips_starts_and_warmup_mask(hand_trial: TrialRecording, hand_
 def test_cover_clips_give_every_window_its_loss_once(
     hand_trial: TrialRecording, hand_frames
 ) -> None:
-    ds = ClipDataset([hand_trial], [hand_frames], "add", image_size=SIZE, clip_len=10, warmup=3,
-                     cover=True)  # fmt: skip
+    ds = ClipDataset([hand_trial], [hand_frames], "add", SIZE,
+                     options=ClipOptions(clip_len=10, warmup=3, cover=True))  # fmt: skip
     # hop = clip_len - warmup = 7; the last clip aligned to the end (windows 17..26)
     assert ds.clips.tolist() == [[0, 0, 10], [0, 7, 10], [0, 14, 10], [0, 17, 10]]
     assert ds.loss_mask.tolist() == [
@@ -244,7 +244,7 @@ def test_cover_clips_give_every_window_its_loss_once(
 def test_short_trial_pads_with_the_last_window(hand_trial: TrialRecording, hand_frames) -> None:
     assert [(f, n, m.tolist()) for f, n, m in clip_spans(5, 8, 6, 2)] == [(0, 5, [True] * 5)]
     assert clip_spans(0, 8, 6, 2) == []
-    ds = ClipDataset([hand_trial], [hand_frames], "add", image_size=SIZE, clip_len=32)
+    ds = ClipDataset([hand_trial], [hand_frames], "add", SIZE, options=ClipOptions(clip_len=32))
     assert ds.clips.tolist() == [[0, 0, 27]]
     images, labels, mask, since = ds[0]
     assert images.shape == (32, 3, SIZE, SIZE)
@@ -257,9 +257,10 @@ def test_short_trial_pads_with_the_last_window(hand_trial: TrialRecording, hand_
 def test_one_augmentation_per_clip(hand_trial: TrialRecording, hand_frames) -> None:
     # every dif window of the encoded frames is the same image (R: last - first = 6 frames), so
     # one augmentation per clip gives equal images within a clip
-    plain = ClipDataset([hand_trial], [hand_frames], "dif", image_size=SIZE, clip_len=8,
-                        stride=2)  # fmt: skip
-    aug = ClipDataset([hand_trial], [hand_frames], "dif", image_size=SIZE, clip_len=8, stride=2,
+    plain = ClipDataset([hand_trial], [hand_frames], "dif", SIZE,
+                        options=ClipOptions(clip_len=8, stride=2))  # fmt: skip
+    aug = ClipDataset([hand_trial], [hand_frames], "dif", SIZE,
+                      options=ClipOptions(clip_len=8, stride=2),
                       augmenter=Augmenter("dif", seed=3))  # fmt: skip
     reference = plain[0][0][0]
     changed = 0
@@ -290,8 +291,8 @@ def test_balanced_weights_move_loss_windows_towards_uniform(
     recordings = open_dataset(tiny_dataset)
     trials = recordings.trials[:4]  # right and left turns
     cache = FrameCache(tmp_path / "cache", PrepParams())
-    ds = ClipDataset(trials, [cache.trial_frames(t) for t in trials], "dif", image_size=SIZE,
-                     clip_len=12, stride=4, warmup=2)  # fmt: skip
+    ds = ClipDataset(trials, [cache.trial_frames(t) for t in trials], "dif", SIZE,
+                     options=ClipOptions(clip_len=12, stride=4, warmup=2))  # fmt: skip
     uniform = ds.clip_weights(False)
     balanced = ds.clip_weights(True)
     assert uniform.dtype == balanced.dtype == np.float64
@@ -344,7 +345,9 @@ def test_clip_datamodule_batches_and_unchanged_paper_counts(
     assert labels.dtype == torch.int64 and mask.dtype == torch.bool
     assert since.dtype == torch.float32
     val = dm.datasets["val"]
-    assert val.cover and val.augmenter is None and dm.datasets["train"].augmenter is not None
+    assert (
+        val.options.cover and val.augmenter is None and dm.datasets["train"].augmenter is not None
+    )
     vi, vl, vm, vs = next(iter(dm.val_dataloader()))
     assert vi.shape == (2, 16, 3, SIZE, SIZE)  # 4 * 8 // 16 clips: as many windows as training
     assert vl.shape == vm.shape == vs.shape == (2, 16)

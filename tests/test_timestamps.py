@@ -600,7 +600,7 @@ def test_the_tolerance_is_a_config_key_that_reaches_preparation_and_the_simulati
 def test_approach4_clips_never_span_a_gap(dropped: tuple[Path, TrialData], tmp_path: Path) -> None:
     """Approach 4's clips of a trial with drops: every window and every clip covers consecutive
     ticks only, and evaluation clips still give every gap-free window its loss exactly once."""
-    from walkintent.data.clips import ClipDataset, plan_clips
+    from walkintent.data.clips import ClipDataset, ClipOptions, plan_clips
 
     root, _ = dropped
     trial = open_dataset(root).trials[0]
@@ -609,8 +609,8 @@ def test_approach4_clips_never_span_a_gap(dropped: tuple[Path, TrialData], tmp_p
     ticks = entry.ticks
     n_windows = sum(ticks[e] - ticks[e - 3] == 3 for e in range(3, len(ticks)))
     for cover in (False, True):
-        data = ClipDataset([trial], [entry], "dif", image_size=16, clip_len=12, stride=4,
-                           warmup=2, cover=cover)  # fmt: skip
+        options = ClipOptions(clip_len=12, stride=4, warmup=2, cover=cover)
+        data = ClipDataset([trial], [entry], "dif", image_size=16, options=options)
         assert len(data) > 0
         for i in range(len(data)):
             ends = data.window_ends(i)
@@ -620,7 +620,7 @@ def test_approach4_clips_never_span_a_gap(dropped: tuple[Path, TrialData], tmp_p
             assert (ticks[ends] - ticks[ends - 3] == 3).all()  # each window gap-free
         if cover:  # every gap-free window carries its loss exactly once
             assert int(data.loss_mask.sum()) == n_windows
-        plan = plan_clips([trial], [entry.camera_frames], 4, 12, 4, 2, cover=cover)
+        plan = plan_clips([trial], [entry.camera_frames], options)
         assert len(plan.window_ends[0]) == len(ticks) - 3  # without ticks: windows across gaps
     assert data.plan.window_ends[0].size == n_windows
 
@@ -631,7 +631,7 @@ def test_clips_windows_and_the_replay_bridge_the_same_gaps(tmp_path: Path) -> No
     all run across the first and restart after the second."""
     from test_simulate_trials import TinyNet, contract
 
-    from walkintent.data.clips import ClipDataset
+    from walkintent.data.clips import ClipDataset, ClipOptions
     from walkintent.online import StreamingDecoder
     from walkintent.replay.streaming import stream_trial
 
@@ -654,8 +654,8 @@ def test_clips_windows_and_the_replay_bridge_the_same_gaps(tmp_path: Path) -> No
     assert len(windows) == len(entry.ticks) - 3 - 3  # only the 3 windows across the split go
     across = [e for e in windows.ends if entry.ticks[e - 3] <= 51 <= entry.ticks[e]]
     assert len(across) == 4  # the bridged tick is in four windows
-    clips = ClipDataset([loaded], [entry], "dif", image_size=16, clip_len=12, stride=4,
-                        warmup=2, cover=True)  # fmt: skip
+    options = ClipOptions(clip_len=12, stride=4, warmup=2, cover=True)
+    clips = ClipDataset([loaded], [entry], "dif", image_size=16, options=options)
     assert clips.plan.window_ends[0].tolist() == windows.ends.tolist()
     assert int(clips.loss_mask.sum()) == len(windows)
     assert any(  # a clip runs across the bridged gap, none across the splitting one

@@ -25,9 +25,14 @@ from typing import Any
 
 from torch.utils.data import DataLoader, Sampler
 
-from walkintent.data.augment import Augmenter
-from walkintent.data.clips import ClipDataset, ClipPlan, EpochWeightedSampler, plan_clips
-from walkintent.data.datamodule import WalkIntentDataModule, worker_init
+from walkintent.data.clips import (
+    ClipDataset,
+    ClipOptions,
+    ClipPlan,
+    EpochWeightedSampler,
+    plan_clips,
+)
+from walkintent.data.datamodule import WalkIntentDataModule, stage_parts, worker_init
 from walkintent.data.format import TrialRecording
 from walkintent.data.labels import LABEL_SOURCES
 from walkintent.data.schema import CLASSES
@@ -113,18 +118,19 @@ class ClipDataModule(WalkIntentDataModule):
             raise ConfigError(f"the {part} split has no trials (participants {ids})")
         return trials
 
-    def _clip_args(self, part: str) -> dict[str, Any]:
+    def _clip_options(self, part: str) -> ClipOptions:
+        """Training clips every ``clip_stride`` windows; evaluation clips cover each window."""
         train = part == "train"
-        return {
-            "window": self.params.window,
-            "clip_len": self.clip_len if train else self.eval_clip_len,
-            "stride": self.clip_stride,
-            "warmup": self.warmup,
-            "label_source": self.label_source,
-            "anticipation_s": self.anticipation_s,
-            "max_snap_s": self.max_snap_s,
-            "cover": not train,
-        }
+        return ClipOptions(
+            window=self.params.window,
+            clip_len=self.clip_len if train else self.eval_clip_len,
+            stride=self.clip_stride,
+            warmup=self.warmup,
+            label_source=self.label_source,
+            anticipation_s=self.anticipation_s,
+            max_snap_s=self.max_snap_s,
+            cover=not train,
+        )
 
     def clip_plan(self, part: str) -> ClipPlan:
         """The clips of a split from the trials' labels alone (no frame decoded)."""
@@ -132,7 +138,7 @@ class ClipDataModule(WalkIntentDataModule):
         selections = [self.params.frames(t) for t in trials]  # by timestamp when it has them
         frames = [s.rgb for s in selections]
         ticks = [s.ticks if s.by_timestamp else None for s in selections]
-        return plan_clips(trials, frames, **self._clip_args(part), ticks=ticks)
+        return plan_clips(trials, frames, self._clip_options(part), ticks)
 
     def summary(self) -> dict[str, Any]:
         """The parent's counts (the paper's balanced set) plus ``clips``: per split the number
@@ -160,27 +166,18 @@ class ClipDataModule(WalkIntentDataModule):
         log.info("whole-trial frame cache ready: %d trials", len(trials))
 
     def setup(self, stage: str | None = None) -> None:
-        parts = {
-            "fit": ("train", "val"),
-            "validate": ("val",),
-            "test": ("test",),
-            "predict": ("test",),
-        }.get(stage or "", SPLIT_NAMES)
-        for part in parts:
+        for part in stage_parts(stage):
             if part in self.datasets:
                 continue
             trials = self._trials(part)
-            augmenter = None
-            if part == "train" and self.augment:
-                augmenter = Augmenter(self.input_form, self.seed)
             self.datasets[part] = ClipDataset(
                 trials,
                 [self.cache.trial_frames(t) for t in trials],
                 self.input_form,
                 self.image_size,
                 self.roi,
-                augmenter=augmenter,
-                **self._clip_args(part),
+                self._clip_options(part),
+                self._augmenter(part),
             )
             self._check_clip_classes(part, trials, self.datasets[part].class_counts())
 

@@ -155,17 +155,25 @@ def _window_times(trial: TrialRecording, cam: np.ndarray) -> np.ndarray:
     return np.asarray(stamps, dtype=np.float64)[cam] - float(stamps[0])
 
 
+@dataclass(frozen=True)
+class ClipOptions:
+    """How trials are cut into clips and labelled (module docstring): one value shared by
+    :func:`plan_clips` and every clip dataset, so that the options are declared once."""
+
+    window: int = 4
+    clip_len: int = 24
+    stride: int = 8
+    warmup: int = 0
+    label_source: str = "joy_snapped"
+    anticipation_s: float = 0.0
+    max_snap_s: float = 0.5
+    cover: bool = False
+
+
 def plan_clips(
     trials: Sequence[TrialRecording],
     target_frames: Sequence[np.ndarray],
-    window: int = 4,
-    clip_len: int = 24,
-    stride: int = 8,
-    warmup: int = 0,
-    label_source: str = "joy_snapped",
-    anticipation_s: float = 0.0,
-    max_snap_s: float = 0.5,
-    cover: bool = False,
+    options: ClipOptions = ClipOptions(),
     ticks: Sequence[np.ndarray | None] | None = None,
 ) -> ClipPlan:
     """The clips of ``trials``; ``target_frames[k]``: the camera-rate index of each target-rate
@@ -181,6 +189,7 @@ def plan_clips(
     tick_list = list(ticks) if ticks is not None else [None] * len(trials)
     if len(tick_list) != len(trials):
         raise ValueError(f"{len(tick_list)} tick entries for {len(trials)} trials")
+    window, clip_len = options.window, options.clip_len
     rows: list[tuple[int, int, int]] = []
     masks: list[np.ndarray] = []
     labels, since, cams, window_ends = [], [], [], []
@@ -191,7 +200,10 @@ def plan_clips(
         ends = trial_window_ends(len(frames), window, trial_ticks)
         cam = frames[ends]
         lab = window_labels(
-            trial_labels(trial, label_source, max_snap_s), cam, trial.fps, anticipation_s
+            trial_labels(trial, options.label_source, options.max_snap_s),
+            cam,
+            trial.fps,
+            options.anticipation_s,
         )
         labels.append(lab)
         since.append(seconds_since_change(lab, _window_times(trial, cam)))
@@ -200,7 +212,9 @@ def plan_clips(
         spans = [
             (offset + first, length, mask)
             for offset, n_windows in _gap_free_runs(ends, trial_ticks)
-            for first, length, mask in clip_spans(n_windows, clip_len, stride, warmup, cover)
+            for first, length, mask in clip_spans(
+                n_windows, clip_len, options.stride, options.warmup, options.cover
+            )
         ]
         if not spans:
             log.warning(
@@ -225,64 +239,23 @@ def plan_clips(
     )
 
 
-class ClipDataset(Dataset):
-    """Clips of consecutive windows of whole trials (module docstring for the clips, the loss
-    mask and the padding).
-
-    Item ``key`` (an int, or ``(epoch, index)`` from :class:`EpochWeightedSampler`) →
-    ``(images float32 [L, 3, S, S], labels int64 [L], loss_mask bool [L], since_s float32
-    [L])``, ``L = clip_len``.  ``frames[k]`` is trial ``k``'s
-    :meth:`~walkintent.data.cache.FrameCache.trial_frames`.
-    """
+class PlannedClips(Dataset):
+    """What every clip dataset shares: its trials' :class:`ClipPlan` (the clips, their loss
+    mask, labels and ``since_s``) and the sampling weights drawn from it; a subclass adds
+    ``__getitem__`` (what a window of a clip holds: images or kinematic features)."""
 
     def __init__(
         self,
         trials: Sequence[TrialRecording],
-        frames: Sequence[CachedTrialFrames],
-        form: str,
-        image_size: int = DEFAULT_IMAGE_SIZE,
-        roi: Roi | None = None,
-        window: int = 4,
-        clip_len: int = 24,
-        stride: int = 8,
-        warmup: int = 0,
-        label_source: str = "joy_snapped",
-        anticipation_s: float = 0.0,
-        max_snap_s: float = 0.5,
-        augmenter: Augmenter | None = None,
-        cover: bool = False,
+        target_frames: Sequence[np.ndarray],
+        ticks: Sequence[np.ndarray | None],
+        options: ClipOptions,
     ) -> None:
         self.trials = list(trials)
-        self.frames = list(frames)
-        if len(self.frames) != len(self.trials):
-            raise ValueError(f"{len(self.frames)} frame entries for {len(self.trials)} trials")
-        for trial, entry in zip(self.trials, self.frames, strict=True):
-            if entry.trial_id != trial.meta.trial_id:
-                raise ValueError(f"frame entry of {entry.trial_id} given for {trial.meta.trial_id}")
-        self.form = check_form(form)
-        self.image_size = image_size
-        self.roi = roi
-        self.window = window
-        self.clip_len = clip_len
-        self.stride = stride
-        self.warmup = warmup
-        self.label_source = label_source
-        self.anticipation_s = anticipation_s
-        self.augmenter = augmenter
-        self.cover = cover
-        self.plan = plan_clips(
-            self.trials,
-            [e.camera_frames for e in self.frames],
-            window,
-            clip_len,
-            stride,
-            warmup,
-            label_source,
-            anticipation_s,
-            max_snap_s,
-            cover,
-            [e.ticks for e in self.frames],
-        )
+        self.options = options
+        self.window = options.window
+        self.clip_len = options.clip_len
+        self.plan = plan_clips(self.trials, target_frames, options, ticks)
         #: int32 ``[N, 3]``: trial index, first window, real length (< clip_len only if padded).
         self.clips = self.plan.clips
         #: bool ``[N, clip_len]``: which positions of each clip carry a loss.
@@ -324,6 +297,44 @@ class ClipDataset(Dataset):
     def window_ends(self, i: int) -> np.ndarray:
         """Target-rate index of the last frame of each of item ``i``'s ``clip_len`` windows."""
         return self.plan.window_ends[int(self.clips[i, 0])][self.plan.clip_indices(i)]
+
+
+class ClipDataset(PlannedClips):
+    """Clips of consecutive windows of whole trials (module docstring for the clips, the loss
+    mask and the padding).
+
+    Item ``key`` (an int, or ``(epoch, index)`` from :class:`EpochWeightedSampler`) →
+    ``(images float32 [L, 3, S, S], labels int64 [L], loss_mask bool [L], since_s float32
+    [L])``, ``L = clip_len``.  ``frames[k]`` is trial ``k``'s
+    :meth:`~walkintent.data.cache.FrameCache.trial_frames`.
+    """
+
+    def __init__(
+        self,
+        trials: Sequence[TrialRecording],
+        frames: Sequence[CachedTrialFrames],
+        form: str,
+        image_size: int = DEFAULT_IMAGE_SIZE,
+        roi: Roi | None = None,
+        options: ClipOptions = ClipOptions(),
+        augmenter: Augmenter | None = None,
+    ) -> None:
+        self.frames = list(frames)
+        if len(self.frames) != len(trials):
+            raise ValueError(f"{len(self.frames)} frame entries for {len(trials)} trials")
+        for trial, entry in zip(trials, self.frames, strict=True):
+            if entry.trial_id != trial.meta.trial_id:
+                raise ValueError(f"frame entry of {entry.trial_id} given for {trial.meta.trial_id}")
+        self.form = check_form(form)
+        self.image_size = image_size
+        self.roi = roi
+        self.augmenter = augmenter
+        super().__init__(
+            trials,
+            [e.camera_frames for e in self.frames],
+            [e.ticks for e in self.frames],
+            options,
+        )
 
     def __getitem__(
         self, key: ItemKey

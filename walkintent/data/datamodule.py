@@ -100,6 +100,16 @@ def worker_init(worker_id: int) -> None:
     random.seed(seed)
 
 
+def stage_parts(stage: str | None) -> tuple[str, ...]:
+    """The splits a Lightning stage needs (every split for None or an unknown stage)."""
+    return {
+        "fit": ("train", "val"),
+        "validate": ("val",),
+        "test": ("test",),
+        "predict": ("test",),
+    }.get(stage or "", SPLIT_NAMES)
+
+
 def _coerce_split(split: Split | Mapping[str, Any] | None) -> Split:
     if split is None:
         return PAPER_SPLIT
@@ -248,26 +258,21 @@ class WalkIntentDataModule(L.LightningDataModule):
                 skipped,
             )
 
+    def _augmenter(self, part: str) -> Augmenter | None:
+        """The training split's augmentation (when ``augment``); the others have none."""
+        return Augmenter(self.input_form, self.seed) if part == "train" and self.augment else None
+
     def setup(self, stage: str | None = None) -> None:
-        parts = {
-            "fit": ("train", "val"),
-            "validate": ("val",),
-            "test": ("test",),
-            "predict": ("test",),
-        }.get(stage or "", SPLIT_NAMES)
-        for part in parts:
+        for part in stage_parts(stage):
             if part in self.datasets:
                 continue
             entries = self._entries(part)
-            augmenter = None
-            if part == "train" and self.augment:
-                augmenter = Augmenter(self.input_form, self.seed)
             self.datasets[part] = WindowDataset(
                 entries,
                 self.input_form,
                 self.image_size,
                 self.roi,
-                augmenter,
+                self._augmenter(part),
                 self.params.window,
                 self._mask_entries(part),
                 self.mask_rejection,

@@ -23,11 +23,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset
 
 from walkintent.data.cache import PrepParams
 from walkintent.data.clip_datamodule import ClipDataModule
-from walkintent.data.clips import ClipPlan, plan_clips
+from walkintent.data.clips import ClipOptions, PlannedClips
+from walkintent.data.datamodule import stage_parts
 from walkintent.data.datasets import ItemKey
 from walkintent.data.format import TrialRecording
 from walkintent.data.sequences import FrameSelection
@@ -125,11 +125,11 @@ def feature_stats(features: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarra
     return mean, np.where(std > 1e-8, std, 1.0)
 
 
-class KinematicClipDataset(Dataset):
+class KinematicClipDataset(PlannedClips):
     """Clips of per-window kinematic features of whole trials (module docstring).
 
     ``features[k]`` is trial ``k``'s :func:`tick_features`; ``selections[k]`` its 15 Hz frame
-    selection (``PrepParams.frames``); the other arguments are :func:`plan_clips`'.
+    selection (``PrepParams.frames``).
     """
 
     def __init__(
@@ -137,54 +137,17 @@ class KinematicClipDataset(Dataset):
         trials: Sequence[TrialRecording],
         features: Sequence[np.ndarray],
         selections: Sequence[FrameSelection],
-        window: int = 4,
-        clip_len: int = 24,
-        stride: int = 8,
-        warmup: int = 0,
-        label_source: str = "joy_snapped",
-        anticipation_s: float = 0.0,
-        max_snap_s: float = 0.5,
-        cover: bool = False,
+        options: ClipOptions = ClipOptions(),
     ) -> None:
         if not len(trials) == len(features) == len(selections):
             raise ValueError("one feature array and one selection per trial")
-        self.trials = list(trials)
         self.features = [np.asarray(f, dtype=np.float32) for f in features]
-        self.window = window
-        self.clip_len = clip_len
-        self.plan: ClipPlan = plan_clips(
-            self.trials,
+        super().__init__(
+            trials,
             [s.rgb for s in selections],
-            window,
-            clip_len,
-            stride,
-            warmup,
-            label_source,
-            anticipation_s,
-            max_snap_s,
-            cover,
             [s.ticks if s.by_timestamp else None for s in selections],
+            options,
         )
-        self.clips = self.plan.clips
-        self.loss_mask = self.plan.loss_mask
-
-    def __len__(self) -> int:
-        return len(self.clips)
-
-    def clip_labels(self, i: int) -> np.ndarray:
-        return self.plan.clip_labels(i)
-
-    def class_counts(self) -> dict[str, int]:
-        return self.plan.class_counts()
-
-    def clip_weights(self, balanced: bool) -> np.ndarray:
-        """As :meth:`walkintent.data.clips.ClipDataset.clip_weights` (the same plan)."""
-        from walkintent.data.clips import ClipDataset
-
-        return ClipDataset.clip_weights(self, balanced)  # type: ignore[arg-type]
-
-    def window_ends(self, i: int) -> np.ndarray:
-        return self.plan.window_ends[int(self.clips[i, 0])][self.plan.clip_indices(i)]
 
     @property
     def num_features(self) -> int:
@@ -286,9 +249,7 @@ class KinematicClipDataModule(ClipDataModule):
         return int(self.trial_features(trials[0]).shape[1])
 
     def setup(self, stage: str | None = None) -> None:
-        parts = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",),
-                 "predict": ("test",)}.get(stage or "", SPLIT_NAMES)  # fmt: skip
-        for part in parts:
+        for part in stage_parts(stage):
             if part in self.datasets:
                 continue
             trials = self._trials(part)
@@ -296,7 +257,7 @@ class KinematicClipDataModule(ClipDataModule):
                 trials,
                 [self.trial_features(t) for t in trials],
                 [self.params.frames(t) for t in trials],
-                **self._clip_args(part),
+                self._clip_options(part),
             )
 
     def summary(self) -> dict[str, Any]:
