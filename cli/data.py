@@ -2,15 +2,29 @@
 
 from __future__ import annotations
 
+import functools
 import json
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, TypeVar
 
 import typer
 from walkintent_cli.errors import user_errors
 from walkintent_cli.options import AsJson, DataArgument, Quiet, Threads
 
 app = typer.Typer(help="Inspect datasets.", no_args_is_help=True)
+
+T = TypeVar("T")
+
+
+def _bar(description: str, show: bool) -> Callable[[Iterable[T]], Iterable[T]] | None:
+    """A transient progress bar over a command's items, or None when it must not draw one
+    (``--quiet``, ``--json``)."""
+    if not show:
+        return None
+    from rich.progress import track  # imported when a bar is drawn, not for --help
+
+    return functools.partial(track, description=description, transient=True)
 
 
 @app.command("summary")
@@ -61,8 +75,6 @@ def summary(
     quiet: Quiet = False,
 ) -> None:
     """Count images per split and class, trials per split, and the segmentation set."""
-    from rich.progress import track
-
     from walkintent.data.api import load_recordings, resolve_split
     from walkintent.data.cache import PrepParams
     from walkintent.data.summary import summarize
@@ -74,12 +86,7 @@ def summary(
     recordings = load_recordings(data_dir, progress=not quiet)
     split = resolve_split(recordings, val=val, test=test)
     source = None if masks == "none" else masks
-    bar = None
-    if not quiet and not as_json and source is not None:
-
-        def bar(jobs):  # type: ignore[no-untyped-def]
-            return track(jobs, description=f"{source} masks", transient=True)
-
+    bar = _bar(f"{source} masks", show=not quiet and not as_json and source is not None)
     result = summarize(
         recordings, split, params, masks=source, progress=bar, mask_rejection=mask_rejection
     )
@@ -193,17 +200,9 @@ def check(
     quiet: Quiet = False,
 ) -> None:
     """Read every file and frame of a dataset and list every problem; exit 1 if any."""
-    from rich.progress import track
-
     from walkintent.data.check import check_dataset
 
-    bar = None
-    if not quiet and not as_json:
-
-        def bar(folders):  # type: ignore[no-untyped-def]
-            return track(folders, description="checking trials", transient=True)
-
-    report = check_dataset(data_dir, progress=bar)
+    report = check_dataset(data_dir, progress=_bar("checking trials", not quiet and not as_json))
     if as_json:
         typer.echo(json.dumps(report.to_dict(), indent=2))
     else:
@@ -230,17 +229,9 @@ def truth(
 ) -> None:
     """Add the generator's ground truth (truth/kinematics.npz) to a synthetic dataset made
     before it existed, replayed from its seed without rendering; only adds files."""
-    from rich.progress import track
-
     from walkintent.synthetic.backfill import backfill_truth
 
-    bar = None
-    if not quiet:
-
-        def bar(items):  # type: ignore[no-untyped-def]
-            return track(items, description="replaying trials", transient=True)
-
-    report = backfill_truth(data_dir, seed, progress=bar)
+    report = backfill_truth(data_dir, seed, progress=_bar("replaying trials", not quiet))
     typer.echo(
         f"{data_dir}: truth written for {report.written} trial(s), "
         f"{report.kept} already had it (equal to the replay)"
@@ -266,7 +257,6 @@ def kinematics(
     percentile foot and shank position errors (cm) and foot yaw and shank pitch errors
     (degrees), overall and per speed; reads frames, writes nothing."""
     import cv2
-    from rich.progress import track
 
     from walkintent.data.format import open_dataset
     from walkintent.kinematics.accuracy import MEASURES, evenly, measure_trials
@@ -281,13 +271,7 @@ def kinematics(
             raise typer.BadParameter("must be participant ids like 8,11,15") from None
         chosen = [t for t in chosen if t.meta.participant in wanted]
     chosen = evenly(chosen, trials)
-    bar = None
-    if not quiet and not as_json:
-
-        def bar(items):  # type: ignore[no-untyped-def]
-            return track(items, description="measuring trials", transient=True)
-
-    summary = measure_trials(chosen, progress=bar)
+    summary = measure_trials(chosen, progress=_bar("measuring trials", not quiet and not as_json))
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
         return
