@@ -16,23 +16,18 @@ from typing import Any
 
 import torch
 from torch import Tensor
-from torchmetrics import Metric
 
 from walkintent.metrics.functional.focus import (
     cam_mask_scores,
     motion_soft_dice,
     outside_mask_share,
 )
+from walkintent.metrics.moments import ScoreMoments
 
 __all__ = ["CamMaskDice", "CamMaskFocus", "CamMaskIoU"]
 
 
-class _FocusMetric(Metric):
-    is_differentiable = False
-    higher_is_better: bool | None = True
-    full_state_update = False
-
-    n_images: Tensor
+class _FocusMetric(ScoreMoments):
     score_names: tuple[str, ...] = ("dice", "iou", "outside", "motion_dice")
 
     def __init__(self, threshold: float = 0.5, **kwargs: Any) -> None:
@@ -42,17 +37,7 @@ class _FocusMetric(Metric):
         self.threshold = threshold
         self.add_state("n_images", default=torch.zeros((), dtype=torch.long), dist_reduce_fx="sum")
         self.add_state("n_motion", default=torch.zeros((), dtype=torch.long), dist_reduce_fx="sum")
-        for score in self.score_names:
-            for suffix in ("sum", "sumsq"):
-                self.add_state(
-                    f"{score}_{suffix}",
-                    default=torch.zeros((), dtype=torch.float64),
-                    dist_reduce_fx="sum",
-                )
-
-    def _add(self, score: str, values: Tensor) -> None:
-        setattr(self, f"{score}_sum", getattr(self, f"{score}_sum") + values.sum())
-        setattr(self, f"{score}_sumsq", getattr(self, f"{score}_sumsq") + (values**2).sum())
+        self._add_score_states()
 
     def update(self, heatmap: Tensor, mask: Tensor, motion: Tensor | None = None) -> None:
         scores = cam_mask_scores(heatmap, mask, self.threshold)
@@ -64,12 +49,8 @@ class _FocusMetric(Metric):
             self._add("motion_dice", motion_soft_dice(heatmap, mask, motion))
             self.n_motion += scores["dice"].numel()
 
-    def _mean_std(self, score: str) -> tuple[Tensor, Tensor]:
-        count = self.n_motion if score == "motion_dice" else self.n_images
-        n = count.double().clamp(min=1)
-        mean = getattr(self, f"{score}_sum") / n
-        var = (getattr(self, f"{score}_sumsq") / n - mean**2).clamp(min=0)
-        return mean.float(), var.sqrt().float()
+    def _count(self, score: str) -> Tensor:
+        return self.n_motion if score == "motion_dice" else self.n_images
 
 
 class CamMaskDice(_FocusMetric):

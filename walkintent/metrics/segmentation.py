@@ -19,30 +19,22 @@ from typing import Any
 
 import torch
 from torch import Tensor
-from torchmetrics import Metric
 
 from walkintent.metrics.functional.segmentation import (
     SCORES,
     per_image_stats,
     pixel_accuracy_from_counts,
 )
+from walkintent.metrics.moments import ScoreMoments
 
 __all__ = ["BinaryDice", "BinaryIoU", "SegmentationMetrics"]
 
 
-class _BinarySegmentationMetric(Metric):
-    is_differentiable = False
-    higher_is_better: bool | None = True
-    full_state_update = False
-
+class _BinarySegmentationMetric(ScoreMoments):
     tp: Tensor
     fp: Tensor
     fn: Tensor
-    n_images: Tensor
     n_pixels: Tensor
-
-    #: the per-image scores accumulated as sum / sum of squares
-    score_names: tuple[str, ...] = ()
 
     def __init__(
         self,
@@ -55,13 +47,7 @@ class _BinarySegmentationMetric(Metric):
         self.from_logits = from_logits
         for name in ("tp", "fp", "fn", "n_images", "n_pixels"):
             self.add_state(name, default=torch.zeros((), dtype=torch.long), dist_reduce_fx="sum")
-        for score in self.score_names:
-            for suffix in ("sum", "sumsq"):
-                self.add_state(
-                    f"{score}_{suffix}",
-                    default=torch.zeros((), dtype=torch.float64),
-                    dist_reduce_fx="sum",
-                )
+        self._add_score_states()
 
     def update(self, preds: Tensor, target: Tensor) -> None:
         tp, fp, fn = per_image_stats(preds, target, self.threshold, self.from_logits)
@@ -71,15 +57,7 @@ class _BinarySegmentationMetric(Metric):
         self.n_images += tp.numel()
         self.n_pixels += preds.numel()  # one channel: B x H x W
         for score in self.score_names:
-            values = SCORES[score](tp, fp, fn)
-            setattr(self, f"{score}_sum", getattr(self, f"{score}_sum") + values.sum())
-            setattr(self, f"{score}_sumsq", getattr(self, f"{score}_sumsq") + (values**2).sum())
-
-    def _mean_std(self, score: str) -> tuple[Tensor, Tensor]:
-        n = self.n_images.double().clamp(min=1)
-        mean = getattr(self, f"{score}_sum") / n
-        var = (getattr(self, f"{score}_sumsq") / n - mean**2).clamp(min=0)  # ddof=0
-        return mean.float(), var.sqrt().float()
+            self._add(score, SCORES[score](tp, fp, fn))
 
     def _micro(self, score: str) -> Tensor:
         return SCORES[score](self.tp, self.fp, self.fn).float()

@@ -20,7 +20,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from walkintent.metrics.functional.segmentation import SCORES, per_image_stats
+from walkintent.metrics.functional.segmentation import SCORES, flatten_masks, per_image_stats
 
 __all__ = [
     "cam_mask_scores",
@@ -31,13 +31,7 @@ __all__ = [
 
 
 def _flat(x: Tensor, name: str) -> Tensor:
-    if x.ndim == 4:
-        if x.shape[1] != 1:
-            raise ValueError(f"{name} must have 1 channel, got shape {tuple(x.shape)}")
-        x = x[:, 0]
-    if x.ndim != 3:
-        raise ValueError(f"{name} must be [B, H, W] or [B, 1, H, W], got {tuple(x.shape)}")
-    return x.reshape(x.shape[0], -1).double()
+    return flatten_masks(x, name).double()
 
 
 def cam_mask_scores(heatmap: Tensor, mask: Tensor, threshold: float = 0.5) -> dict[str, Tensor]:

@@ -43,13 +43,15 @@ def binarize(x: Tensor, threshold: float = 0.5, from_logits: bool | None = None)
     return x >= threshold
 
 
-def _flatten(x: Tensor) -> Tensor:
+def flatten_masks(x: Tensor, name: str = "masks") -> Tensor:
+    """``[B, H*W]`` of one-channel maps ``[B, H, W]`` or ``[B, 1, H, W]`` (masks, heatmaps);
+    ``name`` says which argument in the error."""
     if x.ndim == 4:
         if x.shape[1] != 1:
-            raise ValueError(f"binary masks must have 1 channel, got shape {tuple(x.shape)}")
+            raise ValueError(f"{name} must have 1 channel, got shape {tuple(x.shape)}")
         x = x[:, 0]
     if x.ndim != 3:
-        raise ValueError(f"masks must be [B, H, W] or [B, 1, H, W], got {tuple(x.shape)}")
+        raise ValueError(f"{name} must be [B, H, W] or [B, 1, H, W], got {tuple(x.shape)}")
     return x.reshape(x.shape[0], -1)
 
 
@@ -60,8 +62,8 @@ def per_image_stats(
     from_logits: bool | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Per-image ``(tp, fp, fn)`` counts, each ``[B]`` int64."""
-    p = _flatten(binarize(preds, threshold, from_logits))
-    t = _flatten(binarize(target, 0.5, False))
+    p = flatten_masks(binarize(preds, threshold, from_logits), "preds")
+    t = flatten_masks(binarize(target, 0.5, False), "target")
     if p.shape != t.shape:
         raise ValueError(f"preds {tuple(preds.shape)} and target {tuple(target.shape)} differ")
     tp = (p & t).sum(dim=1)
