@@ -35,16 +35,17 @@ epoch, transitions included (stop dominates whole trials).
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset, Sampler
+from torch.utils.data import Dataset
 
 from walkintent.data.augment import Augmenter, sample_seed
 from walkintent.data.cache import CachedTrialFrames
 from walkintent.data.datasets import ItemKey, _to_tensor
+from walkintent.data.epoch_sampler import EpochSampler
 from walkintent.data.format import TrialRecording
 from walkintent.data.inputs import Roi, check_form, make_input
 from walkintent.data.labels import seconds_since_change, trial_labels, window_labels
@@ -365,17 +366,16 @@ class ClipDataset(PlannedClips):
         )
 
 
-class EpochWeightedSampler(Sampler[tuple[int, int]]):
+class EpochWeightedSampler(EpochSampler):
     """Yields ``(epoch, index)``: ``num_samples`` (default ``len(weights)``) indices drawn with
-    replacement in proportion to ``weights``, from a generator seeded by (seed, epoch).
-
-    Lightning calls :meth:`set_epoch` before each epoch; used on its own, each new iteration
-    moves to the next epoch (as :class:`~walkintent.data.datamodule.EpochShuffleSampler`).
+    replacement in proportion to ``weights``, from a generator seeded by (seed, epoch)
+    (:class:`~walkintent.data.epoch_sampler.EpochSampler`).
     """
 
     def __init__(
         self, weights: Sequence[float] | np.ndarray, seed: int = 0, num_samples: int | None = None
     ) -> None:
+        super().__init__()
         w = np.asarray(weights, dtype=np.float64).reshape(-1)
         if w.size == 0 or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
             raise ValueError("weights must be finite, non-negative and not all zero")
@@ -384,19 +384,12 @@ class EpochWeightedSampler(Sampler[tuple[int, int]]):
         self.num_samples = len(w) if num_samples is None else int(num_samples)
         if self.num_samples < 1:
             raise ValueError(f"num_samples must be >= 1, got {num_samples}")
-        self.epoch = 0
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = epoch
 
     def __len__(self) -> int:
         return self.num_samples
 
-    def __iter__(self) -> Iterator[tuple[int, int]]:
-        epoch = self.epoch
-        self.epoch += 1
+    def _order(self, epoch: int) -> list[int]:
         g = torch.Generator()
         g.manual_seed(sample_seed(self.seed, epoch, SAMPLE_STREAM))
         order = torch.multinomial(self.weights, self.num_samples, replacement=True, generator=g)
-        for i in order.tolist():
-            yield epoch, i
+        return order.tolist()

@@ -20,7 +20,7 @@ from __future__ import annotations
 import copy
 import logging
 import random
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +40,7 @@ from walkintent.data.cache import (
 )
 from walkintent.data.coverage import TrialSequences, check_classes
 from walkintent.data.datasets import TrialWindowDataset, WindowDataset
+from walkintent.data.epoch_sampler import EpochSampler
 from walkintent.data.format import Recordings
 from walkintent.data.inputs import check_form
 from walkintent.data.sequences import check_mask_rejection
@@ -55,36 +56,27 @@ log = logging.getLogger(__name__)
 ORDER_STREAM = 2**40
 
 
-class EpochShuffleSampler(Sampler[tuple[int, int]]):
-    """Yields ``(epoch, index)`` in an order seeded by (seed, epoch).
+class EpochShuffleSampler(EpochSampler):
+    """Yields ``(epoch, index)`` in an order seeded by (seed, epoch) (:class:`EpochSampler`).
 
-    Lightning calls :meth:`set_epoch` before each epoch; used on its own, each new iteration
-    moves to the next epoch.  Passing the epoch with the index lets persistent workers know it.
+    Passing the epoch with the index lets persistent workers know it.
     """
 
     def __init__(self, n: int, seed: int = 0, shuffle: bool = True) -> None:
+        super().__init__()
         self.n = n
         self.seed = seed
         self.shuffle = shuffle
-        self.epoch = 0
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = epoch
 
     def __len__(self) -> int:
         return self.n
 
-    def __iter__(self) -> Iterator[tuple[int, int]]:
-        epoch = self.epoch
-        self.epoch += 1
-        if self.shuffle:
-            g = torch.Generator()
-            g.manual_seed(sample_seed(self.seed, epoch, ORDER_STREAM))
-            order = torch.randperm(self.n, generator=g).tolist()
-        else:
-            order = range(self.n)
-        for i in order:
-            yield epoch, i
+    def _order(self, epoch: int) -> Iterable[int]:
+        if not self.shuffle:
+            return range(self.n)
+        g = torch.Generator()
+        g.manual_seed(sample_seed(self.seed, epoch, ORDER_STREAM))
+        return torch.randperm(self.n, generator=g).tolist()
 
 
 def worker_init(worker_id: int) -> None:
@@ -264,26 +256,30 @@ class WalkIntentDataModule(L.LightningDataModule):
 
     def setup(self, stage: str | None = None) -> None:
         for part in stage_parts(stage):
-            if part in self.datasets:
-                continue
-            entries = self._entries(part)
-            self.datasets[part] = WindowDataset(
-                entries,
-                self.input_form,
-                self.image_size,
-                self.roi,
-                self._augmenter(part),
-                self.params.window,
-                self._mask_entries(part),
-                self.mask_rejection,
+            if part not in self.datasets:
+                self.datasets[part] = self._make_dataset(part)
+
+    def _make_dataset(self, part: str) -> WindowDataset:
+        """The dataset of split ``part``, built once by :meth:`setup` (subclasses build theirs)."""
+        entries = self._entries(part)
+        dataset = WindowDataset(
+            entries,
+            self.input_form,
+            self.image_size,
+            self.roi,
+            self._augmenter(part),
+            self.params.window,
+            self._mask_entries(part),
+            self.mask_rejection,
+        )
+        skipped = sum(len(e.skipped) for e in entries)
+        if skipped:
+            log.warning(
+                "%s split: %d selected sequences skipped (missing, too short or lost to gaps)",
+                part,
+                skipped,
             )
-            skipped = sum(len(e.skipped) for e in entries)
-            if skipped:
-                log.warning(
-                    "%s split: %d selected sequences skipped (missing, too short or lost to gaps)",
-                    part,
-                    skipped,
-                )
+        return dataset
 
     def rejected_windows(self) -> dict[str, int]:
         """Per split, the windows left out because the mask source rejected one of their
