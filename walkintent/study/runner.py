@@ -97,7 +97,7 @@ from walkintent.study.results import (
     finished_cells,
     run_dir_of,
 )
-from walkintent.study.runs import check_same_config, ensure_run
+from walkintent.study.runs import RunOutcome, check_same_config, ensure_run
 from walkintent.study.selection import F1_TIE
 from walkintent.study.tables import trial_delays_table, write_beyond_tables, write_study_tables
 from walkintent.study.trials import TrialSpec, paper_trials
@@ -161,6 +161,25 @@ def _f1(metrics: dict[str, Any]) -> str:
     return f"val F1 {100 * float(metrics['val']['f1']):.2f} %"
 
 
+def _train(
+    run: RunFolder,
+    state: str,
+    config: dict[str, Any],
+    data_dir: str | Path | None,
+    progress: bool,
+    callbacks: Sequence[L.Callback],
+    say: Echo,
+) -> tuple[RunOutcome, float]:
+    """Say how a cell's training starts (afresh, again, or resumed), train it to the end; the
+    outcome and its training minutes."""
+    stopped_early = state in ("failed", "interrupted") and not run.checkpoints()
+    say(STARTED_AGAIN if stopped_early else STARTING[state])
+    outcome = ensure_run(
+        config, run.path, data_dir=data_dir, progress=progress, callbacks=callbacks
+    )
+    return outcome, float(outcome.metrics.get("train_time_s", 0.0)) / 60
+
+
 def _run_cell(
     cell: Cell,
     config: dict[str, Any],
@@ -190,14 +209,11 @@ def _run_cell(
             f"test focus Dice {100 * test['dice_mean']:.2f} %"
         )
         return
-    stopped_early = state in ("failed", "interrupted") and not run.checkpoints()
-    say(STARTED_AGAIN if stopped_early else STARTING[state])
-    outcome = ensure_run(config, run_dir, data_dir=data_dir, progress=progress, callbacks=callbacks)
+    outcome, minutes = _train(run, state, config, data_dir, progress, callbacks, say)
     focus = evaluate_focus(run_dir, split="val", data_dir=data_dir, max_images=focus_max_images)
     test = evaluate_focus(run_dir, split="test", data_dir=data_dir, max_images=focus_max_images,
                           out=test_dir)  # fmt: skip
     dice = f"focus Dice {100 * focus['dice_mean']:.2f} % (test {100 * test['dice_mean']:.2f} %)"
-    minutes = float(outcome.metrics.get("train_time_s", 0.0)) / 60
     say(f"finished: {_f1(outcome.metrics)}, {dice}, training {minutes:.1f} min")
 
 
@@ -224,10 +240,7 @@ def _run_beyond_cell(
                 f"started from the earlier one; delete {run_dir} to retrain it from the new one"
             )
         return
-    stopped_early = state in ("failed", "interrupted") and not run.checkpoints()
-    say(STARTED_AGAIN if stopped_early else STARTING[state])
-    outcome = ensure_run(config, run_dir, data_dir=data_dir, progress=progress, callbacks=callbacks)
-    minutes = float(outcome.metrics.get("train_time_s", 0.0)) / 60
+    outcome, minutes = _train(run, state, config, data_dir, progress, callbacks, say)
     figures = f"window-level {_f1(outcome.metrics)} over whole trials"
     say(f"finished: {figures}, training {minutes:.1f} min")
 
