@@ -161,21 +161,28 @@ def _f1(metrics: dict[str, Any]) -> str:
     return f"val F1 {100 * float(metrics['val']['f1']):.2f} %"
 
 
+@dataclass(frozen=True)
+class _Training:
+    """What every cell of a study is trained with: its dataset, progress bars and callbacks."""
+
+    data_dir: str | Path | None
+    progress: bool
+    callbacks: Sequence[L.Callback]
+
+
 def _train(
-    run: RunFolder,
-    state: str,
-    config: dict[str, Any],
-    data_dir: str | Path | None,
-    progress: bool,
-    callbacks: Sequence[L.Callback],
-    say: Echo,
+    run: RunFolder, state: str, config: dict[str, Any], training: _Training, say: Echo
 ) -> tuple[RunOutcome, float]:
     """Say how a cell's training starts (afresh, again, or resumed), train it to the end; the
     outcome and its training minutes."""
     stopped_early = state in ("failed", "interrupted") and not run.checkpoints()
     say(STARTED_AGAIN if stopped_early else STARTING[state])
     outcome = ensure_run(
-        config, run.path, data_dir=data_dir, progress=progress, callbacks=callbacks
+        config,
+        run.path,
+        data_dir=training.data_dir,
+        progress=training.progress,
+        callbacks=training.callbacks,
     )
     return outcome, float(outcome.metrics.get("train_time_s", 0.0)) / 60
 
@@ -184,14 +191,13 @@ def _run_cell(
     cell: Cell,
     config: dict[str, Any],
     run_dir: Path,
+    training: _Training,
     *,
-    data_dir: str | Path | None,
     focus_max_images: int | None,
-    progress: bool,
-    callbacks: Sequence[L.Callback],
     say: Echo,
 ) -> None:
     """Train (or resume, or skip) one cell, then evaluate its focus when that is not current."""
+    data_dir = training.data_dir
     run = RunFolder(run_dir)
     state = run.state()
     focus_file = run.focus_file
@@ -209,7 +215,7 @@ def _run_cell(
             f"test focus Dice {100 * test['dice_mean']:.2f} %"
         )
         return
-    outcome, minutes = _train(run, state, config, data_dir, progress, callbacks, say)
+    outcome, minutes = _train(run, state, config, training, say)
     focus = evaluate_focus(run_dir, split="val", data_dir=data_dir, max_images=focus_max_images)
     test = evaluate_focus(run_dir, split="test", data_dir=data_dir, max_images=focus_max_images,
                           out=test_dir)  # fmt: skip
@@ -221,11 +227,9 @@ def _run_beyond_cell(
     cell: Cell,
     config: dict[str, Any],
     run_dir: Path,
+    training: _Training,
     *,
     encoder_dir: Path,
-    data_dir: str | Path | None,
-    progress: bool,
-    callbacks: Sequence[L.Callback],
     say: Echo,
 ) -> None:
     """Train (or resume, or skip) one approach-4 cell; no focus (approach 4 computes none)."""
@@ -240,7 +244,7 @@ def _run_beyond_cell(
                 f"started from the earlier one; delete {run_dir} to retrain it from the new one"
             )
         return
-    outcome, minutes = _train(run, state, config, data_dir, progress, callbacks, say)
+    outcome, minutes = _train(run, state, config, training, say)
     figures = f"window-level {_f1(outcome.metrics)} over whole trials"
     say(f"finished: {figures}, training {minutes:.1f} min")
 
@@ -404,6 +408,7 @@ def train_cells(
     info = _provenance(preset, data, overrides, configs[chosen[0].name], data_dir)
     atomic.write_json(out / "study.json", info)
 
+    training = _Training(data_dir, progress, callbacks)
     for i, cell in enumerate(chosen, start=1):
         prefix = f"[{i}/{len(chosen)}] {cell.name}: "
         if cell.approach == BEYOND_APPROACH:
@@ -411,10 +416,8 @@ def train_cells(
                 cell,
                 configs[cell.name],
                 run_dir_of(out, cell),
+                training,
                 encoder_dir=run_dir_of(out, encoder_cell(cell)),
-                data_dir=data_dir,
-                progress=progress,
-                callbacks=callbacks,
                 say=lambda line, prefix=prefix: echo(prefix + line),
             )
             continue
@@ -422,10 +425,8 @@ def train_cells(
             cell,
             configs[cell.name],
             run_dir_of(out, cell),
-            data_dir=data_dir,
+            training,
             focus_max_images=focus_max_images,
-            progress=progress,
-            callbacks=callbacks,
             say=lambda line, prefix=prefix: echo(prefix + line),
         )
     return info
