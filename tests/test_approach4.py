@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from walkintent.config import load_config, with_overrides
+from walkintent.config import experiment_config, load_config, with_overrides
 from walkintent.data.cache import FrameCache
 from walkintent.data.datasets import TrialWindowDataset
 from walkintent.errors import ConfigError
@@ -129,7 +129,8 @@ def test_approach4_config_checks() -> None:
     with pytest.raises(ConfigError, match="warm-up"):
         from walkintent.run.recipe import clip_options
 
-        clip_options(tiny4(**{"temporal.clip_len": 6}))  # warm-up 6 needs clips > 6
+        # warm-up 6 needs clips > 6
+        clip_options(experiment_config(tiny4(**{"temporal.clip_len": 6})).temporal)
 
 
 def test_focus_during_fit_is_refused_for_approach4(tiny_synthetic: Path, tmp_path: Path) -> None:
@@ -149,7 +150,7 @@ def test_init_from_an_approach2_run(tiny_synthetic: Path, tmp_path: Path) -> Non
     fit(base, data_dir=tiny_synthetic, out=a2, progress=False)
     from walkintent.run.recipe import build_datamodule, preprocessing_contract, temporal_module
 
-    config = tiny4(**{"temporal.init_from": str(a2)})
+    config = experiment_config(tiny4(**{"temporal.init_from": str(a2)}))
     dm = build_datamodule(config, tiny_synthetic)
     module = temporal_module(config, preprocessing_contract(config, dm))
     source = load_classifier(RunFolder(a2)).net.state_dict()

@@ -308,13 +308,14 @@ def _interrupted_run_without_checkpoint(data: Path, run: Path) -> None:
     """A run folder as a fit stopped before its first checkpoint leaves it."""
     from test_training import tiny_config
 
+    from walkintent.config import experiment_config
     from walkintent.run.folder import RunFolder
     from walkintent.run.recipe import config_split, open_recordings
 
-    config = tiny_config()
+    config = experiment_config(tiny_config())
     recordings = open_recordings(data)
     folder = RunFolder(run)
-    folder.begin(config, recordings=recordings, split=config_split(config, recordings),
+    folder.begin(config, recordings=recordings, split=config_split(config.split, recordings),
                  resume=False)  # fmt: skip
     folder.interrupt("SIGTERM")
 

@@ -717,8 +717,13 @@ def dump(config: Mapping[str, Any]) -> str:
 
 def read_config_file(path: Path) -> dict[str, Any]:
     """A saved config (``config.yaml`` of a run), validated."""
+    return to_dict(read_experiment_file(path))
+
+
+def read_experiment_file(path: Path) -> ExperimentConfig:
+    """A saved config (``config.yaml`` of a run), validated into its typed sections."""
     raw, label = _load_yaml(path)
-    return validate(raw, label)
+    return experiment_config(raw, label)
 
 
 def get_dotted(config: Mapping[str, Any], key: str) -> Any:
@@ -751,6 +756,7 @@ __all__ = [
     "online_config",
     "parse_override",
     "read_config_file",
+    "read_experiment_file",
     "resolve",
     "validate",
     "with_overrides",

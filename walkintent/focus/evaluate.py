@@ -24,7 +24,6 @@ import numpy as np
 import torch
 
 from walkintent.atomic import atomic_path
-from walkintent.config import experiment_config
 from walkintent.errors import ConfigError
 from walkintent.focus.plots import plot_focus_grid
 from walkintent.gradcam import GradCAM
@@ -66,14 +65,13 @@ def evaluate_focus(
     if not 0.0 <= threshold <= 1.0:
         raise ConfigError(f"threshold must be in [0, 1], got {threshold}")
     run = RunFolder(run_dir)
-    config = run.config()
+    typed = run.experiment()
     module = load_classifier(run)
     net = module.net.eval()
     layer = net.cam_layer
-    typed = experiment_config(config)
     input_form = typed.data.input_form
     masks = masks or typed.focus.masks
-    dm = build_datamodule(config, run.dataset(data_dir), masks=masks)
+    dm = build_datamodule(typed, run.dataset(data_dir), masks=masks)
     # in order, no shuffling (the train split keeps its augmentation: prefer val / test)
     loader = dm._loader(dm._dataset(split), None)
 

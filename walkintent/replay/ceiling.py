@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from walkintent.config import load_config, validate, with_overrides
+from walkintent.config import SplitConfig, load_config, with_overrides
 from walkintent.data.format import Recordings, TrialRecording
 from walkintent.data.splits import PAPER_SPLIT
 from walkintent.errors import ConfigError
@@ -70,8 +70,7 @@ def _split_without(split: dict[str, Any], simulated: Sequence[int], recordings: 
 ]:  # fmt: skip
     """The run's split with the simulated participants out of train and val (never train on
     the trials that are scored)."""
-    resolved = config_split({"split": {"train": None, "val": None, "test": None, **split}},
-                            recordings)  # fmt: skip
+    resolved = config_split(SplitConfig(**split), recordings)
     out = set(simulated)
     train = [p for p in resolved.train if p not in out]
     val = [p for p in resolved.val if p not in out]
@@ -101,14 +100,13 @@ def ceiling_config(
         **CEILING_OVERRIDES,
         "name": "ceiling",
         "seed": int(run_config.get("seed", 0)),
+        "split": _split_without(split, simulated, recordings),
     }
     for key in ("cache_dir", "timestamp_tolerance_s"):
         value = (run_config.get("data") or {}).get(key)
         if value is not None:
             overrides[f"data.{key}"] = value
-    config = with_overrides(config, overrides)
-    config["split"] = _split_without(split, simulated, recordings)
-    return validate(config)
+    return with_overrides(config, overrides)
 
 
 def train_ceiling(

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from walkintent.config import OnlineConfig, online_config
+from walkintent.config import OnlineConfig, SplitConfig, online_config
 from walkintent.data.api import load_recordings
 from walkintent.data.cache import FrameCache, PrepParams
 from walkintent.data.datasets import TrialWindowDataset
@@ -143,7 +143,8 @@ def _participants(
     if test is not None:
         ids, origin = parse_ids(test), "--test"
     elif run_config is not None:
-        ids, origin = tuple(config_split(run_config, recordings).test), "the run's test split"
+        split = config_split(SplitConfig(**run_config["split"]), recordings)
+        ids, origin = tuple(split.test), "the run's test split"
     elif contract is not None and (contract.split or {}).get("test"):
         ids, origin = tuple(contract.split["test"]), "the test split in the model's contract"
         _check_contract_dataset(recordings, contract)

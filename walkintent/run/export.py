@@ -51,7 +51,7 @@ def export_run(run_dir: str | Path, *, formats: Sequence[str] = DEFAULT_FORMATS)
 
 def calibration_datamodule(run: RunFolder, data_dir: str | Path | None) -> WalkIntentDataModule:
     """The run's DataModule on its dataset (or ``data_dir``): int8 calibration and check data."""
-    return build_datamodule(run.config(), run.dataset(data_dir))
+    return build_datamodule(run.experiment(), run.dataset(data_dir))
 
 
 def export_run_formats(

@@ -1,6 +1,8 @@
 """``fit`` and its stages, and ``test``: one run of an approach into a run folder.
 
-The objects come from :mod:`walkintent.run.recipe`; the folder's layout and state from
+The config is validated once into its typed :class:`~walkintent.config.ExperimentConfig`, and
+each stage reads the sections it needs. The objects come from :mod:`walkintent.run.recipe`; the
+folder's layout and state from
 :class:`walkintent.run.folder.RunFolder`; the run-level export is :mod:`walkintent.run.export`.
 Every checkpoint is read with ``weights_only=True``.
 """
@@ -8,6 +10,7 @@ Every checkpoint is read with ``weights_only=True``.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import shutil
 import warnings
@@ -28,7 +31,7 @@ from walkintent.callbacks.checkpoint_io import (
     RestoreRngState,
     resumable_checkpoint,
 )
-from walkintent.config import validate
+from walkintent.config import ExperimentConfig, ExportConfig, experiment_config
 from walkintent.data.datamodule import WalkIntentDataModule
 from walkintent.data.format import Recordings
 from walkintent.data.schema import CLASSES
@@ -73,18 +76,18 @@ CLASSIFIER_MONITOR = "val/f1_keras"
 
 
 def _trainer(
-    config: dict[str, Any],
+    config: ExperimentConfig,
     stage_dir: Path,
     *,
     monitor: str,
     mode: str,
     max_epochs: int,
     progress: bool,
-    export: dict[str, Any] | None = None,
+    export: ExportConfig | None = None,
     extra_callbacks: Sequence[L.Callback] = (),
 ) -> L.Trainer:
     callbacks = stage_callbacks(
-        config, stage_dir, monitor=monitor, mode=mode, progress=progress, export=export
+        config.callbacks, stage_dir, monitor=monitor, mode=mode, progress=progress, export=export
     )
     logs = RunFolder(stage_dir).logs_dir
     return L.Trainer(
@@ -100,18 +103,18 @@ def _trainer(
         ],
         enable_progress_bar=progress,
         enable_model_summary=progress,
-        **trainer_options(config, training=True),
+        **trainer_options(config.trainer, training=True),
     )
 
 
-def _evaluator(config: dict[str, Any], progress: bool) -> L.Trainer:
+def _evaluator(config: ExperimentConfig, progress: bool) -> L.Trainer:
     """A Trainer on the same hardware as training, without loggers or checkpoints."""
     return L.Trainer(
         logger=False,
         enable_checkpointing=False,
         enable_progress_bar=progress,
         enable_model_summary=False,
-        **trainer_options(config, training=False),
+        **trainer_options(config.trainer, training=False),
     )
 
 
@@ -124,7 +127,7 @@ class StageResult:
 
 
 def _train_stage(
-    config: dict[str, Any],
+    config: ExperimentConfig,
     module: L.LightningModule,
     dm: WalkIntentDataModule,
     stage_dir: Path,
@@ -134,7 +137,7 @@ def _train_stage(
     max_epochs: int,
     resume: bool,
     progress: bool,
-    export: dict[str, Any] | None = None,
+    export: ExportConfig | None = None,
     extra_callbacks: Sequence[L.Callback] = (),
 ) -> StageResult:
     """Fit (or resume), then evaluate the best checkpoint on validation and test."""
@@ -253,8 +256,9 @@ def _classification_summary(stage: StageResult) -> dict[str, Any]:
 # --------------------------------------------------------------------------- fit
 
 
-def run_directory(config: dict[str, Any], out: str | Path | None) -> Path:
-    return Path(out) if out is not None else Path("runs") / str(config["name"])
+def run_directory(name: str, out: str | Path | None) -> Path:
+    """``out``, else ``runs/<name>`` (the config's ``name``)."""
+    return Path(out) if out is not None else Path("runs") / str(name)
 
 
 def _check_out(run: RunFolder, resume: bool) -> None:
@@ -311,20 +315,22 @@ def fit(
     ``callbacks`` are added to every training stage's Trainer (e.g. for custom logging).
     """
     with signals_raise():
-        run = RunFolder(run_directory(config, out))
+        # the caller's config, not yet validated, names the folder; on resume the folder's own
+        # config.yaml is the one trained on
+        run = RunFolder(run_directory(config["name"], out))
         _check_out(run, resume)
         if resume:
-            config = run.config()
+            experiment = run.experiment()
             data_dir = run.dataset(data_dir)
         else:
-            config = validate(config)
+            experiment = experiment_config(config)
         recordings = open_recordings(data_dir)
-        split = config_split(config, recordings)
+        split = config_split(experiment.split, recordings)
         with hold_run_lock(run.path):
             _open_run(run, resume, force)
-            run.begin(config, recordings=recordings, split=split, resume=resume)
+            run.begin(experiment, recordings=recordings, split=split, resume=resume)
             try:
-                metrics = _fit_run(config, recordings, run, resume, progress, callbacks)
+                metrics = _fit_run(experiment, recordings, run, resume, progress, callbacks)
             except Interrupted as interrupted:
                 try:
                     interrupted.detail = run.interrupt(interrupted.signal_name)
@@ -337,29 +343,29 @@ def fit(
                 except OSError:  # e.g. the same full disk: the original error is the one to say
                     pass
                 raise
-            metrics = {"approach": config["approach"], "model": config["model"]["name"], **metrics}
+            metrics = {"approach": experiment.approach, "model": experiment.model.name, **metrics}
             run.finish(metrics)
     return RunResult(run.path, metrics)
 
 
 def _fit_run(
-    config: dict[str, Any],
+    config: ExperimentConfig,
     recordings: Recordings,
     run: RunFolder,
     resume: bool,
     progress: bool,
     callbacks: Sequence[L.Callback],
 ) -> dict[str, Any]:
-    L.seed_everything(config["seed"], workers=True, verbose=False)
-    if config["approach"] in CLASSIFICATION_APPROACHES:
+    L.seed_everything(config.seed, workers=True, verbose=False)
+    if config.approach in CLASSIFICATION_APPROACHES:
         return _fit_classifier(config, recordings, run, resume, progress, callbacks)
-    if config["approach"] == TEMPORAL_APPROACH:
+    if config.approach == TEMPORAL_APPROACH:
         return _fit_temporal(config, recordings, run, resume, progress, callbacks)
     return _fit_segmentation_then_classifier(config, recordings, run, resume, progress, callbacks)
 
 
 def _train_classifier_stage(
-    config: dict[str, Any],
+    config: ExperimentConfig,
     module: L.LightningModule,
     dm: WalkIntentDataModule,
     run: RunFolder,
@@ -380,10 +386,10 @@ def _train_classifier_stage(
         run.path,
         monitor=CLASSIFIER_MONITOR,
         mode="max",
-        max_epochs=config["trainer"]["max_epochs"],
+        max_epochs=config.trainer.max_epochs,
         resume=resume,
         progress=progress,
-        export=config["export"],
+        export=config.export,
         extra_callbacks=callbacks,
     )
     pairs = (("train/acc", "val/acc"), ("train/loss", "val/loss"))
@@ -392,7 +398,7 @@ def _train_classifier_stage(
 
 
 def _fit_classifier(
-    config: dict[str, Any],
+    config: ExperimentConfig,
     recordings: Recordings,
     run: RunFolder,
     resume: bool,
@@ -405,7 +411,7 @@ def _fit_classifier(
 
 
 def _fit_temporal(
-    config: dict[str, Any],
+    config: ExperimentConfig,
     recordings: Recordings,
     run: RunFolder,
     resume: bool,
@@ -413,7 +419,10 @@ def _fit_temporal(
     callbacks: Sequence[L.Callback],
 ) -> dict[str, Any]:
     """Approach 4: whole-trial clips, a loss at every window, window-level val/test metrics."""
-    if config["focus"]["every_n_epochs"] > 0:
+    temporal_section = config.temporal
+    if temporal_section is None:
+        raise ConfigError("approach 4 needs the config's temporal section")
+    if config.focus.every_n_epochs > 0:
         raise ConfigError(
             "focus.every_n_epochs: the Grad-CAM focus is not computed for "
             "approach 4 (clips); set it to 0"
@@ -421,21 +430,23 @@ def _fit_temporal(
     dm = build_datamodule(config, None, recordings=recordings)
     module = temporal_module(config, preprocessing_contract(config, dm), dm)
     summary = _train_classifier_stage(config, module, dm, run, resume, progress, callbacks)
-    temporal = dict(config["temporal"])
-    temporal["warmup"] = clip_warmup(config)
+    temporal = dataclasses.asdict(temporal_section)
+    temporal["warmup"] = clip_warmup(temporal_section)
     temporal["receptive_field"] = module.net.receptive_field
     return {**summary, "temporal": temporal, "evaluated_on": "every window of the val/test trials"}
 
 
 def _fit_segmentation_then_classifier(
-    config: dict[str, Any],
+    config: ExperimentConfig,
     recordings: Recordings,
     run: RunFolder,
     resume: bool,
     progress: bool,
     callbacks: Sequence[L.Callback],
 ) -> dict[str, Any]:
-    seg_cfg = config["segmentation"]
+    seg_cfg = config.segmentation
+    if seg_cfg is None:
+        raise ConfigError("approach 3 needs the config's segmentation section")
     seg_run = run.stage(SEGMENTATION_STAGE)
     dm = build_datamodule(config, None, recordings=recordings)
     contract = preprocessing_contract(config, dm)
@@ -445,18 +456,18 @@ def _fit_segmentation_then_classifier(
         seg_dm = build_datamodule(
             config,
             None,
-            masks=seg_cfg["masks"],
-            batch_size=seg_cfg["batch_size"],
+            masks=seg_cfg.masks,
+            batch_size=seg_cfg.batch_size,
             recordings=recordings,
         )
         seg = _train_stage(
             config,
-            segmenter_module(config, contract),
+            segmenter_module(seg_cfg, contract),
             seg_dm,
             seg_run.path,
             monitor="val/loss",
             mode="min",
-            max_epochs=seg_cfg["max_epochs"],
+            max_epochs=seg_cfg.max_epochs,
             resume=resume,
             progress=progress,
             extra_callbacks=callbacks,
@@ -467,7 +478,7 @@ def _fit_segmentation_then_classifier(
             "test": seg.test,
             "train_time_s": seg.train_time_s,
             "best_checkpoint": str(seg.best_checkpoint),
-            "masks": seg_cfg["masks"],
+            "masks": seg_cfg.masks,
         }
         atomic.write_json(seg_run.metrics_file, seg_summary)
 
@@ -485,11 +496,11 @@ def evaluate_run(
     """Re-evaluate a run's best checkpoint on the test split (of the run's dataset unless
     ``data_dir`` is given); returns the test figures."""
     run = RunFolder(run_dir)
-    config = run.config()
+    config = run.experiment()
     module = load_classifier(run)
     dm = build_datamodule(config, run.dataset(data_dir))
     trainer = L.Trainer(
-        accelerator=config["trainer"]["accelerator"],
+        accelerator=config.trainer.accelerator,
         devices=1,
         logger=False,
         enable_progress_bar=progress,

@@ -39,7 +39,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from walkintent import __version__, atomic
-from walkintent.config import dump, read_config_file
+from walkintent.config import (
+    ExperimentConfig,
+    dump,
+    read_config_file,
+    read_experiment_file,
+    to_dict,
+)
 from walkintent.data.format import Recordings, open_dataset
 from walkintent.errors import ConfigError
 from walkintent.interrupt import Interrupted
@@ -184,6 +190,12 @@ class RunFolder:
             raise ConfigError(f"{self.path}: not a run folder (no config.yaml)")
         return read_config_file(self.config_file)
 
+    def experiment(self) -> ExperimentConfig:
+        """The run's config, validated against today's schema into its typed sections."""
+        if not self.config_file.is_file():
+            raise ConfigError(f"{self.path}: not a run folder (no config.yaml)")
+        return read_experiment_file(self.config_file)
+
     def metrics(self) -> dict[str, Any]:
         if not self.metrics_file.is_file():
             state = self.state()
@@ -246,7 +258,7 @@ class RunFolder:
 
     def begin(
         self,
-        config: dict[str, Any],
+        config: ExperimentConfig,
         *,
         recordings: Recordings,
         split: Split,
@@ -255,7 +267,7 @@ class RunFolder:
         """Write the config (new runs) and mark the run as running, with its provenance."""
         self.path.mkdir(parents=True, exist_ok=True)
         if not resume:
-            atomic.write_text(self.config_file, dump(config))
+            atomic.write_text(self.config_file, dump(to_dict(config)))
         record = self.record() if resume else {}
         record.update(
             state="running",
@@ -265,7 +277,7 @@ class RunFolder:
             host=socket.gethostname(),
             dataset=DatasetRecord.of(recordings).__dict__,
             split={k: list(split.ids(k)) for k in ("train", "val", "test")},
-            seed=int(config["seed"]),
+            seed=int(config.seed),
             versions=versions(),
         )
         record.pop("error", None)

@@ -19,6 +19,7 @@ The summary always covers every finished fold on disk, so ``--folds`` runs add u
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,7 @@ import lightning as L
 import numpy as np
 
 from walkintent import atomic
-from walkintent.config import with_overrides
+from walkintent.config import ExperimentConfig, experiment_config, to_dict, with_overrides
 from walkintent.data.splits import Split, loso_fold
 from walkintent.errors import ConfigError
 from walkintent.ids import parse_ids
@@ -54,7 +55,7 @@ CV_METRICS = ("acc", "f1", "precision", "recall")
 Echo = Callable[[str], None]
 
 
-def default_cv_dir(config: dict[str, Any]) -> Path:
+def default_cv_dir(config: ExperimentConfig) -> Path:
     return Path("runs") / f"cv-{cell_of_config(config).name}"
 
 
@@ -62,10 +63,11 @@ def fold_dir(out: Path, participant: int) -> Path:
     return out / "runs" / f"p{participant:02d}"
 
 
-def fold_config(config: dict[str, Any], split: Split) -> dict[str, Any]:
-    """``config`` with the fold's participants as an explicit train/val/test split."""
+def fold_config(config: ExperimentConfig, split: Split) -> dict[str, Any]:
+    """``config`` with the fold's participants as an explicit train/val/test split (the
+    validated dict a fold's ``fit`` receives)."""
     parts = {f"split.{part}": list(split.ids(part)) for part in ("train", "val", "test")}
-    return with_overrides(config, {**parts, "name": f"{config['name']}-{split.name}"})
+    return with_overrides(to_dict(config), {**parts, "name": f"{config.name}-{split.name}"})
 
 
 def _row(split: Split, metrics: dict[str, Any]) -> dict[str, Any]:
@@ -127,9 +129,9 @@ def run_cv(
     ``cv.json`` object."""
     from walkintent.data.api import load_recordings
 
-    config = resolve_config(options)
+    config = experiment_config(resolve_config(options))
     cell = cell_of_config(config).name
-    config["name"] = cell
+    config = dataclasses.replace(config, name=cell)
     participants = load_recordings(data_dir, progress=progress).participant_ids()
     held_out = parse_ids(folds) if folds else tuple(participants)
     unknown = sorted(set(held_out) - set(participants))
@@ -159,11 +161,11 @@ def run_cv(
     summary = summarize_folds(rows) if rows else {}
     result: dict[str, Any] = {
         "cell": cell,
-        "approach": int(config["approach"]),
-        "model": config["model"]["name"],
-        "input_form": config["data"]["input_form"],
-        "crop": bool(config["data"]["crop"]),
-        "preset": config.get("preset"),
+        "approach": int(config.approach),
+        "model": config.model.name,
+        "input_form": config.data.input_form,
+        "crop": bool(config.data.crop),
+        "preset": config.preset,
         "val_rule": val_rule,
         "participants": list(participants),
         "folds": done,

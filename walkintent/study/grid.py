@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from walkintent.config import load_config, parse_override, with_overrides
+from walkintent.config import ExperimentConfig, load_config, parse_override, with_overrides
 from walkintent.errors import ConfigError
 
 __all__ = [
@@ -254,8 +254,8 @@ def cell_config(
     return config
 
 
-def cell_of_config(config: dict[str, Any]) -> Cell:
+def cell_of_config(config: ExperimentConfig) -> Cell:
     """The cell a resolved config describes (e.g. for ``walkintent cv``'s folder names)."""
-    data = config["data"]
-    model = str(config["model"]["name"])
-    return Cell(int(config["approach"]), model, str(data["input_form"]), bool(data["crop"]))
+    data = config.data
+    return Cell(int(config.approach), str(config.model.name), str(data.input_form),
+                bool(data.crop))  # fmt: skip
