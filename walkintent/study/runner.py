@@ -62,6 +62,7 @@ from typing import Any
 import lightning as L
 
 from walkintent import atomic
+from walkintent.config import ExperimentConfig, experiment_config
 from walkintent.errors import ConfigError
 from walkintent.focus import evaluate_focus
 from walkintent.replay.folder import replay_folder
@@ -307,16 +308,16 @@ def _replay_cell(
 
 
 def _provenance(
-    preset: str, data: str, overrides: Sequence[str], config: dict[str, Any], data_dir: Any
+    preset: str, data: str, overrides: Sequence[str], config: ExperimentConfig, data_dir: Any
 ) -> dict[str, Any]:
     from walkintent.run.recipe import resolve_data
 
-    _, split = resolve_data(config, data_dir)
+    _, split = resolve_data(config.split, data_dir)
     return {
         "preset": preset,
         "data": data,
         "overrides": list(overrides),
-        "seed": config.get("seed"),
+        "seed": config.seed,
         "split": {k: list(split.ids(k)) for k in ("train", "val", "test")},
         "environment": environment(),
     }
@@ -405,7 +406,8 @@ def train_cells(
         return cell_config(cell, preset, overrides, approaches=approaches, init_from=init_from)
 
     configs = {cell.name: config_of(cell) for cell in chosen}
-    info = _provenance(preset, data, overrides, configs[chosen[0].name], data_dir)
+    first = experiment_config(configs[chosen[0].name])
+    info = _provenance(preset, data, overrides, first, data_dir)
     atomic.write_json(out / "study.json", info)
 
     training = _Training(data_dir, progress, callbacks)
