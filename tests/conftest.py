@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 # Lightning binds its console log handler to sys.stderr as it is when first imported. Import it
 # here, before any test, so that the handler is never bound to the stream of one CliRunner.invoke
@@ -127,6 +128,32 @@ def make_dataset(
 def tiny_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """4 participants × 4 trials (read-only: copy it before changing anything)."""
     return make_dataset(tmp_path_factory.mktemp("tiny") / "data")
+
+
+def tiny_fit_options(max_epochs: int) -> list[str]:
+    """The options of a tiny CLI fit (``walkintent fit …`` without the data and out folders):
+    ``max_epochs`` epochs of 2 batches of 32x32 images, exported to TorchScript only."""
+    return [
+        "--approach", "2", "--model", "resnet18_ca", "--accelerator", "cpu",
+        "--val", "2", "--test", "3", "--seed", "3",
+        "--set", "data.image_size=32", "--set", "data.batch_size=16",
+        "--set", "data.num_workers=0", "--set", f"trainer.max_epochs={max_epochs}",
+        "--set", "trainer.limit_train_batches=2", "--set", "trainer.limit_val_batches=1",
+        "--set", "callbacks.precise_bn_batches=1", "--set", "export.formats=[torchscript]",
+        "--quiet",
+    ]  # fmt: skip
+
+
+def quiet_trainer(**kwargs: Any) -> lightning.pytorch.Trainer:
+    """A CPU Lightning Trainer that writes no log, progress bar or model summary: the tests'
+    small fits; ``kwargs`` are the rest of :class:`~lightning.pytorch.Trainer`'s."""
+    return lightning.pytorch.Trainer(
+        accelerator="cpu",
+        logger=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        **kwargs,
+    )
 
 
 def make_fake_run(run_dir: Path, contract: dict, model: str = "resnet18") -> Path:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import lightning as L
 import pytest
+from conftest import quiet_trainer
 
 from walkintent.data.datamodule import WalkIntentDataModule
 from walkintent.models import get_model
@@ -22,14 +23,7 @@ def _validate(data: Path, devices: int, strategy: str) -> dict[str, float]:
         num_workers=0,
         split={"train": [1], "val": [2], "test": [3]},
     )
-    trainer = L.Trainer(
-        accelerator="cpu",
-        devices=devices,
-        strategy=strategy,
-        logger=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-    )
+    trainer = quiet_trainer(devices=devices, strategy=strategy)
     (result,) = trainer.validate(module, datamodule=dm, verbose=False)
     return {k: float(v) for k, v in result.items()}
 

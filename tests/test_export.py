@@ -14,6 +14,7 @@ from types import SimpleNamespace
 import lightning.pytorch as L
 import pytest
 import torch
+from conftest import quiet_trainer
 from torch import Tensor, nn
 from torch.utils.data import DataLoader, TensorDataset
 
@@ -343,14 +344,10 @@ def _loader() -> DataLoader:
 def _fit(tmp_path: Path, callbacks: list, max_epochs: int = 2, **kwargs) -> _TinyModule:
     torch.manual_seed(0)
     module = _TinyModule()
-    trainer = L.Trainer(
+    trainer = quiet_trainer(
         max_epochs=max_epochs,
         limit_train_batches=2,
         limit_val_batches=1,
-        accelerator="cpu",
-        logger=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
         default_root_dir=tmp_path,
         callbacks=callbacks,
         **kwargs,

@@ -55,20 +55,20 @@ def _info(participants: int = 1) -> DatasetInfo:
     return DatasetInfo(name="test", camera=camera, crop_roi=(8, 0, 16, SIZE), participants=people)
 
 
+def _one_trial_dataset(root: Path, rgb_format: str, depth_format: str) -> Path:
+    write_dataset_info(root, _info())
+    write_trial(root, _trial(), rgb_format=rgb_format, depth_format=depth_format)
+    return root
+
+
 @pytest.fixture
 def dataset(tmp_path: Path) -> Path:
-    root = tmp_path / "data"
-    write_dataset_info(root, _info())
-    write_trial(root, _trial(), rgb_format="mp4", depth_format="npz")
-    return root
+    return _one_trial_dataset(tmp_path / "data", "mp4", "npz")
 
 
 @pytest.fixture
 def png_dataset(tmp_path: Path) -> Path:
-    root = tmp_path / "png"
-    write_dataset_info(root, _info())
-    write_trial(root, _trial(), rgb_format="png", depth_format="png")
-    return root
+    return _one_trial_dataset(tmp_path / "png", "png", "png")
 
 
 def _edit_json(path: Path, **changes: object) -> None:

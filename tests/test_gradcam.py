@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from conftest import quiet_trainer
 from torch import Tensor, nn
 
 from walkintent.gradcam import GradCAM, normalize_cam
@@ -192,8 +193,6 @@ class _RegionModule(__import__("lightning").LightningModule):
 
 
 def test_focus_callback_logs_dice_during_fit(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    import lightning as L
-
     from walkintent.callbacks.focus import FocusCallback
 
     x = _inputs()
@@ -201,15 +200,8 @@ def test_focus_callback_logs_dice_during_fit(tmp_path) -> None:  # type: ignore[
     dataset = torch.utils.data.TensorDataset(x, torch.zeros(2, dtype=torch.long), mask)
     data = torch.utils.data.DataLoader(dataset, batch_size=2)
     callback = FocusCallback(every_n_epochs=1, dataloader=data)
-    trainer = L.Trainer(
-        max_epochs=1,
-        accelerator="cpu",
-        logger=False,
-        enable_progress_bar=False,
-        enable_checkpointing=False,
-        enable_model_summary=False,
-        default_root_dir=tmp_path,
-        callbacks=[callback],
+    trainer = quiet_trainer(
+        max_epochs=1, enable_checkpointing=False, default_root_dir=tmp_path, callbacks=[callback]
     )
     trainer.fit(_RegionModule(), train_dataloaders=data, val_dataloaders=data)
     # image 0: heatmap = region exactly; image 1: region at 1, the blob at 0.5 (>= 0.5 -> FP)

@@ -17,7 +17,7 @@ from bagmaker import TOPICS, content, stamps, write_bag, write_map
 from typer.testing import CliRunner
 from walkintent_cli.main import app
 
-from walkintent.data.format import open_dataset
+from walkintent.data.format import TrialRecording, open_dataset
 from walkintent.importers.mapping import load_map, shipped_maps
 
 runner = CliRunner()
@@ -85,6 +85,17 @@ def test_bag_imports_every_field(tmp_path: Path, ros: int, storage: str, name: s
     assert "P01_T01" in result.output and "(+1 outside)" in result.output
 
 
+def _imported_png_trial(bag: Path, tmp_path: Path) -> TrialRecording:
+    """The one trial of ``bag`` imported with the default map and PNG colour frames."""
+    out = tmp_path / "data"
+    result = _import(
+        str(bag), str(out), "--map", str(write_map(tmp_path / "m.yaml")), "--rgb-format", "png"
+    )
+    assert result.exit_code == 0, result.output
+    (trial,) = open_dataset(out).trials
+    return trial
+
+
 def test_encodings_bgr_float_depth_and_stamped_velocity(tmp_path: Path) -> None:
     c = content(
         n=24,
@@ -95,13 +106,7 @@ def test_encodings_bgr_float_depth_and_stamped_velocity(tmp_path: Path) -> None:
     metres = c.depth.astype(np.float32) / 1000.0
     metres[0, 0, 0] = np.nan  # no reading
     c.depth = metres
-    bag = write_bag(tmp_path / "a.bag", c, ros=1)
-    out = tmp_path / "data"
-    result = _import(
-        str(bag), str(out), "--map", str(write_map(tmp_path / "m.yaml")), "--rgb-format", "png"
-    )
-    assert result.exit_code == 0, result.output
-    (trial,) = open_dataset(out).trials
+    trial = _imported_png_trial(write_bag(tmp_path / "a.bag", c, ros=1), tmp_path)
     np.testing.assert_array_equal(trial.read_rgb(), c.rgb)
     depth = trial.read_depth_stream()
     expected = np.nan_to_num(np.rint(metres.astype(np.float64) * 1000), nan=0).astype(np.uint16)
@@ -117,13 +122,7 @@ def test_compressed_colour_and_depth_with_odometry_ros2(tmp_path: Path) -> None:
         depth_encoding="compressedDepth",
         velocity_type="nav_msgs/msg/Odometry",
     )
-    bag = write_bag(tmp_path / "b", c, ros=2)
-    out = tmp_path / "data"
-    result = _import(
-        str(bag), str(out), "--map", str(write_map(tmp_path / "m.yaml")), "--rgb-format", "png"
-    )
-    assert result.exit_code == 0, result.output
-    (trial,) = open_dataset(out).trials
+    trial = _imported_png_trial(write_bag(tmp_path / "b", c, ros=2), tmp_path)
     np.testing.assert_array_equal(trial.read_rgb(), c.rgb)  # PNG is lossless
     np.testing.assert_array_equal(trial.read_depth_stream(), c.depth)
     np.testing.assert_array_equal(trial.vel, c.vel)

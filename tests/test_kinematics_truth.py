@@ -12,7 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from walkintent.data.cache import FrameCache, PrepParams
-from walkintent.data.format import open_dataset
+from walkintent.data.format import TrialRecording, open_dataset
 from walkintent.data.schema import (
     TRANSITIONS,
     CameraInfo,
@@ -168,7 +168,9 @@ def _ramp_truth(n: int) -> TrialTruth:
     )
 
 
-def test_truth_stream_of_a_format_1_1_trial_with_a_gap(tmp_path: Path) -> None:
+def _trial_with_gaps(root: Path, kept: np.ndarray) -> TrialRecording:
+    """A format-1.1 trial of the colour frames ``kept`` (camera-rate indices: the others were
+    dropped) with :func:`_ramp_truth`, written under ``root`` and opened again."""
     camera = CameraInfo(
         fps=30.0,
         width=16,
@@ -180,9 +182,7 @@ def test_truth_stream_of_a_format_1_1_trial_with_a_gap(tmp_path: Path) -> None:
         height_m=0.45,
         pitch_deg=35.0,
     )
-    root = tmp_path / "data"
     write_dataset_info(root, DatasetInfo("gap", camera, (0, 0, 16, 16), (Participant(1),)))
-    kept = np.concatenate([np.arange(0, 40), np.arange(52, 90)])  # 12 frames dropped
     n = len(kept)
     labels = np.zeros(n, dtype=np.int64)
     trial = TrialData(
@@ -196,7 +196,12 @@ def test_truth_stream_of_a_format_1_1_trial_with_a_gap(tmp_path: Path) -> None:
     write_trial(
         root, trial, rgb_format="png", extra_files={TRUTH_FILE: truth_bytes(_ramp_truth(n))}
     )
-    recording = open_dataset(root).trials[0]
+    return open_dataset(root).trials[0]
+
+
+def test_truth_stream_of_a_format_1_1_trial_with_a_gap(tmp_path: Path) -> None:
+    kept = np.concatenate([np.arange(0, 40), np.arange(52, 90)])  # 12 frames dropped
+    recording = _trial_with_gaps(tmp_path / "data", kept)
     entry = FrameCache(tmp_path / "cache", PrepParams()).trial_frames(recording)
     stream = truth_stream(recording)
     assert stream is not None and entry.ticks is not None
@@ -228,34 +233,8 @@ def test_truth_file_that_is_damaged_is_refused(generated: Path, tmp_path: Path) 
 
 
 def test_ticks_a_bridged_gap_fills_are_kept_but_flagged(tmp_path: Path) -> None:
-    camera = CameraInfo(
-        fps=30.0,
-        width=16,
-        height=16,
-        fx=12.0,
-        fy=12.0,
-        cx=8.0,
-        cy=8.0,
-        height_m=0.45,
-        pitch_deg=35.0,
-    )
-    root = tmp_path / "data"
-    write_dataset_info(root, DatasetInfo("gap", camera, (0, 0, 16, 16), (Participant(1),)))
     kept = np.concatenate([np.arange(0, 40), np.arange(46, 90)])  # a short drop: bridged
-    n = len(kept)
-    labels = np.zeros(n, dtype=np.int64)
-    trial = TrialData(
-        meta=TrialMeta("P01_T01", 1, Circuit("right", "wide"), 0.7, "indoor", n, 0),
-        rgb=np.zeros((n, 16, 16, 3), np.uint8),
-        depth=np.full((n, 16, 16), 900, np.uint16),
-        joy=labels,
-        vel=labels,
-        rgb_timestamps=kept / 30.0,
-    )
-    write_trial(
-        root, trial, rgb_format="png", extra_files={TRUTH_FILE: truth_bytes(_ramp_truth(n))}
-    )
-    recording = open_dataset(root).trials[0]
+    recording = _trial_with_gaps(tmp_path / "data", kept)
     selection = PrepParams().frames(recording)
     assert selection.filled is not None and selection.filled.any()
     entry = FrameCache(tmp_path / "cache").trial_frames(recording)

@@ -23,6 +23,7 @@ from typing import Any
 
 import pytest
 import torch
+from conftest import tiny_fit_options
 from typer.testing import CliRunner
 from walkintent_cli.main import app
 
@@ -374,15 +375,7 @@ def test_checkpoint_io_is_atomic_on_a_full_disk(
     assert _stale_temps(tmp_path) == []
 
 
-TINY_FIT = [
-    "--approach", "2", "--model", "resnet18_ca", "--accelerator", "cpu",
-    "--val", "2", "--test", "3", "--seed", "3",
-    "--set", "data.image_size=32", "--set", "data.batch_size=16",
-    "--set", "data.num_workers=0", "--set", "trainer.max_epochs=1",
-    "--set", "trainer.limit_train_batches=2", "--set", "trainer.limit_val_batches=1",
-    "--set", "callbacks.precise_bn_batches=1", "--set", "export.formats=[torchscript]",
-    "--quiet",
-]  # fmt: skip
+TINY_FIT = tiny_fit_options(max_epochs=1)
 
 
 def _one_error_line(output: str) -> str:

@@ -23,6 +23,7 @@ from typing import Any
 import pytest
 import torch
 import typer
+from conftest import tiny_fit_options
 from typer.testing import CliRunner
 from walkintent_cli.errors import user_errors
 from walkintent_cli.main import app
@@ -34,15 +35,7 @@ from walkintent.run_lock import LOCK_NAME, RunLockedError, StaleLockWarning, hol
 TESTS = Path(__file__).resolve().parent
 
 #: A tiny CLI fit: 2 epochs of 2 batches of 32x32 images.
-FIT = [
-    "fit", "--approach", "2", "--model", "resnet18_ca", "--accelerator", "cpu",
-    "--val", "2", "--test", "3", "--seed", "3",
-    "--set", "data.image_size=32", "--set", "data.batch_size=16",
-    "--set", "data.num_workers=0", "--set", "trainer.max_epochs=2",
-    "--set", "trainer.limit_train_batches=2", "--set", "trainer.limit_val_batches=1",
-    "--set", "callbacks.precise_bn_batches=1", "--set", "export.formats=[torchscript]",
-    "--quiet",
-]  # fmt: skip
+FIT = ["fit", *tiny_fit_options(max_epochs=2)]
 
 #: The CLI in a fresh interpreter; ``pause_epoch``: stop at the first batch of that epoch
 #: (after the previous epoch's checkpoints), ``pause_in_lock``: right after taking the run
