@@ -33,6 +33,7 @@ from omegaconf.errors import OmegaConfBaseException
 from walkintent.errors import ConfigError
 from walkintent.ids import parse_ids
 from walkintent.image_size import DEFAULT_IMAGE_SIZE, check_image_size
+from walkintent.resources import config_dir, config_names
 from walkintent.timing import (
     BASE_TARGET_FPS,
     DEFAULT_BRIDGE_TICKS,
@@ -481,14 +482,10 @@ def _devices(value: Any) -> Any:
 
 
 def _shipped(name: str) -> Any:
-    from walkintent.resources import config_dir
-
     return config_dir() / f"{name}.yaml"
 
 
 def shipped_config_names() -> list[str]:
-    from walkintent.resources import config_names
-
     return config_names()
 
 

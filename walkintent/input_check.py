@@ -29,10 +29,13 @@ import numpy as np
 import torch
 from torch import nn
 
+from walkintent.atomic import atomic_path
+from walkintent.data.datamodule import WalkIntentDataModule
 from walkintent.data.inputs import crop, make_input, resize_pad
 from walkintent.data.motion import class_shares
 from walkintent.data.schema import CLASSES
 from walkintent.data.splits import Split
+from walkintent.models import get_model
 
 #: Probe inputs, in report order: the window's last frame, then the paper's two forms.
 PROBE_INPUTS: tuple[str, ...] = ("frame", "add", "dif")
@@ -97,8 +100,6 @@ def train_probe(
 ) -> dict[str, Any]:
     """Train :func:`probe_cnn` on ``train`` (images ``[N, 3, S, S]``, labels ``[N]``) with Adam
     from ``seed``; its train and validation accuracy (overall and per class)."""
-    from walkintent.models import get_model
-
     torch.manual_seed(seed)
     net = get_model("probe_cnn", num_classes=len(CLASSES))
     optimiser = torch.optim.Adam(net.parameters(), lr=lr)
@@ -150,8 +151,6 @@ def check_inputs(
     progress: Progress | None = None,
 ) -> dict[str, Any]:
     """The report of the module docstring, as plain data (``walkintent data inputs --json``)."""
-    from walkintent.data.datamodule import WalkIntentDataModule
-
     progress = progress or _plain
     dm = WalkIntentDataModule(
         data_dir, input_form="add", crop=crop_roi, image_size=size, num_workers=0, split=split,
@@ -207,8 +206,6 @@ def plot_input_check(result: dict[str, Any], out_png: Path) -> Path:
     frame, ADD and DIF."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-
-    from walkintent.atomic import atomic_path
 
     fig = Figure(figsize=(10, 3.8))
     share_ax, acc_ax = fig.subplots(1, 2)

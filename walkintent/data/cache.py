@@ -52,6 +52,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from walkintent import atomic
+from walkintent.data.default import cache_home
 from walkintent.data.format import TrialRecording
 from walkintent.data.sequences import (
     TIMING_RULE_VERSION,
@@ -159,8 +160,6 @@ def default_cache_dir() -> Path:
     The home is ``$WALKINTENT_HOME``, else ``$XDG_CACHE_HOME/walkintent`` (or ``~/.cache``), the
     same folder that holds the default synthetic dataset.
     """
-    from walkintent.data.default import cache_home
-
     env = os.environ.get(CACHE_ENV)
     if env:
         return Path(env).expanduser()

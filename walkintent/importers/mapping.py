@@ -20,6 +20,7 @@ from typing import Any
 
 from walkintent.data.schema import CLASSES, RADII, TURNS
 from walkintent.importers.errors import MapError
+from walkintent.yaml_errors import yaml_problem
 
 #: Metadata fields of a trial, from the trials CSV or the file-name pattern.
 META_FIELDS = ("trial_id", "participant", "turn", "radius", "speed_mps", "light")
@@ -424,8 +425,6 @@ def load_map(name: str | Path) -> ImportMap:
     try:
         node = OmegaConf.create(text) if text.strip() else OmegaConf.create({})
     except (YAMLError, OmegaConfBaseException) as exc:
-        from walkintent.yaml_errors import yaml_problem
-
         raise MapError(label, "", f"not valid YAML: {yaml_problem(exc)}") from None
     if not isinstance(node, DictConfig):
         raise MapError(label, "", "must hold a mapping at the top level")

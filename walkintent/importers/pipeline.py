@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from walkintent.data.format import read_participants
 from walkintent.data.schema import (
     CLASSES,
     DISTORTION_MODELS,
@@ -28,6 +29,8 @@ from walkintent.data.schema import (
     TrialData,
     TrialMeta,
 )
+from walkintent.data.writer import prepare_output, write_dataset_info, write_trial
+from walkintent.errors import OutputExistsError
 from walkintent.importers import labels as label_rules
 from walkintent.importers.errors import SourceError
 from walkintent.importers.mapping import ImportMap
@@ -104,7 +107,6 @@ def _participants(imap: ImportMap, specs: list[TrialSpec]) -> tuple[Participant,
     ids = sorted({s.participant for s in specs})
     if imap.participants is None:
         return tuple(Participant(i) for i in ids)
-    from walkintent.data.format import read_participants
 
     people = read_participants(imap.participants)
     known = {p.id for p in people}
@@ -283,9 +285,6 @@ def _prepare(
     resume: bool | None,
 ) -> dict[str, TrialRecord]:
     """Make ``out_dir`` ready and return the complete, matching trials to keep (by id)."""
-    from walkintent.data.writer import prepare_output
-    from walkintent.errors import OutputExistsError
-
     non_empty = out_dir.is_dir() and any(out_dir.iterdir())
     if force or not non_empty or resume is False:
         prepare_output(out_dir, force)  # refuses a non-empty folder without force
@@ -337,8 +336,6 @@ def import_sources(
     map, and refuses any other non-empty ``out_dir``; False always refuses one.  ``force``
     empties ``out_dir`` first.
     """
-    from walkintent.data.writer import write_dataset_info, write_trial
-
     start = time.perf_counter()
     specs = trial_specs(sources, imap)
     people = _participants(imap, specs)

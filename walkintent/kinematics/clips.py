@@ -33,6 +33,7 @@ from walkintent.data.format import TrialRecording
 from walkintent.data.sequences import FrameSelection
 from walkintent.data.splits import SPLIT_NAMES
 from walkintent.errors import ConfigError, WalkIntentError
+from walkintent.kinematics import streams
 from walkintent.kinematics.prepare import prepare_depth_streams
 from walkintent.vocab import KINEMATIC_SOURCES  # the config's temporal.kinematics
 
@@ -59,8 +60,6 @@ def kinematic_stream(
     (``depth`` or ``truth``) at ``params``' 15 Hz frames, with the walker's odometry features
     when ``odometry`` and (truth only) the pelvis when ``pelvis``. A trial without the source
     (no truth on real data) is a one-line error naming it."""
-    from walkintent.kinematics import streams
-
     if source == "depth":
         if pelvis:
             raise ConfigError("the pelvis features exist only in the generator's truth")

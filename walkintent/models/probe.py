@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from torch import nn
 
+from walkintent.errors import ConfigError
 from walkintent.models.registry import register_model
 
 
@@ -26,8 +27,6 @@ def probe_cnn(
     global average pooling and a linear layer.  Always randomly initialised (``weights`` must be
     "none"): a probe of the data, not of ImageNet."""
     if weights not in (None, "none"):
-        from walkintent.errors import ConfigError
-
         raise ConfigError(f"probe_cnn has no pretrained weights (got weights={weights!r})")
     return nn.Sequential(
         nn.BatchNorm2d(in_channels),

@@ -117,7 +117,9 @@ def train_ceiling(
 ) -> Path:
     """The ceiling's run folder in ``out_dir``: reused when finished with the same config,
     else trained (``walkintent fit`` of :func:`ceiling_config`)."""
-    from walkintent.run.fit import fit  # the training stack, only when a ceiling is trained
+    # the training stack, only when a ceiling is trained: simulate-trials never loads it
+    # otherwise (tests/test_layers.py)
+    from walkintent.run.fit import fit
 
     config = ceiling_config(run_config, recordings, simulated)
     run_dir = Path(out_dir) / CEILING_DIR

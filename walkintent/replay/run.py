@@ -57,6 +57,13 @@ from walkintent.replay.batched import (
     replay_trials,
     steps_only,
 )
+from walkintent.replay.ceiling import (
+    CEILING_LABEL,
+    ceiling_train_participants,
+    check_ceiling_run,
+    has_truth,
+    train_ceiling,
+)
 from walkintent.replay.folder import replay_folder
 from walkintent.replay.kinematic import (
     KinematicModel,
@@ -343,14 +350,6 @@ def _ceiling(
     """The ``ceiling`` entry (:mod:`walkintent.replay.ceiling`), None without truth,
     ``{"absent": why}`` when no ceiling can be trained (no participant left to train on);
     ``ceiling_run``: a finished ceiling run folder to use instead of training one."""
-    from walkintent.replay.ceiling import (
-        CEILING_LABEL,
-        ceiling_train_participants,
-        check_ceiling_run,
-        has_truth,
-        train_ceiling,
-    )
-
     trials = recordings.trials_of(list(participants))
     if not has_truth(trials):
         return None

@@ -29,6 +29,7 @@ import numpy as np
 
 from walkintent import atomic
 from walkintent.config import ExperimentConfig, experiment_config, to_dict, with_overrides
+from walkintent.data.api import load_recordings
 from walkintent.data.splits import Split, loso_fold
 from walkintent.errors import ConfigError
 from walkintent.ids import parse_ids
@@ -127,8 +128,6 @@ def run_cv(
     """Run the folds ``folds`` selects (held-out participants, e.g. ``"1,2,3"``; default all),
     then write ``folds.csv``, ``cv.json`` and ``cv.md`` over every finished fold; returns the
     ``cv.json`` object."""
-    from walkintent.data.api import load_recordings
-
     config = experiment_config(resolve_config(options))
     cell = cell_of_config(config).name
     config = dataclasses.replace(config, name=cell)

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from walkintent.errors import WalkIntentError
+from walkintent.focus.sequences import trial_cam_figure
+from walkintent.focus.spans import read_trial_decisions
 from walkintent.study.results import CellResult
 from walkintent.study.trials import ChosenTrial, TrialSpec, choose_trials
 
@@ -61,9 +63,6 @@ def trial_figures(
 ) -> TrialFigures:
     """Choose the trials of ``specs`` in ``replay_dir`` and make (or keep) their Grad-CAM figures
     under ``<out>/figures/``; see the module doc."""
-    from walkintent.focus.sequences import trial_cam_figure
-    from walkintent.focus.spans import read_trial_decisions
-
     found = TrialFigures()
     summary = replay_dir / "summary.json"
     if best is None or not summary.is_file():

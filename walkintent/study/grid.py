@@ -32,6 +32,8 @@ from typing import Any
 
 from walkintent.config import ExperimentConfig, load_config, parse_override, with_overrides
 from walkintent.errors import ConfigError
+from walkintent.resources import read_config_text
+from walkintent.run.options import FitOptions, resolve_config
 
 __all__ = [
     "APPROACHES",
@@ -207,8 +209,6 @@ def frames_preset(preset: str) -> str:
     has one (``quick`` → ``quick-frames``: its ``quick`` is the kinematics-only recipe)."""
     import yaml
 
-    from walkintent.resources import read_config_text
-
     raw = yaml.safe_load(read_config_text("approach4")) or {}
     candidate = f"{preset}-frames"
     return candidate if candidate in (raw.get("presets") or {}) else preset
@@ -229,8 +229,6 @@ def cell_config(
     the cell's own); ``init_from``: an approach-4 cell's ``temporal.init_from`` (the run folder of
     its :func:`encoder_cell`).
     """
-    from walkintent.run.options import FitOptions, resolve_config
-
     if approaches is None:
         approaches = tuple(dict.fromkeys((*APPROACHES, cell.approach)))
     scope = override_scope(preset, overrides, approaches)

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from walkintent import atomic
+from walkintent import __version__, atomic
 from walkintent.replay.folder import replay_folder
 from walkintent.study.figures import TrialFigures
 from walkintent.study.grid import Cell
@@ -65,8 +65,6 @@ def environment() -> dict[str, str]:
     """Versions and hardware, for the report's "how this was produced"."""
     import lightning
     import torch
-
-    from walkintent import __version__
 
     if torch.cuda.is_available():
         device = torch.cuda.get_device_name(0)

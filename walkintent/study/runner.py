@@ -63,11 +63,14 @@ import lightning as L
 
 from walkintent import atomic
 from walkintent.config import ExperimentConfig, experiment_config
+from walkintent.data.api import load_recordings
 from walkintent.errors import ConfigError
 from walkintent.focus import evaluate_focus
 from walkintent.replay.folder import replay_folder
 from walkintent.replay.run import ReplayCache, run_replay
 from walkintent.run.folder import RunFolder
+from walkintent.run.options import default_preset
+from walkintent.run.recipe import resolve_data
 from walkintent.study.compare import (
     cell_comparisons,
     headline_table,
@@ -310,8 +313,6 @@ def _replay_cell(
 def _provenance(
     preset: str, data: str, overrides: Sequence[str], config: ExperimentConfig, data_dir: Any
 ) -> dict[str, Any]:
-    from walkintent.run.recipe import resolve_data
-
     _, split = resolve_data(config.split, data_dir)
     return {
         "preset": preset,
@@ -346,8 +347,6 @@ def run_study(
     ``callbacks`` are given to every ``fit`` (e.g. custom logging); ``trials``: the
     representative trials (default the paper's A and B, :func:`paper_trials`).
     """
-    from walkintent.run.options import default_preset
-
     preset = preset or default_preset()
     out = Path(out) if out is not None else default_study_dir(preset)
     info = train_cells(
@@ -384,8 +383,6 @@ def train_cells(
     """Train (or resume, or skip) the cells of ``preset``'s grid that ``only`` selects, each
     with its focus, in ``out``; returns the provenance record written to ``study.json``
     (:func:`make_report` completes it). ``beyond`` adds the approach-4 cells."""
-    from walkintent.data.api import load_recordings
-
     grid = study_grid(preset)
     beyond_extra = beyond_cells(preset)
     approaches = (*APPROACHES, BEYOND_APPROACH) if beyond else APPROACHES

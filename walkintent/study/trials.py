@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from walkintent.errors import ConfigError
+from walkintent.study.paper import load_paper_results
 
 __all__ = ["ChosenTrial", "TrialSpec", "choose_trials", "paper_trials", "parse_trial_spec"]
 
@@ -53,8 +54,6 @@ class ChosenTrial:
 
 def paper_trials() -> tuple[TrialSpec, ...]:
     """The paper's trials A and B (from the shipped ``paper_results.yaml``)."""
-    from walkintent.study.paper import load_paper_results
-
     trials = load_paper_results().trials.values()
     return tuple(TrialSpec(t.label, t.participant, t.turn, t.speed_mps) for t in trials)
 
