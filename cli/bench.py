@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 from walkintent_cli.errors import user_errors
 
+from walkintent.atomic import write_json
 from walkintent.image_size import DEFAULT_IMAGE_SIZE, MIN_IMAGE_SIZE
 
 if TYPE_CHECKING:
@@ -98,7 +99,6 @@ def latency(
     Beside them: the network's GFLOPs, this machine's matmul GFLOP/s, the implied fp32 floor
     and each median's ratio to it.
     """
-    from walkintent.atomic import write_json
     from walkintent.bench import bench_latency
     from walkintent.bench.kinematic import bench_kinematic_latency, is_kinematic_target
 

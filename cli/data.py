@@ -12,6 +12,8 @@ import typer
 from walkintent_cli.errors import user_errors
 from walkintent_cli.options import AsJson, DataArgument, Quiet, Threads
 
+from walkintent.atomic import write_json
+
 app = typer.Typer(help="Inspect datasets.", no_args_is_help=True)
 
 T = TypeVar("T")
@@ -128,7 +130,6 @@ def inputs(
     import torch
     from rich.progress import track
 
-    from walkintent.atomic import write_json
     from walkintent.data.api import load_recordings, resolve_split
     from walkintent.input_check import check_inputs, plot_input_check
 

@@ -20,6 +20,8 @@ from walkintent_cli.options import (
     RunDataOption,
 )
 
+from walkintent.errors import WalkIntentError
+
 
 @user_errors
 def fit(
@@ -145,7 +147,6 @@ def export(
 ) -> None:
     """Export a run's best network as model.ts / model.pt2 / model.onnx (/ model.int8.onnx),
     each verified (int8: against fp32 on the test split, kept only within the tolerance)."""
-    from walkintent.errors import WalkIntentError
     from walkintent.export.int8 import int8_summary
     from walkintent.run.export import export_run_formats
 

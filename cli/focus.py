@@ -9,6 +9,8 @@ import typer
 from walkintent_cli.errors import user_errors
 from walkintent_cli.options import RunDataOption
 
+from walkintent.errors import ConfigError
+
 
 @user_errors
 def focus(
@@ -36,7 +38,6 @@ def focus(
 
     Writes focus.json and focus.png in the run folder and prints the figures.
     """
-    from walkintent.errors import ConfigError
     from walkintent.focus import evaluate_focus
 
     if split not in ("val", "test"):

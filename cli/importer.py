@@ -10,6 +10,8 @@ import typer
 from walkintent_cli.errors import user_errors
 from walkintent_cli.options import AsJson, Quiet
 
+from walkintent.errors import OutputExistsError
+
 app = typer.Typer(
     help="Import real recordings (ROS 1/2 and RealSense bags, videos) as a dataset.",
     no_args_is_help=True,
@@ -43,7 +45,6 @@ RgbFormat = Annotated[
 def _split(paths: list[Path], what: str) -> tuple[list[Path], Path]:
     """SRC... and OUT_DIR; an OUT_DIR that is itself a recording is refused (``--force``
     would empty it)."""
-    from walkintent.errors import OutputExistsError
     from walkintent.importers.bags import is_bag
     from walkintent.importers.video import VIDEO_SUFFIXES
 

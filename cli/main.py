@@ -12,6 +12,7 @@ import typer
 from walkintent_cli import bench, data, fit, focus, importer, masks, simulate, stream, study, synth
 
 import walkintent.synthetic  # noqa: F401  (registers the default dataset's generator)
+from walkintent import __version__
 
 app = typer.Typer(
     name="walkintent",
@@ -37,8 +38,6 @@ app.add_typer(importer.app, name="import")
 
 def _print_version(value: bool) -> None:
     if value:
-        from walkintent import __version__
-
         typer.echo(f"walkintent {__version__}")
         raise typer.Exit()
 

@@ -57,9 +57,7 @@ def stream(
 
     Ctrl-C or the end of the video stops the stream; a summary line goes to stderr.
     """
-    from walkintent.online import open_source, run_stream
-    from walkintent.online.decoder import torch_threads
-    from walkintent.online.stream import configured_rule
+    from walkintent.online import configured_rule, open_source, run_stream, torch_threads
     from walkintent.run.source import online_section, streaming_decoder
 
     decider = configured_rule(

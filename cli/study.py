@@ -91,23 +91,27 @@ def study(
     remade from the finished cells without training. --beyond adds approach 4, which never
     takes part in the selection or the paper's tables.
     """
+    # one import of the study facade: any module of walkintent.study loads the package, and with
+    # it the training stack, so the listing costs no less than the study
+    from walkintent.run.folder import RunFolder
     from walkintent.run.options import default_preset
-    from walkintent.study.grid import beyond_cells, select_cells, study_grid
+    from walkintent.study import (
+        beyond_cells,
+        default_study_dir,
+        parse_trial_spec,
+        run_dir_of,
+        run_study,
+        select_cells,
+        study_grid,
+    )
 
     if list_cells:
-        from walkintent.run.folder import RunFolder
-        from walkintent.study.results import run_dir_of
-        from walkintent.study.runner import default_study_dir
-
         chosen = preset or default_preset()
         folder = out if out is not None else default_study_dir(chosen)
         cells = study_grid(chosen) + (beyond_cells(chosen) if beyond else [])
         for cell in select_cells(cells, only):
             typer.echo(f"{cell.name}  {RunFolder(run_dir_of(folder, cell)).state()}")
         return
-
-    from walkintent.study.runner import run_study
-    from walkintent.study.trials import parse_trial_spec
 
     specs = [parse_trial_spec(text) for text in trial] if trial else None
     result = run_study(
@@ -156,7 +160,7 @@ def cv(
     Rerunning skips finished folds and resumes interrupted ones.
     """
     from walkintent.run.options import FitOptions
-    from walkintent.study.cv import run_cv
+    from walkintent.study import run_cv
 
     result = run_cv(
         FitOptions(

@@ -1,6 +1,6 @@
 """Online decoding: frames in one at a time, intention decisions out, as on the walker."""
 
-from walkintent.online.decoder import Decision, FrameError, StreamingDecoder
+from walkintent.online.decoder import Decision, FrameError, StreamingDecoder, torch_threads
 from walkintent.online.filter import FilterParams, ProbabilisticFilter
 from walkintent.online.postprocess import (
     PAPER_FORBIDDEN,
@@ -25,6 +25,7 @@ from walkintent.online.sources import (
 )
 from walkintent.online.stream import (
     StreamSummary,
+    configured_rule,
     decision_record,
     postprocessor_for,
     rule_for,
@@ -47,6 +48,7 @@ __all__ = [
     "StreamSummary",
     "StreamingDecoder",
     "camera_frames",
+    "configured_rule",
     "decision_record",
     "decision_rule",
     "downsample",
@@ -58,5 +60,6 @@ __all__ = [
     "rule_for",
     "run_stream",
     "stream_decisions",
+    "torch_threads",
     "video_frames",
 ]

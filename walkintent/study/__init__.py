@@ -7,16 +7,22 @@
 """
 
 from walkintent.study.cv import run_cv
-from walkintent.study.grid import Cell, cell_config, select_cells, study_grid
-from walkintent.study.runner import StudyResult, run_study
+from walkintent.study.grid import Cell, beyond_cells, cell_config, select_cells, study_grid
+from walkintent.study.results import run_dir_of
+from walkintent.study.runner import StudyResult, default_study_dir, run_study
 from walkintent.study.selection import Candidate, select_best
+from walkintent.study.trials import parse_trial_spec
 
 __all__ = [
     "Candidate",
     "Cell",
     "StudyResult",
+    "beyond_cells",
     "cell_config",
+    "default_study_dir",
+    "parse_trial_spec",
     "run_cv",
+    "run_dir_of",
     "run_study",
     "select_best",
     "select_cells",
