@@ -48,7 +48,7 @@ presets:
     data.image_size: 64
     trainer.limit_train_batches: 60
     trainer.limit_val_batches: null
-    trainer.max_epochs: 6
+    trainer.max_epochs: 18   # 6 left the braking step to a turn class (docs/training.md)
     trainer.gradient_clip_val: 1.0
     optim.lr: 0.01
   quick-frames:           # a 2-core CPU: fine-tune an approach-2 quick run's encoder
