@@ -32,7 +32,7 @@ from walkintent.data.clips import (
     EpochWeightedSampler,
     plan_clips,
 )
-from walkintent.data.datamodule import WalkIntentDataModule, stage_parts, worker_init
+from walkintent.data.datamodule import WalkIntentDataModule, worker_init
 from walkintent.data.format import TrialRecording
 from walkintent.data.labels import LABEL_SOURCES
 from walkintent.data.schema import CLASSES
@@ -165,21 +165,19 @@ class ClipDataModule(WalkIntentDataModule):
             self.cache.trial_frames(trial)
         log.info("whole-trial frame cache ready: %d trials", len(trials))
 
-    def setup(self, stage: str | None = None) -> None:
-        for part in stage_parts(stage):
-            if part in self.datasets:
-                continue
-            trials = self._trials(part)
-            self.datasets[part] = ClipDataset(
-                trials,
-                [self.cache.trial_frames(t) for t in trials],
-                self.input_form,
-                self.image_size,
-                self.roi,
-                self._clip_options(part),
-                self._augmenter(part),
-            )
-            self._check_clip_classes(part, trials, self.datasets[part].class_counts())
+    def _make_dataset(self, part: str) -> ClipDataset:  # type: ignore[override]
+        trials = self._trials(part)
+        dataset = ClipDataset(
+            trials,
+            [self.cache.trial_frames(t) for t in trials],
+            self.input_form,
+            self.image_size,
+            self.roi,
+            self._clip_options(part),
+            self._augmenter(part),
+        )
+        self._check_clip_classes(part, trials, dataset.class_counts())
+        return dataset
 
     def _check_clip_classes(
         self, part: str, trials: list[TrialRecording], counts: dict[str, int]

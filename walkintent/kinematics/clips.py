@@ -27,7 +27,6 @@ import torch
 from walkintent.data.cache import PrepParams
 from walkintent.data.clip_datamodule import ClipDataModule
 from walkintent.data.clips import ClipOptions, PlannedClips
-from walkintent.data.datamodule import stage_parts
 from walkintent.data.datasets import ItemKey
 from walkintent.data.format import TrialRecording
 from walkintent.data.sequences import FrameSelection
@@ -247,17 +246,14 @@ class KinematicClipDataModule(ClipDataModule):
         trials = self._trials("train")
         return int(self.trial_features(trials[0]).shape[1])
 
-    def setup(self, stage: str | None = None) -> None:
-        for part in stage_parts(stage):
-            if part in self.datasets:
-                continue
-            trials = self._trials(part)
-            self.datasets[part] = KinematicClipDataset(  # type: ignore[assignment]
-                trials,
-                [self.trial_features(t) for t in trials],
-                [self.params.frames(t) for t in trials],
-                self._clip_options(part),
-            )
+    def _make_dataset(self, part: str) -> KinematicClipDataset:  # type: ignore[override]
+        trials = self._trials(part)
+        return KinematicClipDataset(
+            trials,
+            [self.trial_features(t) for t in trials],
+            [self.params.frames(t) for t in trials],
+            self._clip_options(part),
+        )
 
     def summary(self) -> dict[str, Any]:
         result = super().summary()
