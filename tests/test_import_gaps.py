@@ -271,12 +271,12 @@ def test_a_killed_import_is_resumed(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     """Killed while writing its second trial (a half-written hidden folder left behind), and a
     trial whose record was never written (killed between the rename and the record): the
     rerun keeps only the first trial, removes the leftover and imports the rest."""
-    import walkintent.data.writer as writer
+    import walkintent.importers.pipeline as pipeline  # the importer's own name for write_trial
 
     bags = _small_bags(tmp_path / "bags")
     imap = _map(tmp_path / "bags")
     out = tmp_path / "data"
-    real = writer.write_trial
+    real = pipeline.write_trial
     calls = []
 
     def killed_on_the_second(root: Path, trial, **kw):  # type: ignore[no-untyped-def]
@@ -286,10 +286,10 @@ def test_a_killed_import_is_resumed(tmp_path: Path, monkeypatch: pytest.MonkeyPa
             raise KeyboardInterrupt
         return real(root, trial, **kw)
 
-    monkeypatch.setattr(writer, "write_trial", killed_on_the_second)
+    monkeypatch.setattr(pipeline, "write_trial", killed_on_the_second)
     args = ["import", "bag", *map(str, bags), str(out), "--map", str(imap), "--quiet"]
     runner.invoke(app, args)
-    monkeypatch.setattr(writer, "write_trial", real)
+    monkeypatch.setattr(pipeline, "write_trial", real)
     assert calls == ["P01_right_wide_0.7", "P02_right_wide_0.7"]
     assert not (out / "dataset.json").exists()
     result = runner.invoke(app, [*args, "--json"])

@@ -523,7 +523,7 @@ def test_a_study_folder_of_an_older_version_is_still_read(
         raise AssertionError("the old folder's simulation should be reused")
 
     monkeypatch.setattr("walkintent.study.runner.run_replay", refuse)
-    monkeypatch.setattr("walkintent.focus.sequences.trial_cam_figure", refuse)
+    monkeypatch.setattr("walkintent.study.figures.trial_cam_figure", refuse)  # its user's name
     out = study["out"]
     info = json.loads((out / "study.json").read_text())
     (out / "replay").rename(out / "simulation")
