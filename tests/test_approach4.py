@@ -58,6 +58,7 @@ def run4(tiny_synthetic: Path, tmp_path_factory: pytest.TempPathFactory) -> Path
     return run_dir
 
 
+@pytest.mark.slow  # 20-170 s measured in the quick loop (2026-12-22, load 3-4)
 def test_fit_approach4_writes_a_run_with_a_per_step_export(run4: Path) -> None:
     run = RunFolder(run4)
     assert run.state() == "finished"
@@ -87,6 +88,7 @@ def _trial_stream(run4: Path, data: Path, contract: Any) -> TrialWindowDataset:
     )  # fmt: skip
 
 
+@pytest.mark.slow  # 20-170 s measured in the quick loop (2026-12-22, load 3-4)
 @pytest.mark.parametrize("source", ["checkpoint", "model.pt2", "model.ts"])
 def test_streaming_a_trial_equals_the_batched_clip_forward(
     run4: Path, tiny_synthetic: Path, source: str
@@ -112,6 +114,7 @@ def test_streaming_a_trial_equals_the_batched_clip_forward(
     assert np.allclose(again, probs, atol=1e-6)
 
 
+@pytest.mark.slow  # 20-170 s measured in the quick loop (2026-12-22, load 3-4)
 def test_simulate_trials_with_the_filter_on_an_approach4_run(run4: Path, tmp_path: Path) -> None:
     from walkintent.replay.run import run_replay
 
@@ -139,6 +142,7 @@ def test_focus_during_fit_is_refused_for_approach4(tiny_synthetic: Path, tmp_pat
             progress=False)  # fmt: skip
 
 
+@pytest.mark.slow  # 20-170 s measured in the quick loop (2026-12-22, load 3-4)
 def test_init_from_an_approach2_run(tiny_synthetic: Path, tmp_path: Path) -> None:
     """The encoder starts from an approach-2 run's best checkpoint (same backbone)."""
     base = with_overrides(
@@ -159,6 +163,7 @@ def test_init_from_an_approach2_run(tiny_synthetic: Path, tmp_path: Path) -> Non
     assert module.hparams.model_spec["encoder_from"].endswith(".ckpt")
 
 
+@pytest.mark.slow  # 20-170 s measured in the quick loop (2026-12-22, load 3-4)
 def test_batched_replay_of_a_run_runs_the_clip_forward_of_its_checkpoint(
     run4: Path, tmp_path: Path
 ) -> None:

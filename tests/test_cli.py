@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 from walkintent_cli.main import app
 
@@ -71,6 +72,7 @@ def test_synth_refuses_non_empty_folder(tmp_path: Path) -> None:
     assert (tmp_path / "keep.txt").read_text() == "precious"
 
 
+@pytest.mark.slow  # 20-170 s measured in the quick loop (2026-12-22, load 3-4)
 def test_synth_then_summary_json(tmp_path: Path) -> None:
     out = tmp_path / "d"
     args = ["synth", str(out), "--participants", "3", "--trials-per-circuit", "1", "--size", "32"]
@@ -97,6 +99,7 @@ def test_synth_then_summary_json(tmp_path: Path) -> None:
     assert "segmentation" not in json.loads(result.stdout)
 
 
+@pytest.mark.slow  # 20-170 s measured in the quick loop (2026-12-22, load 3-4)
 def test_summary_paper_split_needs_its_participants(tmp_path: Path) -> None:
     out = tmp_path / "d"
     runner.invoke(
@@ -118,6 +121,7 @@ def test_summary_paper_split_needs_its_participants(tmp_path: Path) -> None:
     assert "--val and --test" in result.output
 
 
+@pytest.mark.slow  # 20-170 s measured in the quick loop (2026-12-22, load 3-4)
 def test_fit_test_export_from_the_command_line(tiny_synthetic: Path, tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     tiny = [

@@ -219,6 +219,7 @@ def test_batched_and_streamed_kinematic_replays_agree(runk: Path, tiny_synthetic
     assert batched.onset_delays is not None
 
 
+@pytest.mark.slow  # 20-170 s measured in the quick loop (2026-12-22, load 3-4)
 def test_no_truth_means_no_ceiling(
     tiny_synthetic: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -771,6 +771,7 @@ def _fake_simulation_by_rule(source: Path, *, out: Path, **kwargs: Any) -> dict[
     return summary
 
 
+@pytest.mark.slow  # 20-170 s measured in the quick loop (2026-12-22, load 3-4)
 def test_study_beyond_runs_approach_4_from_the_studys_own_approach_2(
     tiny_synthetic: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -882,6 +883,7 @@ def test_a_cell_finished_before_the_test_focus_gets_it_without_training(
 PAPERS = "a2-resnet18_ca-add-crop"  # quick's cell at the place of the paper's selected one
 
 
+@pytest.mark.slow  # 20-170 s measured in the quick loop (2026-12-22, load 3-4)
 def test_the_papers_cell_is_simulated_beside_the_best_and_alone_compared_with_the_paper(
     tiny_synthetic: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

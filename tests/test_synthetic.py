@@ -284,6 +284,7 @@ def _digest(root: Path) -> dict[str, str]:
     }
 
 
+@pytest.mark.slow  # 20-170 s measured in the quick loop (2026-12-22, load 3-4)
 def test_generate_dataset_round_trip_determinism_and_refusal(tmp_path):
     first, second = tmp_path / "a", tmp_path / "b"
     report = generate_dataset(

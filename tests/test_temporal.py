@@ -164,6 +164,7 @@ FORMATS = ["torchscript", "export"] + (
 )
 
 
+@pytest.mark.slow  # 20-170 s measured in the quick loop (2026-12-22, load 3-4)
 @pytest.mark.parametrize("head", ["tcn", "gru"])
 def test_per_step_export_matches_the_eager_clip_forward(tmp_path: Path, head: str) -> None:
     net = _decoder(head)
@@ -233,6 +234,7 @@ def test_stateful_contract_without_a_state_shape_is_refused(tmp_path: Path) -> N
         wrap_stateful(lambda w, s: (w, s), PreprocessingContract(extra={"stateful": True}))
 
 
+@pytest.mark.slow  # 20-170 s measured in the quick loop (2026-12-22, load 3-4)
 def test_bench_latency_times_approach4_beside_its_backbone() -> None:
     from walkintent.bench import bench_latency
 
