@@ -28,7 +28,7 @@ from walkintent.bench.latency import LatencyReport, LatencyRow, torch_threads
 from walkintent.data.api import load_recordings
 from walkintent.data.cache import PrepParams
 from walkintent.errors import ConfigError, WalkIntentError
-from walkintent.export import load_exported, read_contract
+from walkintent.export import is_kinematic_contract, load_exported, read_contract
 from walkintent.kinematics.depth import LegKinematics
 from walkintent.masks.depth import floor_plane
 from walkintent.models.temporal import StatefulModel, stateful_model
@@ -55,7 +55,7 @@ def is_kinematic_target(target: Path | str) -> bool:
     file = target / "model.onnx" if target.is_dir() else target
     for candidate in (file, target / "model.ts") if target.is_dir() else (file,):
         if candidate.is_file():
-            return read_contract(candidate).extra.get("input_stream") == "kinematics"
+            return is_kinematic_contract(read_contract(candidate))
     return False
 
 

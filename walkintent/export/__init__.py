@@ -20,6 +20,7 @@ from walkintent.export.contract import (
     NORMALISATION,
     PreprocessingContract,
     embed_onnx_contract,
+    is_kinematic_contract,
     read_contract,
 )
 from walkintent.export.formats import (
@@ -51,6 +52,7 @@ __all__ = [
     "embed_onnx_contract",
     "export_model",
     "export_step_model",
+    "is_kinematic_contract",
     "load_exported",
     "ort_session",
     "read_contract",

@@ -31,6 +31,7 @@ __all__ = [
     "NORMALISATION",
     "PreprocessingContract",
     "embed_onnx_contract",
+    "is_kinematic_contract",
     "read_contract",
 ]
 
@@ -186,6 +187,12 @@ def _read_onnx_entry(path: Path) -> str | None:
         meta = ort_session(path).get_modelmeta().custom_metadata_map
         return meta.get(CONTRACT_ENTRY)
     return None
+
+
+def is_kinematic_contract(contract: PreprocessingContract) -> bool:
+    """Whether a model's contract says it decodes a kinematic stream (one row of leg
+    kinematics per tick, :mod:`walkintent.kinematics`) rather than image windows."""
+    return contract.extra.get("input_stream") == "kinematics"
 
 
 def read_contract(model_path: Path | str) -> PreprocessingContract:

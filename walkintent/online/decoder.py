@@ -34,7 +34,12 @@ from torch import Tensor, nn
 
 from walkintent.data.inputs import make_input
 from walkintent.errors import WalkIntentError
-from walkintent.export import ExportedModel, PreprocessingContract, load_exported
+from walkintent.export import (
+    ExportedModel,
+    PreprocessingContract,
+    is_kinematic_contract,
+    load_exported,
+)
 from walkintent.models.stateful import is_stateful
 from walkintent.models.temporal import StatefulModel, stateful_model
 from walkintent.online.postprocess import PostProcessor
@@ -131,7 +136,7 @@ class StreamingDecoder:
         if rule is not None and postprocessor is not None:
             raise TypeError("pass the decision rule as rule= or postprocessor=, not both")
         rule = rule if rule is not None else postprocessor
-        if contract.extra.get("input_stream") == "kinematics":
+        if is_kinematic_contract(contract):
             # Its input is one row of leg kinematics per tick, measured from depth frames: RGB
             # windows would be fed to it as if they were that row.
             raise WalkIntentError(

@@ -34,7 +34,7 @@ from walkintent.data.format import TrialRecording
 from walkintent.data.labels import snapped_joy
 from walkintent.data.sequences import trial_window_ends
 from walkintent.errors import WalkIntentError
-from walkintent.export import PreprocessingContract
+from walkintent.export import PreprocessingContract, is_kinematic_contract
 from walkintent.kinematics import clips as kinematic_clips
 from walkintent.kinematics.clips import tick_features
 from walkintent.models.stateful import is_kinematic
@@ -52,11 +52,6 @@ __all__ = [
     "replay_kinematic_trials",
     "window_features",
 ]
-
-
-def is_kinematic_contract(contract: PreprocessingContract) -> bool:
-    """Whether a model's contract says it decodes a kinematic stream."""
-    return contract.extra.get("input_stream") == "kinematics"
 
 
 @dataclass
