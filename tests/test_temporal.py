@@ -20,7 +20,12 @@ from walkintent.models.temporal import (
     stateful_model,
 )
 from walkintent.run.recipe import init_from_checkpoint
-from walkintent.tasks.losses import anticipation_loss, clip_cross_entropy, previous_labels
+from walkintent.tasks.losses import (
+    anticipation_loss,
+    clip_cross_entropy,
+    clip_loss,
+    previous_labels,
+)
 
 SIZE = 32
 
@@ -155,6 +160,38 @@ def test_anticipation_loss_forgiving_the_previous_action_against_the_formula() -
     assert got > float(anticipation_loss(logits, labels, mask, since, ramp))
     with pytest.raises(ValueError, match="forgive"):
         anticipation_loss(logits, labels, mask, since, ramp, forgive="some")
+
+
+@pytest.mark.parametrize("loss", ["ce", "anticipation"])
+def test_turn_swap_weight_adds_the_opposite_turn_against_the_formula(loss: str) -> None:
+    """``swap_weight`` adds ``w · −log(1 − p)`` of the opposite turn on turn windows only, at
+    full weight right after a change; 0 leaves the loss as it was."""
+    g = torch.Generator().manual_seed(7)
+    logits = torch.randn(2, 6, 4, generator=g)
+    labels = torch.tensor([[0, 1, 2, 2, 3, 3], [1, 1, 3, 3, 2, 0]])  # 2 = right, 3 = left
+    mask = torch.ones(2, 6, dtype=torch.bool)
+    mask[1, 0] = False
+    since = torch.tensor([[5.0, 0.0, 0.0, 0.07, 0.0, 0.13], [0.1, 0.2, 0.0, 0.3, 0.0, 0.0]])
+    p = torch.softmax(logits, -1).numpy().astype(np.float64)
+    extra, count = 0.0, 0
+    for b in range(2):
+        for t in range(6):
+            if not mask[b, t]:
+                continue
+            count += 1
+            c = int(labels[b, t])
+            if c in (2, 3):
+                extra -= np.log(1 - p[b, t, 5 - c])
+    base = float(clip_loss(loss, logits, labels, mask, since))
+    got = float(clip_loss(loss, logits, labels, mask, since, swap_weight=2.5))
+    assert got == pytest.approx(base + 2.5 * extra / count, rel=1e-5)
+    assert float(clip_loss(loss, logits, labels, mask, since, swap_weight=0.0)) == base
+    no_turns = torch.zeros_like(labels)  # stop everywhere: nothing to swap
+    assert float(clip_loss(loss, logits, no_turns, mask, since, swap_weight=9.0)) == (
+        pytest.approx(float(clip_loss(loss, logits, no_turns, mask, since)), rel=1e-6)
+    )
+    with pytest.raises(ValueError, match="swap_weight"):
+        clip_loss(loss, logits, labels, mask, since, swap_weight=-1.0)
 
 
 FORMATS = ["torchscript", "export"] + (

@@ -320,6 +320,7 @@ class TemporalConfig:
     loss: str = "ce"  # ce, or anticipation (a wrong class costs more as the action goes on)
     anticipation_ramp_s: float = 0.64  # anticipation loss: full weight this long after a change
     forgive: str = "all"  # anticipation loss: the ramp forgives all wrong classes or the previous
+    swap_weight: float = 0.0  # extra cost of the opposite turn on a turn's windows (0: none)
     init_from: str | None = None  # an approach 1/2 run folder or checkpoint for the encoder
     inputs: str = (
         "frames"  # frames (window encoder + head) or kinematics (no CNN: docs/training.md)
@@ -357,6 +358,7 @@ class TemporalConfig:
         _at_least("temporal.tbptt_steps", self.tbptt_steps, 1)
         _at_least("temporal.anticipation_s", self.anticipation_s, 0.0)
         _positive("temporal.anticipation_ramp_s", self.anticipation_ramp_s)
+        _at_least("temporal.swap_weight", self.swap_weight, 0.0)
         if self.warmup is not None:
             _at_least("temporal.warmup", self.warmup, 0)
             for key in ("clip_len", "eval_clip_len"):

@@ -38,6 +38,7 @@ temporal:
   anticipation_ramp_s: 0.64
   forgive: all            # anticipation loss: the ramp forgives all wrong classes, or only the
                           # previous action (docs/training.md)
+  swap_weight: 0.0        # > 0: a turn's windows given to the opposite turn cost this much more
   init_from: null         # frames: an approach 1/2 run folder (its best checkpoint) for the encoder
 online:
   rule: paper             # kinematics: the paper rule, best on the validation participant

@@ -281,6 +281,7 @@ def temporal_module(
         loss=temporal.loss,
         anticipation_ramp_s=temporal.anticipation_ramp_s,
         forgive=temporal.forgive,
+        swap_weight=temporal.swap_weight,
         contract=contract,
         model_spec=spec,
         **dataclasses.asdict(config.optim),

@@ -26,6 +26,12 @@ head its history and carry no loss (see :class:`walkintent.data.clips.ClipDatase
   give the braking step to a turn at no cost, and a decision rule that holds an accepted action
   (the paper's 2 s) turns that flicker into a late stop. Forgiving only the ending action lets
   it keep walking while the evidence is ambiguous.
+
+  ``swap_weight`` (≥ 0, 0 = off) adds ``swap_weight · −log(1 − p_k̄)`` to every window of a
+  turn, ``k̄`` the opposite turn, at full weight from the first window. Why: the paper's rule
+  never lets a turn right follow a turn left and holds an accepted action 2 s, so a single
+  window given to the wrong direction at a turn's start costs the whole turn, while a window
+  that keeps walking costs only a little delay. Both losses take it.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from walkintent.data.schema import TURN_LEFT, TURN_RIGHT
 from walkintent.vocab import ANTICIPATION_FORGIVE, TEMPORAL_LOSSES
 
 __all__ = [
@@ -43,6 +50,7 @@ __all__ = [
     "clip_loss",
     "FORGIVE",
     "previous_labels",
+    "turn_swap_penalty",
 ]
 
 #: The losses :func:`clip_loss` knows (the config's ``temporal.loss``).
@@ -56,10 +64,32 @@ def _flat(logits: Tensor, labels: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]
     return logits.reshape(-1, logits.shape[-1])[keep], labels.reshape(-1)[keep]
 
 
-def clip_cross_entropy(logits: Tensor, labels: Tensor, mask: Tensor) -> Tensor:
-    """Mean cross-entropy over the loss windows."""
+def clip_cross_entropy(
+    logits: Tensor, labels: Tensor, mask: Tensor, swap_weight: float = 0.0
+) -> Tensor:
+    """Mean cross-entropy over the loss windows (plus the ``swap_weight`` term)."""
     flat_logits, flat_labels = _flat(logits, labels, mask)
-    return F.cross_entropy(flat_logits, flat_labels)
+    loss = F.cross_entropy(flat_logits, flat_labels, reduction="none")
+    if swap_weight:
+        loss = loss + swap_weight * turn_swap_penalty(flat_logits, flat_labels)
+    return loss.mean()
+
+
+def _log_not(log_p: Tensor) -> Tensor:
+    """``log(1 - p)``, computed stably from ``log p``."""
+    return torch.log(-torch.expm1(log_p.clamp(max=-1e-7)))
+
+
+def turn_swap_penalty(flat_logits: Tensor, flat_labels: Tensor) -> Tensor:
+    """Per window ``[N]``: ``−log(1 − p)`` of the opposite turn on turn windows, 0 elsewhere
+    (the ``swap_weight`` term of the module docstring)."""
+    opposite = torch.full_like(flat_labels, -1)
+    opposite[flat_labels == TURN_RIGHT] = TURN_LEFT
+    opposite[flat_labels == TURN_LEFT] = TURN_RIGHT
+    is_turn = opposite >= 0
+    log_not = _log_not(F.log_softmax(flat_logits, dim=1))
+    penalty = -log_not.gather(1, opposite.clamp(min=0)[:, None])[:, 0]
+    return torch.where(is_turn, penalty, torch.zeros_like(penalty))
 
 
 def previous_labels(labels: Tensor) -> Tensor:
@@ -80,6 +110,7 @@ def anticipation_loss(
     since_s: Tensor,
     ramp_s: float = 0.64,
     forgive: str = "all",
+    swap_weight: float = 0.0,
 ) -> Tensor:
     """Mean of the anticipation-weighted loss over the loss windows (see the module).
 
@@ -96,8 +127,7 @@ def anticipation_loss(
     since = since_s.reshape(-1)[keep].to(flat_logits.dtype)
     log_p = F.log_softmax(flat_logits, dim=1)
     positive = -log_p.gather(1, flat_labels[:, None])[:, 0]
-    # log(1 - p_k), computed stably from log p_k
-    log_not = torch.log(-torch.expm1(log_p.clamp(max=-1e-7)))
+    log_not = _log_not(log_p)
     wrong = torch.ones_like(log_p).scatter_(1, flat_labels[:, None], 0.0)
     ramp = (since / ramp_s).clamp(max=1.0)[:, None].expand_as(log_p)
     if forgive == "previous":
@@ -106,7 +136,10 @@ def anticipation_loss(
         forgiven |= (previous < 0)[:, None]
         ramp = torch.where(forgiven, ramp, torch.ones_like(ramp))
     negative = -(log_not * wrong * ramp).sum(dim=1)
-    return (positive + negative).mean()
+    loss = positive + negative
+    if swap_weight:
+        loss = loss + swap_weight * turn_swap_penalty(flat_logits, flat_labels)
+    return loss.mean()
 
 
 def clip_loss(
@@ -117,11 +150,14 @@ def clip_loss(
     since_s: Tensor,
     ramp_s: float = 0.64,
     forgive: str = "all",
+    swap_weight: float = 0.0,
 ) -> Tensor:
     """The loss called ``name`` (one of :data:`LOSSES`); ``ramp_s`` and ``forgive`` are the
-    anticipation loss's."""
+    anticipation loss's, ``swap_weight`` both's."""
+    if swap_weight < 0:
+        raise ValueError(f"swap_weight must be >= 0, got {swap_weight}")
     if name == "ce":
-        return clip_cross_entropy(logits, labels, mask)
+        return clip_cross_entropy(logits, labels, mask, swap_weight)
     if name == "anticipation":
-        return anticipation_loss(logits, labels, mask, since_s, ramp_s, forgive)
+        return anticipation_loss(logits, labels, mask, since_s, ramp_s, forgive, swap_weight)
     raise ValueError(f"unknown loss {name!r}; choose one of {', '.join(LOSSES)}")

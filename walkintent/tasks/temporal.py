@@ -31,6 +31,7 @@ class TemporalClassifier(IntentClassifier):
         loss: str = "ce",
         anticipation_ramp_s: float = 0.64,
         forgive: str = "all",
+        swap_weight: float = 0.0,
         **kwargs: Any,
     ) -> None:
         if loss not in LOSSES:
@@ -42,7 +43,16 @@ class TemporalClassifier(IntentClassifier):
         clips, labels, mask, since = batch[:4]
         logits = self(clips)
         hp = self.hparams
-        loss = clip_loss(hp.loss, logits, labels, mask, since, hp.anticipation_ramp_s, hp.forgive)
+        loss = clip_loss(
+            hp.loss,
+            logits,
+            labels,
+            mask,
+            since,
+            hp.anticipation_ramp_s,
+            hp.forgive,
+            hp.swap_weight,
+        )
         keep = mask.reshape(-1)
         flat_logits = logits.reshape(-1, logits.shape[-1])[keep]
         return loss, flat_logits, labels.reshape(-1)[keep]
