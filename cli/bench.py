@@ -99,8 +99,7 @@ def latency(
     Beside them: the network's GFLOPs, this machine's matmul GFLOP/s, the implied fp32 floor
     and each median's ratio to it.
     """
-    from walkintent.bench import bench_latency
-    from walkintent.bench.kinematic import bench_kinematic_latency, is_kinematic_target
+    from walkintent.bench import bench_kinematic_latency, bench_latency, is_kinematic_target
 
     if model_file is not None and is_kinematic_target(model_file):
         # approach 4 on kinematics: depth geometry + decoder step + rule per decision

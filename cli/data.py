@@ -77,25 +77,26 @@ def summary(
     quiet: Quiet = False,
 ) -> None:
     """Count images per split and class, trials per split, and the segmentation set."""
-    from walkintent.data.api import load_recordings, resolve_split
-    from walkintent.data.cache import PrepParams
-    from walkintent.data.summary import summarize
+    from walkintent.data.summary import summarize_dataset
 
-    params = PrepParams(tolerance_s=tolerance_s)
-    if bridge_ticks is not None:
-        params = PrepParams(tolerance_s=tolerance_s, bridge_ticks=bridge_ticks)
-
-    recordings = load_recordings(data_dir, progress=not quiet)
-    split = resolve_split(recordings, val=val, test=test)
     source = None if masks == "none" else masks
-    bar = _bar(f"{source} masks", show=not quiet and not as_json and source is not None)
-    result = summarize(
-        recordings, split, params, masks=source, progress=bar, mask_rejection=mask_rejection
+    root, result = summarize_dataset(
+        data_dir,
+        val=val,
+        test=test,
+        tolerance_s=tolerance_s,
+        bridge_ticks=bridge_ticks,
+        masks=source,
+        mask_rejection=mask_rejection,
+        load_progress=not quiet,
+        mask_progress=_bar(
+            f"{source} masks", show=not quiet and not as_json and source is not None
+        ),
     )
     if as_json:
         typer.echo(json.dumps(result, indent=2))
         return
-    _print_table(recordings.root, result)
+    _print_table(root, result)
 
 
 @app.command("inputs")
@@ -130,21 +131,26 @@ def inputs(
     import torch
     from rich.progress import track
 
-    from walkintent.data.api import load_recordings, resolve_split
-    from walkintent.input_check import check_inputs, plot_input_check
+    from walkintent.input_check import check_dataset_inputs, plot_input_check
 
     if threads is not None:
         torch.set_num_threads(threads)
-    recordings = load_recordings(data_dir, progress=not quiet)
-    split = resolve_split(recordings, val=val, test=test)
     bar = None
     if not quiet and not as_json:
 
         def bar(items, description):  # type: ignore[no-untyped-def]
             return track(list(items), description=description, transient=True)
 
-    result = check_inputs(
-        recordings.root, split, crop_roi=crop, size=size, quick=quick, seed=seed, progress=bar
+    result = check_dataset_inputs(
+        data_dir,
+        val=val,
+        test=test,
+        load_progress=not quiet,
+        crop_roi=crop,
+        size=size,
+        quick=quick,
+        seed=seed,
+        progress=bar,
     )
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
@@ -162,9 +168,8 @@ def _print_inputs(result: dict) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from walkintent.data.schema import CLASSES
-    from walkintent.input_check import PROBE_INPUTS
-
+    probes = list(result["baseline"])  # the probe inputs, in the report's order
+    keys = list(result["shares"]["add"])  # the classes, then "all"
     crop = "cropped" if result["crop"] else "not cropped"
     table = Table(
         title=f"Inputs of {result['dataset']} ({crop}; probe at {result['size']} px, "
@@ -173,18 +178,18 @@ def _print_inputs(result: dict) -> None:
     table.add_column("class")
     table.add_column("ADD motion", justify="right")
     table.add_column("DIF motion", justify="right")
-    for name in PROBE_INPUTS:
+    for name in probes:
         table.add_column(f"val {name if name == 'frame' else name.upper()}", justify="right")
-    for key in (*CLASSES, "all"):
+    for key in keys:
         accs = []
-        for name in PROBE_INPUTS:
+        for name in probes:
             val = result["baseline"][name]["val"]
             value = val["acc"] if key == "all" else val["per_class"][key]
             accs.append("-" if value is None else f"{100 * value:.1f} %")
         shares = (result["shares"][form][key]["motion_share"] for form in ("add", "dif"))
         table.add_row(key, *(f"{100 * v:.1f} %" for v in shares), *accs)
     train = ", ".join(
-        f"{name} {100 * result['baseline'][name]['train']['acc']:.1f} %" for name in PROBE_INPUTS
+        f"{name} {100 * result['baseline'][name]['train']['acc']:.1f} %" for name in probes
     )
     console = Console()
     console.print(table)
@@ -259,20 +264,21 @@ def kinematics(
     (degrees), overall and per speed; reads frames, writes nothing."""
     import cv2
 
-    from walkintent.data.format import open_dataset
-    from walkintent.kinematics.accuracy import MEASURES, evenly, measure_trials
+    from walkintent.kinematics.accuracy import MEASURES, measure_dataset
 
     cv2.setNumThreads(1)
-    recordings = open_dataset(data_dir)
-    chosen = recordings.trials
+    wanted = None
     if participants:
         try:
             wanted = {int(p) for p in participants.split(",") if p.strip()}
         except ValueError:
             raise typer.BadParameter("must be participant ids like 8,11,15") from None
-        chosen = [t for t in chosen if t.meta.participant in wanted]
-    chosen = evenly(chosen, trials)
-    summary = measure_trials(chosen, progress=_bar("measuring trials", not quiet and not as_json))
+    summary = measure_dataset(
+        data_dir,
+        trials=trials,
+        participants=wanted,
+        progress=_bar("measuring trials", not quiet and not as_json),
+    )
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
         return
@@ -299,15 +305,14 @@ def _print_table(root: Path, result: dict) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from walkintent.data.schema import CLASSES
-
     table = Table(title=f"Classification images — {root}")
     table.add_column("split")
-    for name in (*CLASSES, "total"):
+    columns = list(next(iter(result["classification"].values())))  # the classes, then "total"
+    for name in columns:
         table.add_column(name, justify="right")
     table.add_column("trials", justify="right")
     for part, counts in result["classification"].items():
-        row = [str(counts[name]) for name in (*CLASSES, "total")]
+        row = [str(counts[name]) for name in columns]
         table.add_row(part, *row, str(result["trials"].get(part, 0)))
     console = Console()
     console.print(table)
@@ -318,7 +323,7 @@ def _print_table(root: Path, result: dict) -> None:
             f"removes its {rule})"
         )
         seg.add_column("split")
-        names = (*CLASSES, "total", "rejected_windows", "rejected_sequences")
+        names = (*columns, "rejected_windows", "rejected_sequences")
         for name in names:
             seg.add_column(name.replace("_", " "), justify="right")
         for part, counts in result["segmentation"].items():

@@ -10,8 +10,6 @@ import typer
 from walkintent_cli.errors import user_errors
 from walkintent_cli.options import AsJson, Quiet
 
-from walkintent.errors import OutputExistsError
-
 app = typer.Typer(
     help="Import real recordings (ROS 1/2 and RealSense bags, videos) as a dataset.",
     no_args_is_help=True,
@@ -43,19 +41,10 @@ RgbFormat = Annotated[
 
 
 def _split(paths: list[Path], what: str) -> tuple[list[Path], Path]:
-    """SRC... and OUT_DIR; an OUT_DIR that is itself a recording is refused (``--force``
-    would empty it)."""
-    from walkintent.importers.bags import is_bag
-    from walkintent.importers.video import VIDEO_SUFFIXES
-
+    """SRC... and OUT_DIR (the last path)."""
     if len(paths) < 2:
         raise typer.BadParameter(f"give at least one {what} and OUT_DIR", param_hint="PATHS")
-    out_dir = paths[-1]
-    if is_bag(out_dir) or out_dir.suffix.lower() in VIDEO_SUFFIXES:
-        raise OutputExistsError(
-            f"{out_dir} is a recording, not an output folder (give OUT_DIR last)"
-        )
-    return paths[:-1], out_dir
+    return paths[:-1], paths[-1]
 
 
 def _report(report, as_json: bool) -> None:  # type: ignore[no-untyped-def]
@@ -64,7 +53,7 @@ def _report(report, as_json: bool) -> None:  # type: ignore[no-untyped-def]
         return
     from rich.console import Console
 
-    from walkintent.importers.summary import trials_table
+    from walkintent.importers.api import trials_table
 
     Console().print(trials_table(report))
     kept = f" ({report.kept} kept from an earlier import)" if report.kept else ""
@@ -107,10 +96,8 @@ def bag(
 ) -> None:
     """Import ROS 1, ROS 2 and RealSense SDK bags (colour, depth, camera info, joystick,
     velocity) into a dataset of the trial format, frames matched by header stamp."""
-    from walkintent.importers.bags import read_bag, topic_rows
-
     if print_topics:
-        from walkintent.importers.summary import print_uncut, topics_table
+        from walkintent.importers.api import print_uncut, topic_rows, topics_table
 
         for path in paths:
             rows = topic_rows(path)
@@ -119,7 +106,7 @@ def bag(
             else:
                 print_uncut(topics_table(path, rows))
         return
-    _import(paths, map_file, read_bag, "bag", rgb_format, force, resume, as_json, quiet)
+    _import(paths, map_file, "bag", rgb_format, force, resume, as_json, quiet)
 
 
 @app.command("video")
@@ -140,14 +127,11 @@ def video(
     quiet: Quiet = False,
 ) -> None:
     """Import RGB videos with a depth array (or video) and a labels CSV per trial."""
-    from walkintent.importers.video import read_video_source
-
-    _import(paths, map_file, read_video_source, "video", rgb_format, force, resume, as_json, quiet)
+    _import(paths, map_file, "video", rgb_format, force, resume, as_json, quiet)
 
 
-def _import(paths, map_file, reader, what, rgb_format, force, resume, as_json, quiet) -> None:  # type: ignore[no-untyped-def]
-    from walkintent.importers.mapping import load_map
-    from walkintent.importers.pipeline import import_sources
+def _import(paths, map_file, what, rgb_format, force, resume, as_json, quiet) -> None:  # type: ignore[no-untyped-def]
+    from walkintent.importers.api import import_recordings
 
     if map_file is None:
         raise typer.BadParameter("a mapping file is needed (docs/import.md)", param_hint="--map")
@@ -156,12 +140,11 @@ def _import(paths, map_file, reader, what, rgb_format, force, resume, as_json, q
     if rgb_format not in ("mp4", "png"):
         raise typer.BadParameter("must be 'mp4' or 'png'", param_hint="--rgb-format")
     sources, out_dir = _split(paths, what)
-    imap = load_map(map_file)
-    report = import_sources(
+    report = import_recordings(
+        what,
         sources,
         out_dir,
-        imap,
-        reader,
+        map_file,
         force=force,
         resume=True if resume else None,
         rgb_format=rgb_format,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 from typing import Annotated
@@ -24,18 +25,15 @@ def masks(
     """Masks from depth per trial: frames kept, repaired, rejected, and IoU vs silhouettes."""
     from rich.progress import track
 
-    from walkintent.data.api import load_recordings
-    from walkintent.masks.report import mask_report
+    from walkintent.masks.report import dataset_mask_report
 
-    recordings = load_recordings(data_dir, progress=not quiet)
-    trials = recordings.trials
     show = not quiet and not as_json
-    bar = track(trials, description="depth masks", transient=True) if show else None
-    result = mask_report(trials, target_fps=min(fps, recordings.info.camera.fps), progress=bar)
+    bar = functools.partial(track, description="depth masks", transient=True) if show else None
+    root, result = dataset_mask_report(data_dir, fps=fps, load_progress=not quiet, progress=bar)
     if as_json:
         typer.echo(json.dumps(result, indent=2))
         return
-    _print_table(recordings.root, result)
+    _print_table(root, result)
 
 
 def _fmt_iou(value: float | None) -> str:

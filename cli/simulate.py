@@ -152,8 +152,7 @@ def simulate_trials(
     """
     from rich.progress import track
 
-    from walkintent.replay.report import rules_text, rules_with_ceiling
-    from walkintent.replay.run import run_replay
+    from walkintent.replay.run import rules_text, rules_with_ceiling, run_replay
 
     def bar(streams):  # type: ignore[no-untyped-def]
         return track(streams, description="simulating trials", transient=True)

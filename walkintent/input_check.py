@@ -30,6 +30,7 @@ import torch
 from torch import nn
 
 from walkintent.atomic import atomic_path
+from walkintent.data.api import load_recordings, resolve_split
 from walkintent.data.datamodule import WalkIntentDataModule
 from walkintent.data.inputs import crop, make_input, resize_pad
 from walkintent.data.motion import class_shares
@@ -199,6 +200,22 @@ def check_inputs(
         "baseline": baseline,
         "verdict": _verdict(shares, baseline),
     }
+
+
+def check_dataset_inputs(
+    data_dir: Path | str | None,
+    *,
+    val: str | None = None,
+    test: str | None = None,
+    load_progress: bool = True,
+    **options: Any,
+) -> dict[str, Any]:
+    """``walkintent data inputs`` in one call: open ``data_dir`` (None: the default synthetic
+    dataset, generated on first use), resolve the split from participant ids (None: the
+    paper's) and :func:`check_inputs` it with ``options``."""
+    recordings = load_recordings(data_dir, progress=load_progress)
+    split = resolve_split(recordings, val=val, test=test)
+    return check_inputs(recordings.root, split, **options)
 
 
 def plot_input_check(result: dict[str, Any], out_png: Path) -> Path:

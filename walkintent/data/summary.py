@@ -12,8 +12,10 @@ frames.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from walkintent.data.api import load_recordings, resolve_split
 from walkintent.data.cache import FrameCache, PrepParams, get_mask_source
 from walkintent.data.coverage import TrialSequences, lost_to_gaps, missing_class_message
 from walkintent.data.format import Recordings, TrialRecording
@@ -155,3 +157,36 @@ def summarize(
             recordings, split, masks, params, cache, progress, mask_rejection
         )
     return result
+
+
+def summarize_dataset(
+    data_dir: str | Path | None,
+    *,
+    val: str | None = None,
+    test: str | None = None,
+    tolerance_s: float | None = None,
+    bridge_ticks: int | None = None,
+    masks: str | None = "depth",
+    mask_rejection: str = "sequence",
+    load_progress: bool = True,
+    mask_progress: Any = None,
+) -> tuple[Path, dict[str, Any]]:
+    """``walkintent data summary`` in one call: open ``data_dir`` (None: the default synthetic
+    dataset, generated on first use), resolve the split from participant ids (None: the
+    paper's) and :func:`summarize` it. Returns the dataset's root and the summary.
+
+    ``mask_progress``: wraps the iterable of trials whose masks are read (a progress bar)."""
+    params = PrepParams(tolerance_s=tolerance_s)
+    if bridge_ticks is not None:
+        params = PrepParams(tolerance_s=tolerance_s, bridge_ticks=bridge_ticks)
+    recordings = load_recordings(data_dir, progress=load_progress)
+    split = resolve_split(recordings, val=val, test=test)
+    result = summarize(
+        recordings,
+        split,
+        params,
+        masks=masks,
+        progress=mask_progress,
+        mask_rejection=mask_rejection,
+    )
+    return recordings.root, result

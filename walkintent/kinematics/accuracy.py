@@ -11,13 +11,14 @@ the median and 90th percentile over all ticks and feet, overall and per trial sp
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Collection, Iterable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from walkintent.data.format import TrialRecording
+from walkintent.data.format import TrialRecording, open_dataset
 from walkintent.data.schema import FEET
 from walkintent.errors import WalkIntentError
 from walkintent.kinematics.depth import measure_depth_stream
@@ -133,6 +134,23 @@ def measure_trials(
         if result is not None:
             results.append(result)
     return summarize(results)
+
+
+def measure_dataset(
+    data_dir: str | Path,
+    *,
+    trials: int | None = None,
+    participants: Collection[int] | None = None,
+    progress: Callable[[Iterable[Any]], Iterable[Any]] | None = None,
+) -> dict[str, Any]:
+    """``walkintent data kinematics`` in one call: :func:`measure_trials` over ``trials``
+    trials spread :func:`evenly` over the dataset's (all when None), only ``participants``'
+    when given."""
+    chosen = open_dataset(data_dir).trials
+    if participants is not None:
+        wanted = set(participants)
+        chosen = [t for t in chosen if t.meta.participant in wanted]
+    return measure_trials(evenly(chosen, trials), progress=progress)
 
 
 def evenly(trials: Sequence[TrialRecording], count: int | None) -> list[TrialRecording]:

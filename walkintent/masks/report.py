@@ -10,12 +10,14 @@ the mean over all those frames of all trials.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from walkintent.data.api import load_recordings
 from walkintent.data.format import TrialRecording
 from walkintent.data.sequences import downsample_indices
 from walkintent.masks.depth import DepthMaskConfig
@@ -77,3 +79,25 @@ def mask_report(
     totals: dict[str, Any] = {name: sum(r[name] for r in rows) for name in STATUS_NAMES}
     totals["iou_vs_silhouette"] = float(ious.mean()) if ious.size else None
     return {"totals": totals, "trials": rows}
+
+
+def dataset_mask_report(
+    data_dir: str | Path | None,
+    *,
+    fps: float = 15.0,
+    load_progress: bool = True,
+    progress: Callable[[Sequence[TrialRecording]], Iterable[TrialRecording]] | None = None,
+) -> tuple[Path, dict[str, Any]]:
+    """``walkintent masks`` in one call: open ``data_dir`` (None: the default synthetic dataset,
+    generated on first use) and :func:`mask_report` its trials at ``fps`` (at most the camera's).
+    Returns the dataset's root and the report.
+
+    ``progress``: wraps the trials to drive (a progress bar)."""
+    recordings = load_recordings(data_dir, progress=load_progress)
+    trials = recordings.trials
+    result = mask_report(
+        trials,
+        target_fps=min(fps, recordings.info.camera.fps),
+        progress=None if progress is None else progress(trials),
+    )
+    return recordings.root, result

@@ -73,6 +73,7 @@ from walkintent.replay.kinematic import (
 )
 from walkintent.replay.plots import plot_delays, plot_trial
 from walkintent.replay.report import (
+    rules_text,
     rules_with_ceiling,
     summarize_results,
     write_decisions_csv,
@@ -98,9 +99,13 @@ __all__ = [
     "rescore_rules",
     "run_replay",
     "replay_rule",
+    "rules_text",
+    "rules_with_ceiling",
     "trial_stream",
     "trial_streams",
 ]
+# rules_text and rules_with_ceiling (replay.report) are re-exported: the rules table that
+# ``simulate-trials`` prints after run_replay, so the CLI command imports one module.
 
 Progress = Callable[[Sequence[Any]], Iterable[Any]]
 
