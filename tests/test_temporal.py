@@ -173,15 +173,11 @@ def test_turn_swap_weight_adds_the_opposite_turn_against_the_formula(loss: str) 
     mask[1, 0] = False
     since = torch.tensor([[5.0, 0.0, 0.0, 0.07, 0.0, 0.13], [0.1, 0.2, 0.0, 0.3, 0.0, 0.0]])
     p = torch.softmax(logits, -1).numpy().astype(np.float64)
-    extra, count = 0.0, 0
-    for b in range(2):
-        for t in range(6):
-            if not mask[b, t]:
-                continue
-            count += 1
-            c = int(labels[b, t])
-            if c in (2, 3):
-                extra -= np.log(1 - p[b, t, 5 - c])
+    classes, kept = labels.numpy(), mask.numpy()
+    turn = kept & np.isin(classes, (2, 3))
+    opposite = np.where(turn, 5 - classes, 0)  # right <-> left; 0 where unused
+    p_opposite = np.take_along_axis(p, opposite[..., None], axis=-1)[..., 0]
+    extra, count = -np.log(1 - p_opposite[turn]).sum(), kept.sum()
     base = float(clip_loss(loss, logits, labels, mask, since))
     got = float(clip_loss(loss, logits, labels, mask, since, swap_weight=2.5))
     assert got == pytest.approx(base + 2.5 * extra / count, rel=1e-5)
