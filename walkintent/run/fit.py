@@ -330,7 +330,9 @@ def fit(
             _open_run(run, resume, force)
             run.begin(experiment, recordings=recordings, split=split, resume=resume)
             try:
-                metrics = _fit_run(experiment, recordings, run, resume, progress, callbacks)
+                metrics = _fit_run(
+                    _FitJob(experiment, recordings, run, resume, progress, tuple(callbacks))
+                )
             except Interrupted as interrupted:
                 try:
                     interrupted.detail = run.interrupt(interrupted.signal_name)
@@ -348,77 +350,72 @@ def fit(
     return RunResult(run.path, metrics)
 
 
-def _fit_run(
-    config: ExperimentConfig,
-    recordings: Recordings,
-    run: RunFolder,
-    resume: bool,
-    progress: bool,
-    callbacks: Sequence[L.Callback],
-) -> dict[str, Any]:
-    L.seed_everything(config.seed, workers=True, verbose=False)
-    if config.approach in CLASSIFICATION_APPROACHES:
-        return _fit_classifier(config, recordings, run, resume, progress, callbacks)
-    if config.approach == TEMPORAL_APPROACH:
-        return _fit_temporal(config, recordings, run, resume, progress, callbacks)
-    return _fit_segmentation_then_classifier(config, recordings, run, resume, progress, callbacks)
+@dataclasses.dataclass(frozen=True)
+class _FitJob:
+    """What every stage of one fit shares: the validated config, the dataset, the run folder,
+    and how to train (resuming or not, with a progress bar or not, the caller's callbacks)."""
+
+    config: ExperimentConfig
+    recordings: Recordings
+    run: RunFolder
+    resume: bool
+    progress: bool
+    callbacks: Sequence[L.Callback]
+
+    def datamodule(
+        self, *, masks: str | None = None, batch_size: int | None = None
+    ) -> WalkIntentDataModule:
+        return build_datamodule(
+            self.config, None, masks=masks, batch_size=batch_size, recordings=self.recordings
+        )
+
+
+def _fit_run(job: _FitJob) -> dict[str, Any]:
+    L.seed_everything(job.config.seed, workers=True, verbose=False)
+    if job.config.approach in CLASSIFICATION_APPROACHES:
+        return _fit_classifier(job)
+    if job.config.approach == TEMPORAL_APPROACH:
+        return _fit_temporal(job)
+    return _fit_segmentation_then_classifier(job)
 
 
 def _train_classifier_stage(
-    config: ExperimentConfig,
-    module: L.LightningModule,
-    dm: WalkIntentDataModule,
-    run: RunFolder,
-    resume: bool,
-    progress: bool,
-    callbacks: Sequence[L.Callback],
+    job: _FitJob, module: L.LightningModule, dm: WalkIntentDataModule
 ) -> dict[str, Any]:
     """Train a classifier (best by :data:`CLASSIFIER_MONITOR`), export it, plot it; returns the
     metrics summary.
 
     The focus callback (``focus.every_n_epochs``) is added here, for every classifier stage.
     """
-    callbacks = [*callbacks, *focus_callbacks(config, dm.data_dir, dm.recordings)]
+    config = job.config
+    callbacks = [*job.callbacks, *focus_callbacks(config, dm.data_dir, dm.recordings)]
     stage = _train_stage(
         config,
         module,
         dm,
-        run.path,
+        job.run.path,
         monitor=CLASSIFIER_MONITOR,
         mode="max",
         max_epochs=config.trainer.max_epochs,
-        resume=resume,
-        progress=progress,
+        resume=job.resume,
+        progress=job.progress,
         export=config.export,
         extra_callbacks=callbacks,
     )
     pairs = (("train/acc", "val/acc"), ("train/loss", "val/loss"))
-    _plots(run, pairs, stage.test.get("confusion"))
+    _plots(job.run, pairs, stage.test.get("confusion"))
     return _classification_summary(stage)
 
 
-def _fit_classifier(
-    config: ExperimentConfig,
-    recordings: Recordings,
-    run: RunFolder,
-    resume: bool,
-    progress: bool,
-    callbacks: Sequence[L.Callback],
-) -> dict[str, Any]:
-    dm = build_datamodule(config, None, recordings=recordings)
-    module = classifier_module(config, preprocessing_contract(config, dm))
-    return _train_classifier_stage(config, module, dm, run, resume, progress, callbacks)
+def _fit_classifier(job: _FitJob) -> dict[str, Any]:
+    dm = job.datamodule()
+    module = classifier_module(job.config, preprocessing_contract(job.config, dm))
+    return _train_classifier_stage(job, module, dm)
 
 
-def _fit_temporal(
-    config: ExperimentConfig,
-    recordings: Recordings,
-    run: RunFolder,
-    resume: bool,
-    progress: bool,
-    callbacks: Sequence[L.Callback],
-) -> dict[str, Any]:
+def _fit_temporal(job: _FitJob) -> dict[str, Any]:
     """Approach 4: whole-trial clips, a loss at every window, window-level val/test metrics."""
+    config = job.config
     temporal_section = config.temporal
     if temporal_section is None:
         raise ConfigError("approach 4 needs the config's temporal section")
@@ -427,39 +424,27 @@ def _fit_temporal(
             "focus.every_n_epochs: the Grad-CAM focus is not computed for "
             "approach 4 (clips); set it to 0"
         )
-    dm = build_datamodule(config, None, recordings=recordings)
+    dm = job.datamodule()
     module = temporal_module(config, preprocessing_contract(config, dm), dm)
-    summary = _train_classifier_stage(config, module, dm, run, resume, progress, callbacks)
+    summary = _train_classifier_stage(job, module, dm)
     temporal = dataclasses.asdict(temporal_section)
     temporal["warmup"] = clip_warmup(temporal_section)
     temporal["receptive_field"] = module.net.receptive_field
     return {**summary, "temporal": temporal, "evaluated_on": "every window of the val/test trials"}
 
 
-def _fit_segmentation_then_classifier(
-    config: ExperimentConfig,
-    recordings: Recordings,
-    run: RunFolder,
-    resume: bool,
-    progress: bool,
-    callbacks: Sequence[L.Callback],
-) -> dict[str, Any]:
+def _fit_segmentation_then_classifier(job: _FitJob) -> dict[str, Any]:
+    config = job.config
     seg_cfg = config.segmentation
     if seg_cfg is None:
         raise ConfigError("approach 3 needs the config's segmentation section")
-    seg_run = run.stage(SEGMENTATION_STAGE)
-    dm = build_datamodule(config, None, recordings=recordings)
+    seg_run = job.run.stage(SEGMENTATION_STAGE)
+    dm = job.datamodule()
     contract = preprocessing_contract(config, dm)
-    if resume and seg_run.metrics_file.is_file():  # stage 1 finished before the interruption
+    if job.resume and seg_run.metrics_file.is_file():  # stage 1 finished before the interruption
         seg_summary = seg_run.metrics()
     else:
-        seg_dm = build_datamodule(
-            config,
-            None,
-            masks=seg_cfg.masks,
-            batch_size=seg_cfg.batch_size,
-            recordings=recordings,
-        )
+        seg_dm = job.datamodule(masks=seg_cfg.masks, batch_size=seg_cfg.batch_size)
         seg = _train_stage(
             config,
             segmenter_module(seg_cfg, contract),
@@ -468,9 +453,9 @@ def _fit_segmentation_then_classifier(
             monitor="val/loss",
             mode="min",
             max_epochs=seg_cfg.max_epochs,
-            resume=resume,
-            progress=progress,
-            extra_callbacks=callbacks,
+            resume=job.resume,
+            progress=job.progress,
+            extra_callbacks=job.callbacks,
         )
         _plots(seg_run, (("train/dice", "val/dice"), ("train/loss", "val/loss")), None)
         seg_summary = {
@@ -483,7 +468,7 @@ def _fit_segmentation_then_classifier(
         atomic.write_json(seg_run.metrics_file, seg_summary)
 
     module = encoder_module(config, contract, seg_summary["best_checkpoint"])
-    summary = _train_classifier_stage(config, module, dm, run, resume, progress, callbacks)
+    summary = _train_classifier_stage(job, module, dm)
     return {**summary, "segmentation": seg_summary}
 
 
