@@ -17,6 +17,7 @@ import lightning.pytorch  # noqa: F401
 import numpy as np
 import pytest
 
+from walkintent.data.format import TrialRecording, open_dataset
 from walkintent.data.schema import (
     STOP,
     TURN_LEFT,
@@ -122,6 +123,24 @@ def make_dataset(
             write_trial(root, make_trial(trial_id, p, turn, tag, seg), rgb_format="png")
             tag += 1
     return root
+
+
+def write_one_trial(
+    root: Path,
+    camera: CameraInfo,
+    trial: TrialData,
+    crop_roi: tuple[int, int, int, int] | None = None,
+    **write_options: Any,
+) -> TrialRecording:
+    """A dataset of one participant's one hand-made ``trial`` under ``root`` (the whole image as
+    the crop ROI unless given), opened again: what a test of one trial's pipeline starts from.
+    ``write_options`` go to :func:`~walkintent.data.writer.write_trial`."""
+    roi = crop_roi or (0, 0, camera.width, camera.height)
+    people = (Participant(trial.meta.participant),)
+    write_dataset_info(root, DatasetInfo(root.name, camera, roi, people))
+    write_trial(root, trial, **write_options)
+    (recording,) = open_dataset(root).trials
+    return recording
 
 
 @pytest.fixture(scope="session")

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import SIZE, encoded_frames
+from conftest import SIZE, encoded_frames, write_one_trial
 
 from walkintent.data.augment import Augmenter
 from walkintent.data.cache import FrameCache, PrepParams
@@ -33,14 +33,11 @@ from walkintent.data.schema import (
     WALK,
     CameraInfo,
     Circuit,
-    DatasetInfo,
     FootContact,
-    Participant,
     TrialData,
     TrialMeta,
 )
 from walkintent.data.splits import Split
-from walkintent.data.writer import write_dataset_info, write_trial
 from walkintent.errors import ConfigError
 
 S, W, R = STOP, WALK, TURN_RIGHT
@@ -76,7 +73,6 @@ WIN_SNAPPED_AHEAD = _runs((S, 1), (W, 5), (R, 6), (W, 6), (S, 9))
 def hand_trial(tmp_path_factory: pytest.TempPathFactory) -> TrialRecording:
     root = tmp_path_factory.mktemp("hand") / "data"
     camera = CameraInfo(fps=FPS, width=SIZE, height=SIZE, fx=30.0, fy=30.0, cx=16.0, cy=16.0)
-    write_dataset_info(root, DatasetInfo("hand", camera, (8, 0, 16, SIZE), (Participant(1),)))
     meta = TrialMeta("P01_T01", 1, Circuit("right", "wide"), 0.7, "indoor", N, SYNC, ONSETS)
     data = TrialData(
         meta=meta,
@@ -86,9 +82,7 @@ def hand_trial(tmp_path_factory: pytest.TempPathFactory) -> TrialRecording:
         vel=VEL,
         contacts=[FootContact(CONTACT_S, "right", "heel_strike")],
     )
-    write_trial(root, data, rgb_format="png")
-    (trial,) = open_dataset(root).trials
-    return trial
+    return write_one_trial(root, camera, data, (8, 0, 16, SIZE), rgb_format="png")
 
 
 @pytest.fixture(scope="module")

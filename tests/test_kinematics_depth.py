@@ -9,18 +9,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import write_one_trial
 
 from walkintent.data.cache import FrameCache, PrepParams
 from walkintent.data.format import open_dataset
 from walkintent.data.schema import (
     CameraInfo,
     Circuit,
-    DatasetInfo,
-    Participant,
     TrialData,
     TrialMeta,
 )
-from walkintent.data.writer import write_dataset_info, write_trial
 from walkintent.kinematics import cache as kin_cache
 from walkintent.kinematics.accuracy import trial_errors
 from walkintent.kinematics.depth import (
@@ -274,10 +272,10 @@ def test_depth_stream_of_a_format_1_1_trial_with_a_gap(tmp_path: Path) -> None:
     n_depth = sim.meta.n_frames
     kept = np.concatenate([np.arange(0, 400), np.arange(412, n_depth)])  # 12 colour frames lost
     root = tmp_path / "data"
-    write_dataset_info(root, DatasetInfo("gap", cam, (0, 0, 48, 48), (Participant(1),)))
     meta = TrialMeta("P01_T01", 1, spec.circuit, spec.speed_mps, "indoor", len(kept), 0)
-    write_trial(
+    trial = write_one_trial(
         root,
+        cam,
         TrialData(
             meta=meta,
             rgb=sim.rgb[kept],
@@ -288,7 +286,6 @@ def test_depth_stream_of_a_format_1_1_trial_with_a_gap(tmp_path: Path) -> None:
             depth_timestamps=np.arange(n_depth) / 30.0 + 0.002,
         ),
     )
-    trial = open_dataset(root).trials[0]
     entry = FrameCache(tmp_path / "frames").trial_frames(trial)
     selection = PrepParams().frames(trial)
     stream = depth_stream(trial, cache=False)
@@ -317,12 +314,11 @@ def test_a_trial_without_floor_or_geometry_is_one_clear_error(tmp_path: Path) ->
 
     camera = CameraInfo(fps=30.0, width=16, height=16, fx=12.0, fy=12.0, cx=8.0, cy=8.0)
     root = tmp_path / "data"
-    write_dataset_info(root, DatasetInfo("dark", camera, (0, 0, 16, 16), (Participant(1),)))
     labels = np.zeros(30, dtype=np.int64)
     meta = TrialMeta("P01_T01", 1, Circuit("right", "wide"), 0.7, "indoor", 30, 0)
     trial = TrialData(
         meta, np.zeros((30, 16, 16, 3), np.uint8), np.zeros((30, 16, 16), np.uint16), labels, labels
     )
-    write_trial(root, trial, rgb_format="png")
+    recording = write_one_trial(root, camera, trial, rgb_format="png")
     with pytest.raises(ConfigError, match="P01_T01.*height_m"):
-        depth_stream(open_dataset(root).trials[0], cache=False)
+        depth_stream(recording, cache=False)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import write_one_trial
 from typer.testing import CliRunner
 
 from walkintent.data.cache import FrameCache, PrepParams
@@ -17,12 +18,9 @@ from walkintent.data.schema import (
     TRANSITIONS,
     CameraInfo,
     Circuit,
-    DatasetInfo,
-    Participant,
     TrialData,
     TrialMeta,
 )
-from walkintent.data.writer import write_dataset_info, write_trial
 from walkintent.errors import WalkIntentError
 from walkintent.kinematics.features import LEG_FEATURES, ODOMETRY_FEATURES
 from walkintent.kinematics.streams import truth_stream
@@ -182,7 +180,6 @@ def _trial_with_gaps(root: Path, kept: np.ndarray) -> TrialRecording:
         height_m=0.45,
         pitch_deg=35.0,
     )
-    write_dataset_info(root, DatasetInfo("gap", camera, (0, 0, 16, 16), (Participant(1),)))
     n = len(kept)
     labels = np.zeros(n, dtype=np.int64)
     trial = TrialData(
@@ -193,10 +190,8 @@ def _trial_with_gaps(root: Path, kept: np.ndarray) -> TrialRecording:
         vel=labels,
         rgb_timestamps=kept / 30.0,
     )
-    write_trial(
-        root, trial, rgb_format="png", extra_files={TRUTH_FILE: truth_bytes(_ramp_truth(n))}
-    )
-    return open_dataset(root).trials[0]
+    truth = {TRUTH_FILE: truth_bytes(_ramp_truth(n))}
+    return write_one_trial(root, camera, trial, rgb_format="png", extra_files=truth)
 
 
 def test_truth_stream_of_a_format_1_1_trial_with_a_gap(tmp_path: Path) -> None:
