@@ -164,7 +164,7 @@ def test_simulation_of_a_kinematic_run_reports_joy_onsets_per_speed_and_the_ceil
     out = tmp_path / "sim"
     assert "ceiling" not in run_replay(runk, out=out, plots=False)  # a library call asks
     s = run_replay(runk, out=out, plots=False, ceiling=True, force=True)
-    assert s["inputs"] == "kinematics" and s["rule"] == "paper"  # the kinematic default
+    assert s["inputs"] == "kinematics" and s["rule"] == "filter"  # the kinematic default
     decisions = list(csv.DictReader((out / "decisions.csv").open()))
     assert len(decisions) == sum(1 for _ in decisions) > 0
     for name in ("none", "paper", "filter"):
@@ -181,7 +181,7 @@ def test_simulation_of_a_kinematic_run_reports_joy_onsets_per_speed_and_the_ceil
         for group in entry["by_speed"].values():
             assert "within_window" in group and "within_window" in group["onsets"]
     # the simulated rule's by_rule entry is the top level's
-    assert s["by_rule"]["paper"]["within_window"] == s["within_window"]
+    assert s["by_rule"]["filter"]["within_window"] == s["within_window"]
     # the ceiling: synthetic only, trained on the run's train split, the same rules
     ceiling = s["ceiling"]
     assert ceiling["synthetic_only"] is True and "synthetic only" in ceiling["label"]

@@ -41,8 +41,8 @@ temporal:
   swap_weight: 0.0        # > 0: a turn's windows given to the opposite turn cost this much more
   init_from: null         # frames: an approach 1/2 run folder (its best checkpoint) for the encoder
 online:
-  rule: paper             # kinematics: the paper rule, best on the validation participant
-                          # (docs/training.md); the frames presets keep the filter
+  rule: filter            # kinematics too: ahead of the paper rule on three validation folds
+                          # (docs/training.md: 95.8 against 88.5 % within 0.64 s)
 presets:
   quick:                  # a 2-core CPU: the kinematics-only decoder, trained from scratch
     data.batch_size: 32   # clips per batch
