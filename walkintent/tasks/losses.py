@@ -71,7 +71,8 @@ def clip_cross_entropy(
     flat_logits, flat_labels = _flat(logits, labels, mask)
     loss = F.cross_entropy(flat_logits, flat_labels, reduction="none")
     if swap_weight:
-        loss = loss + swap_weight * turn_swap_penalty(flat_logits, flat_labels)
+        log_not = _log_not(F.log_softmax(flat_logits, dim=1))
+        loss = loss + swap_weight * turn_swap_penalty(log_not, flat_labels)
     return loss.mean()
 
 
@@ -80,14 +81,14 @@ def _log_not(log_p: Tensor) -> Tensor:
     return torch.log(-torch.expm1(log_p.clamp(max=-1e-7)))
 
 
-def turn_swap_penalty(flat_logits: Tensor, flat_labels: Tensor) -> Tensor:
+def turn_swap_penalty(log_not: Tensor, flat_labels: Tensor) -> Tensor:
     """Per window ``[N]``: ``−log(1 − p)`` of the opposite turn on turn windows, 0 elsewhere
-    (the ``swap_weight`` term of the module docstring)."""
+    (the ``swap_weight`` term of the module docstring). ``log_not`` ``[N, C]`` is
+    ``log(1 − p)`` of every class (:func:`_log_not`), which the anticipation loss has already."""
     opposite = torch.full_like(flat_labels, -1)
     opposite[flat_labels == TURN_RIGHT] = TURN_LEFT
     opposite[flat_labels == TURN_LEFT] = TURN_RIGHT
     is_turn = opposite >= 0
-    log_not = _log_not(F.log_softmax(flat_logits, dim=1))
     penalty = -log_not.gather(1, opposite.clamp(min=0)[:, None])[:, 0]
     return torch.where(is_turn, penalty, torch.zeros_like(penalty))
 
@@ -138,7 +139,7 @@ def anticipation_loss(
     negative = -(log_not * wrong * ramp).sum(dim=1)
     loss = positive + negative
     if swap_weight:
-        loss = loss + swap_weight * turn_swap_penalty(flat_logits, flat_labels)
+        loss = loss + swap_weight * turn_swap_penalty(log_not, flat_labels)
     return loss.mean()
 
 
