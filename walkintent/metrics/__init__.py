@@ -10,19 +10,10 @@ Online detection over a trial stream: :class:`OnlineIntentMetrics` gives ``ia, w
 Per-frame ranking of the probabilities: :class:`FrameMeanAveragePrecision` gives ``map, ap``.
 """
 
-from walkintent.metrics import functional
-from walkintent.metrics.classification import (
-    IntentAccuracy,
-    IntentConfusionMatrix,
-    IntentMetrics,
-    KerasF1,
-    KerasPrecision,
-    KerasRecall,
-    MacroF1,
-    MacroPrecision,
-    MacroRecall,
-    PaperF1,
-)
+from walkintent.metrics import classification, functional
+
+# The classification metrics are listed once, in ``classification.__all__`` (torchvision's habit).
+from walkintent.metrics.classification import *  # noqa: F403
 from walkintent.metrics.detection import FrameMeanAveragePrecision
 from walkintent.metrics.focus import CamMaskDice, CamMaskFocus, CamMaskIoU
 from walkintent.metrics.online import OnlineIntentMetrics
@@ -35,17 +26,8 @@ __all__ = [
     "CamMaskFocus",
     "CamMaskIoU",
     "FrameMeanAveragePrecision",
-    "IntentAccuracy",
-    "IntentConfusionMatrix",
-    "IntentMetrics",
-    "KerasF1",
-    "KerasPrecision",
-    "KerasRecall",
-    "MacroF1",
-    "MacroPrecision",
-    "MacroRecall",
     "OnlineIntentMetrics",
-    "PaperF1",
     "SegmentationMetrics",
     "functional",
 ]
+__all__ += classification.__all__
