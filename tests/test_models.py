@@ -18,6 +18,7 @@ from walkintent.models import (
     UNet,
     UNetClassifier,
     adapt_input_conv,
+    backbones,
     get_model,
     imagenet_cache_file,
     list_models,
@@ -26,16 +27,8 @@ from walkintent.models import (
 )
 from walkintent.models import registry as registry_module
 
-CLASSIFIERS = [
-    "mobilenet_v3_small",
-    "mobilenet_v3_small_ca",
-    "resnet18",
-    "resnet18_ca",
-    "resnet50",
-    "resnet50_ca",
-    "unet_classifier",
-    "vgg16_bn",
-]
+# Every classifier builder: the backbones module lists its own, once.
+CLASSIFIERS = sorted([*backbones.__all__, "unet_classifier"])
 SMALL = {"unet": {"base_width": 8}, "unet_classifier": {"base_width": 8}}
 
 

@@ -138,103 +138,69 @@ def _build(
     return model
 
 
-@register_model()
-def vgg16_bn(
-    num_classes: int = 4,
-    in_channels: int = 3,
-    weights: Weights = "none",
-    *,
-    attention: bool = False,
-    reduction: int = 16,
-) -> BackboneClassifier:
-    """Approach 1: VGG16-BN convolutional part (no FC layers, last max-pool kept as Keras'
+def _register(backbone: str, attention: bool, doc: str) -> Callable[..., BackboneClassifier]:
+    """Register ``backbone`` (``backbone + "_ca"`` when ``attention``) as a builder with the
+    module's signature, written once here instead of once per network and variant;
+    ``attention`` is only the default, as torchvision's and timm's variants are."""
+
+    def builder(
+        num_classes: int = 4,
+        in_channels: int = 3,
+        weights: Weights = "none",
+        *,
+        attention: bool = attention,
+        reduction: int = 16,
+    ) -> BackboneClassifier:
+        return _build(backbone, num_classes, in_channels, weights, attention, reduction)
+
+    builder.__name__ = builder.__qualname__ = f"{backbone}_ca" if attention else backbone
+    builder.__doc__ = doc
+    return register_model()(builder)
+
+
+vgg16_bn = _register(
+    "vgg16_bn",
+    attention=False,
+    doc="""Approach 1: VGG16-BN convolutional part (no FC layers, last max-pool kept as Keras'
     ``include_top=False``), tanh instead of ReLU after the last conv, GAP, linear.
 
     Grad-CAM layer: the tanh after the last conv+BN (``features.42``), i.e. the last
     convolution's activated maps before the final max-pool (twice the resolution).
     ImageNet: ``vgg16_bn-6c64b313.pth``.
-    """
-    return _build("vgg16_bn", num_classes, in_channels, weights, attention, reduction)
-
-
-@register_model()
-def resnet50(
-    num_classes: int = 4,
-    in_channels: int = 3,
-    weights: Weights = "none",
-    *,
-    attention: bool = False,
-    reduction: int = 16,
-) -> BackboneClassifier:
-    """Approach 1: ResNet-50 (He et al.) up to ``layer4``, GAP, linear. Grad-CAM: ``layer4``.
-    ImageNet: torchvision's IMAGENET1K_V1 (``resnet50-0676ba61.pth``)."""
-    return _build("resnet50", num_classes, in_channels, weights, attention, reduction)
-
-
-@register_model()
-def resnet50_ca(
-    num_classes: int = 4,
-    in_channels: int = 3,
-    weights: Weights = "none",
-    *,
-    attention: bool = True,
-    reduction: int = 16,
-) -> BackboneClassifier:
-    """Approach 2: :func:`resnet50` with channel-wise attention after ``layer4``.
-    Grad-CAM: the attention block's output."""
-    return _build("resnet50", num_classes, in_channels, weights, attention, reduction)
-
-
-@register_model()
-def resnet18(
-    num_classes: int = 4,
-    in_channels: int = 3,
-    weights: Weights = "none",
-    *,
-    attention: bool = False,
-    reduction: int = 16,
-) -> BackboneClassifier:
-    """A lighter approach 1 for the walker's computer (ImageNet: ``resnet18-f37072fd.pth``)."""
-    return _build("resnet18", num_classes, in_channels, weights, attention, reduction)
-
-
-@register_model()
-def resnet18_ca(
-    num_classes: int = 4,
-    in_channels: int = 3,
-    weights: Weights = "none",
-    *,
-    attention: bool = True,
-    reduction: int = 16,
-) -> BackboneClassifier:
-    """:func:`resnet18` with channel-wise attention after ``layer4``."""
-    return _build("resnet18", num_classes, in_channels, weights, attention, reduction)
-
-
-@register_model()
-def mobilenet_v3_small(
-    num_classes: int = 4,
-    in_channels: int = 3,
-    weights: Weights = "none",
-    *,
-    attention: bool = False,
-    reduction: int = 16,
-) -> BackboneClassifier:
-    """MobileNetV3-Small features (576 channels), GAP, linear; torchvision's 1024-wide hidden
+    """,
+)
+resnet50 = _register(
+    "resnet50",
+    attention=False,
+    doc="""Approach 1: ResNet-50 (He et al.) up to ``layer4``, GAP, linear. Grad-CAM: ``layer4``.
+    ImageNet: torchvision's IMAGENET1K_V1 (``resnet50-0676ba61.pth``).""",
+)
+resnet50_ca = _register(
+    "resnet50",
+    attention=True,
+    doc="""Approach 2: :func:`resnet50` with channel-wise attention after ``layer4``.
+    Grad-CAM: the attention block's output.""",
+)
+resnet18 = _register(
+    "resnet18",
+    attention=False,
+    doc="""A lighter approach 1 for the walker's computer (ImageNet: ``resnet18-f37072fd.pth``).""",
+)
+resnet18_ca = _register(
+    "resnet18",
+    attention=True,
+    doc=""":func:`resnet18` with channel-wise attention after ``layer4``.""",
+)
+mobilenet_v3_small = _register(
+    "mobilenet_v3_small",
+    attention=False,
+    doc="""MobileNetV3-Small features (576 channels), GAP, linear; torchvision's 1024-wide hidden
     FC layer is dropped so the head is the same as the other approaches'.
     Grad-CAM: the last conv block (``features.12``).
-    ImageNet: ``mobilenet_v3_small-047dcff4.pth``."""
-    return _build("mobilenet_v3_small", num_classes, in_channels, weights, attention, reduction)
-
-
-@register_model()
-def mobilenet_v3_small_ca(
-    num_classes: int = 4,
-    in_channels: int = 3,
-    weights: Weights = "none",
-    *,
-    attention: bool = True,
-    reduction: int = 16,
-) -> BackboneClassifier:
-    """:func:`mobilenet_v3_small` with channel-wise attention after the last conv block."""
-    return _build("mobilenet_v3_small", num_classes, in_channels, weights, attention, reduction)
+    ImageNet: ``mobilenet_v3_small-047dcff4.pth``.""",
+)
+mobilenet_v3_small_ca = _register(
+    "mobilenet_v3_small",
+    attention=True,
+    doc=""":func:`mobilenet_v3_small` with channel-wise attention after the last conv block.""",
+)
