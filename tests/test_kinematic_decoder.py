@@ -68,6 +68,8 @@ def test_temporal_inputs_are_validated() -> None:
         validate(with_overrides(base, {"temporal.init_from": "runs/approach2"}))
     with pytest.raises(ConfigError, match="pelvis exists only in the generator's truth"):
         validate(with_overrides(base, {"temporal.pelvis": True}))
+    with pytest.raises(ConfigError, match=r"temporal.min_valid must be in \[0, 1\]"):
+        validate(with_overrides(base, {"temporal.min_valid": -0.1}))
     frames = validate(with_overrides(base, {"temporal.inputs": "frames",
                                             "temporal.init_from": "runs/a2"}))  # fmt: skip
     assert frames["temporal"]["init_from"] == "runs/a2"
@@ -104,6 +106,40 @@ def test_missing_values_are_flagged_not_guessed() -> None:
     torch.testing.assert_close(encoded, torch.tensor([[1.0, 0.0, 1.0, 0.0]]))
 
 
+def test_an_outage_answers_no_measurement_and_the_rules_keep_their_decision() -> None:
+    from walkintent.online.rules import decision_rule
+    from walkintent.replay.streaming import apply_rule
+
+    torch.manual_seed(2)
+    gated = get_model("kinematic_decoder", num_features=4, hidden=8, layers=2, min_valid=0.5)
+    plain = get_model("kinematic_decoder", num_features=4, hidden=8, layers=2)
+    plain.load_state_dict(gated.state_dict())
+    gated.eval(), plain.eval()
+    clip = torch.randn(1, 12, 4)
+    clip[0, 5:9] = float("nan")  # an outage: nothing measured
+    clip[0, 3, :2] = float("nan")  # half measured: still evidence (0.5 >= min_valid)
+    clip[0, 10, :3] = float("nan")  # a quarter measured: none
+    with torch.no_grad():
+        got, want = gated(clip)[0], plain(clip)[0]
+    none = torch.tensor([t in (5, 6, 7, 8, 10) for t in range(12)])
+    assert (got[none] == 0).all()  # zero logits: the uniform distribution
+    torch.testing.assert_close(got[~none], want[~none])
+    assert not torch.allclose(want[none], torch.zeros_like(want[none]))  # 0 = the head's guess
+    stream = stateful_model(gated)  # the streamed steps gate the same ticks
+    steps = torch.cat([stream(clip[:, t]) for t in range(12)])
+    torch.testing.assert_close(steps, got, atol=1e-5, rtol=0)
+    with pytest.raises(ConfigError, match="min_valid must be in"):
+        get_model("kinematic_decoder", num_features=4, min_valid=1.5)
+
+    # a clear walk, then the outage: both rules keep walk through the uniform windows
+    probs = np.tile([0.05, 0.85, 0.05, 0.05], (40, 1))
+    probs[20:] = 0.25
+    times = np.arange(40) / 15.0
+    for name in ("paper", "filter"):
+        assert (apply_rule(decision_rule(name), probs, times) == 1).all(), name
+    assert (apply_rule(decision_rule("none"), probs, times)[20:] == 0).all()  # raw: argmax
+
+
 def test_fit_writes_a_kinematic_run_with_verified_per_step_exports(runk: Path) -> None:
     from walkintent.export import load_exported
 
@@ -122,9 +158,11 @@ def test_fit_writes_a_kinematic_run_with_verified_per_step_exports(runk: Path) -
         assert contract["exports"][fmt]["max_abs_diff"] <= 1e-4
     net = load_classifier(RunFolder(runk)).net.eval()
     assert isinstance(net, KinematicDecoder)
+    assert net.min_valid == load_config("approach4")["temporal"]["min_valid"] > 0
     clip = net.example_clip(20, torch.Generator().manual_seed(5))
     with torch.no_grad():
         want = net(clip)[0]
+    assert (want[10::3] == 0).all()  # the example clip's outage ticks: "no measurement"
     for name in ("model.ts", "model.onnx"):
         model = load_exported(runk / name).model
         assert isinstance(model, StatefulModel)

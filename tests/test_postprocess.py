@@ -64,6 +64,20 @@ def test_stateful_form_matches_and_resets():
     assert first == second == list(postprocess(raw, times(len(raw))))
 
 
+def test_a_window_without_a_unique_maximum_keeps_the_accepted_action():
+    # the kinematic decoder's "no measurement" is uniform; argmax alone would propose stop
+    pp = PostProcessor()
+    clear_walk = np.array([0.05, 0.85, 0.05, 0.05])
+    uniform = np.full(4, 0.25)
+    tie = np.array([0.45, 0.1, 0.45, 0.0])
+    decided = [pp.decide(p, t) for p, t in zip([clear_walk] * 40 + [uniform] * 40 + [tie] * 5,
+                                               times(85), strict=True)]  # fmt: skip
+    assert decided == [W] * 85
+    pp.reset()  # the first window is accepted as it is, a tie included (argmax: lowest index)
+    assert pp.decide(uniform, 0.0) == S
+    assert pp.decide(np.array([0.1, 0.1, 0.7, 0.1]), 2.0) == TR  # a unique maximum still counts
+
+
 def test_bad_arguments():
     with pytest.raises(ConfigError):
         PostProcessor(min_duration_s=-1)

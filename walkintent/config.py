@@ -328,6 +328,9 @@ class TemporalConfig:
     kinematics: str = "depth"  # inputs kinematics: depth (measured) or truth (synthetic only)
     odometry: bool = False  # inputs kinematics: add the walker's wheel speed and yaw rate
     pelvis: bool = False  # kinematics truth only: add the pelvis (the kinematic ceiling's input)
+    # inputs kinematics: a tick with less than this share of its features valid answers "no
+    # measurement" (uniform), so a rule keeps its decision through a depth outage (0: never)
+    min_valid: float = 0.0
 
     def __post_init__(self) -> None:
         _choice("temporal.inputs", self.inputs, TEMPORAL_INPUTS)
@@ -359,6 +362,7 @@ class TemporalConfig:
         _at_least("temporal.anticipation_s", self.anticipation_s, 0.0)
         _positive("temporal.anticipation_ramp_s", self.anticipation_ramp_s)
         _at_least("temporal.swap_weight", self.swap_weight, 0.0)
+        _between("temporal.min_valid", self.min_valid, 0.0, 1.0)
         if self.warmup is not None:
             _at_least("temporal.warmup", self.warmup, 0)
             for key in ("clip_len", "eval_clip_len"):

@@ -21,6 +21,9 @@ temporal:
                           # frames: the window encoder (model.*) and the head
   kinematics: depth       # the stream: depth (measured, as a real walker) or truth (synthetic)
   odometry: false         # add the walker's wheel speed and yaw rate (the paper's confound)
+  min_valid: 0.5          # a tick with less than half its features measured (a depth outage in
+                          # sunlight) answers "no measurement", so the rule keeps its decision
+                          # (docs/training.md: 0.35 -> 0.17 false switches on three validation folds)
   head: tcn               # tcn (causal dilated convolution) or gru (carries its state)
   hidden: 64
   layers: 4               # tcn: dilations 1, 2, 4, 8 (receptive field 31 windows = 2 s)

@@ -8,6 +8,11 @@ accepted at once, on the very decision that proposes it, so a correct prediction
 delayed; a change that fails is dropped (the accepted action continues) and proposed again by
 the next raw decision that still differs.
 
+A window whose probabilities have no unique maximum (the kinematic decoder's "no measurement",
+the uniform distribution, :class:`walkintent.models.KinematicDecoder`) proposes the accepted
+action, so an outage of the depth camera never becomes a command.  The paper does not say
+what a tie means; ``argmax`` would pick the lowest class index (stop).
+
 Durations are measured on the decisions' own timestamps, so dropped frames or a camera that
 runs slower than 15 Hz do not change the rule.  The first decision of a stream is accepted as
 it is.
@@ -79,8 +84,13 @@ class PostProcessor:
         return self._current
 
     def decide(self, probabilities: Sequence[float] | np.ndarray, time_s: float) -> int:
-        """The decision-rule interface: :meth:`step` on the argmax of ``probabilities``."""
-        return self.step(int(np.argmax(np.asarray(probabilities))), time_s)
+        """The decision-rule interface: :meth:`step` on the argmax of ``probabilities``; with
+        no unique maximum (no evidence), on the accepted action."""
+        p = np.asarray(probabilities).reshape(-1)
+        best = int(np.argmax(p))
+        if self._current is not None and np.count_nonzero(p == p[best]) > 1:
+            best = self._current
+        return self.step(best, time_s)
 
     def config(self) -> dict[str, Any]:
         """The parameters, JSON-ready (for summary.json)."""

@@ -229,7 +229,12 @@ def model_spec(config: ExperimentConfig, num_features: int | None = None) -> dic
             "tbptt_steps": temporal.tbptt_steps,
         }
         if kinematic_inputs(config):
-            return {"name": "kinematic_decoder", "num_features": num_features, **head}
+            return {
+                "name": "kinematic_decoder",
+                "num_features": num_features,
+                "min_valid": temporal.min_valid,
+                **head,
+            }
         return {
             "name": "temporal_decoder",
             "backbone": model.name,
