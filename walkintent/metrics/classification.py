@@ -19,6 +19,7 @@ import torch
 from torch import Tensor
 from torchmetrics import Metric
 
+from walkintent.metrics.base import check_num_classes
 from walkintent.metrics.functional.classification import (
     SCORES,
     _accuracy_compute,
@@ -58,8 +59,7 @@ class _ConfusionMatrixMetric(Metric):
 
     def __init__(self, num_classes: int = 4, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        if num_classes < 2:
-            raise ValueError(f"num_classes must be >= 2, got {num_classes}")
+        check_num_classes(num_classes)
         self.num_classes = num_classes
         self.add_state(
             "confmat",
@@ -148,8 +148,7 @@ class _ThresholdedMetric(Metric):
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
-        if num_classes < 2:
-            raise ValueError(f"num_classes must be >= 2, got {num_classes}")
+        check_num_classes(num_classes)
         _check_threshold(threshold, scores)
         self.num_classes, self.threshold, self.scores = num_classes, threshold, scores
         self.add_state("stats", default=torch.zeros(3, dtype=torch.long), dist_reduce_fx="sum")

@@ -19,9 +19,8 @@ from typing import Any
 import numpy as np
 import torch
 from torch import Tensor
-from torchmetrics import Metric
-from torchmetrics.utilities import dim_zero_cat
 
+from walkintent.metrics.base import FrameListMetric
 from walkintent.metrics.functional.online import (
     CURVES,
     _check_modes,
@@ -33,20 +32,13 @@ from walkintent.metrics.functional.online import (
 __all__ = ["OnlineIntentMetrics"]
 
 
-class OnlineIntentMetrics(Metric):
+class OnlineIntentMetrics(FrameListMetric):
     """IA, wIA, IP, cIP of one trial stream: their final values and their means over time.
 
     ``compute()`` returns ``{"ia", "wia", "ip", "cip"}`` (the value at the last decision, i.e.
     over the whole trial) and ``{"ia_mean", ...}`` (the per-trial means over time the trial table
     reports), all float64 scalars; :meth:`curves` gives the ``[T]`` curves for the plots.
     """
-
-    is_differentiable = False
-    higher_is_better: bool | None = True
-    full_state_update = False
-
-    preds: list[Tensor]
-    target: list[Tensor]
 
     def __init__(
         self,
@@ -55,28 +47,22 @@ class OnlineIntentMetrics(Metric):
         w_reading: str = "per_class",
         **kwargs: Any,
     ) -> None:
-        super().__init__(**kwargs)
-        if num_classes < 2:
-            raise ValueError(f"num_classes must be >= 2, got {num_classes}")
+        super().__init__(num_classes, **kwargs)
         _check_modes(average, w_reading)
-        self.num_classes = num_classes
         self.average = average
         self.w_reading = w_reading
-        self.add_state("preds", default=[], dist_reduce_fx="cat")
-        self.add_state("target", default=[], dist_reduce_fx="cat")
 
     def update(self, preds: Tensor | np.ndarray, target: Tensor | np.ndarray) -> None:
         """Append a batch of consecutive decisions (indices ``[B]`` or scores ``[B, n]``)."""
-        preds, target = _online_labels(preds, target, self.num_classes)
-        self.preds.append(preds.to(self.device))
-        self.target.append(target.to(self.device))
+        self._append(*_online_labels(preds, target, self.num_classes))
 
     def _stream(self) -> tuple[Tensor, Tensor]:
-        """The trial's decisions so far; a state is a tensor after a DDP sync, a list before."""
-        if isinstance(self.preds, list) and not self.preds:
+        """The trial's decisions so far."""
+        frames = self._frames()
+        if frames is None:
             empty = torch.zeros(0, dtype=torch.long, device=self.device)
             return empty, empty
-        return dim_zero_cat(self.preds), dim_zero_cat(self.target)
+        return frames
 
     def curves(self) -> dict[str, Tensor]:
         """``{"ia", "wia", "ip", "cip"}``: the ``[T]`` float64 curves of the stream so far."""
