@@ -96,35 +96,37 @@ def _imported_png_trial(bag: Path, tmp_path: Path) -> TrialRecording:
     return trial
 
 
-def test_encodings_bgr_float_depth_and_stamped_velocity(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("bag_name", "ros", "colour_encoding", "depth_encoding", "velocity_type"),
+    [
+        ("a.bag", 1, "bgr8", "32FC1", "geometry_msgs/msg/TwistStamped"),  # float metres
+        ("b", 2, "png", "compressedDepth", "nav_msgs/msg/Odometry"),  # PNG is lossless
+    ],
+)
+def test_encodings_and_velocity_types(
+    tmp_path: Path,
+    bag_name: str,
+    ros: int,
+    colour_encoding: str,
+    depth_encoding: str,
+    velocity_type: str,
+) -> None:
     c = content(
         n=24,
-        colour_encoding="bgr8",
-        depth_encoding="32FC1",
-        velocity_type="geometry_msgs/msg/TwistStamped",
+        colour_encoding=colour_encoding,
+        depth_encoding=depth_encoding,
+        velocity_type=velocity_type,
     )
-    metres = c.depth.astype(np.float32) / 1000.0
-    metres[0, 0, 0] = np.nan  # no reading
-    c.depth = metres
-    trial = _imported_png_trial(write_bag(tmp_path / "a.bag", c, ros=1), tmp_path)
+    expected_depth = c.depth
+    if depth_encoding == "32FC1":
+        metres = c.depth.astype(np.float32) / 1000.0
+        metres[0, 0, 0] = np.nan  # no reading: depth 0
+        c.depth = metres
+        expected_depth = np.nan_to_num(np.rint(metres.astype(np.float64) * 1000), nan=0)
+        expected_depth = expected_depth.astype(np.uint16)
+    trial = _imported_png_trial(write_bag(tmp_path / bag_name, c, ros=ros), tmp_path)
     np.testing.assert_array_equal(trial.read_rgb(), c.rgb)
-    depth = trial.read_depth_stream()
-    expected = np.nan_to_num(np.rint(metres.astype(np.float64) * 1000), nan=0).astype(np.uint16)
-    np.testing.assert_array_equal(depth, expected)
-    assert depth[0, 0, 0] == 0
-    np.testing.assert_array_equal(trial.vel, c.vel)
-
-
-def test_compressed_colour_and_depth_with_odometry_ros2(tmp_path: Path) -> None:
-    c = content(
-        n=24,
-        colour_encoding="png",
-        depth_encoding="compressedDepth",
-        velocity_type="nav_msgs/msg/Odometry",
-    )
-    trial = _imported_png_trial(write_bag(tmp_path / "b", c, ros=2), tmp_path)
-    np.testing.assert_array_equal(trial.read_rgb(), c.rgb)  # PNG is lossless
-    np.testing.assert_array_equal(trial.read_depth_stream(), c.depth)
+    np.testing.assert_array_equal(trial.read_depth_stream(), expected_depth)
     np.testing.assert_array_equal(trial.vel, c.vel)
     np.testing.assert_array_equal(trial.joy, c.joy)
 
