@@ -19,10 +19,6 @@ import numpy as np
 
 from walkintent.data.datamodule import WalkIntentDataModule
 from walkintent.data.schema import (
-    STOP,
-    TURN_LEFT,
-    TURN_RIGHT,
-    WALK,
     CameraInfo,
     Circuit,
     DatasetInfo,
@@ -32,6 +28,7 @@ from walkintent.data.schema import (
 )
 from walkintent.data.splits import Split
 from walkintent.data.writer import write_dataset_info, write_trial
+from walkintent.synthetic.circuits import phase_classes
 
 SIZE = 160
 SEG = 96
@@ -45,14 +42,13 @@ def generate(root: Path, participants: int = 5, trials: int = 4) -> Split:
     yy, xx = np.mgrid[0:SIZE, 0:SIZE].astype(np.float32)
     for p in range(1, participants + 1):
         for t in range(trials):
-            turn = TURN_RIGHT if t % 2 == 0 else TURN_LEFT
-            labels = np.repeat([STOP, WALK, turn, WALK, STOP], SEG)
+            circuit = Circuit("right" if t % 2 == 0 else "left", "wide")
+            labels = np.repeat(phase_classes(circuit), SEG)
             n = len(labels)
             phase = np.arange(n, dtype=np.float32)[:, None, None] * 0.2
             base = 127 + 100 * np.sin(xx / 9.0 + phase) * np.cos(yy / 13.0 - phase / 2)
             rgb = np.repeat(base[..., None], 3, axis=3).astype(np.uint8)
-            meta = TrialMeta(f"P{p:02d}_T{t + 1:02d}", p, Circuit("right" if turn == TURN_RIGHT
-                             else "left", "wide"), 0.7, "bench", n)  # fmt: skip
+            meta = TrialMeta(f"P{p:02d}_T{t + 1:02d}", p, circuit, 0.7, "bench", n)
             depth = np.full((n, SIZE, SIZE), 1000, np.uint16)
             write_trial(root, TrialData(meta, rgb, depth, labels, labels.copy()))
     return Split(train=tuple(range(1, participants - 1)), val=(participants - 1,),

@@ -20,8 +20,6 @@ import pytest
 from walkintent.data.format import TrialRecording, open_dataset
 from walkintent.data.schema import (
     STOP,
-    TURN_LEFT,
-    TURN_RIGHT,
     WALK,
     CameraInfo,
     Circuit,
@@ -34,6 +32,8 @@ from walkintent.data.schema import (
 from walkintent.data.writer import write_dataset_info, write_trial
 
 SIZE = 32
+#: The hand-made datasets' camera: 30 fps, SIZE x SIZE pixels, the principal point centred.
+CAMERA = CameraInfo(fps=30.0, width=SIZE, height=SIZE, fx=30.0, fy=30.0, cx=16.0, cy=16.0)
 
 
 @pytest.fixture(scope="session")
@@ -87,15 +87,15 @@ def encoded_frames(n: int, tag: int) -> np.ndarray:
 def make_trial(
     trial_id: str, participant: int, turn: str, tag: int, seg: Sequence[int] = (SEG,) * 5
 ) -> TrialData:
-    turn_class = TURN_RIGHT if turn == "right" else TURN_LEFT
-    joy, vel = circuit_labels(turn_class, seg)
+    circuit = Circuit(turn, "wide")
+    joy, vel = circuit_labels(circuit.turn_class, seg)
     n = len(vel)
     contacts = [
         FootContact(round(t, 3), "left" if k % 2 else "right", "heel_strike")
         for k, t in enumerate(np.arange(0.2, n / 30.0 - 0.5, 0.5))
     ]
     return TrialData(
-        meta=TrialMeta(trial_id, participant, Circuit(turn, "wide"), 0.7, "indoor", n, 6),
+        meta=TrialMeta(trial_id, participant, circuit, 0.7, "indoor", n, 6),
         rgb=encoded_frames(n, tag),
         depth=np.full((n, SIZE, SIZE), 1000, dtype=np.uint16),
         joy=joy,
@@ -111,9 +111,8 @@ def make_dataset(
     short: Sequence[str] = (),
 ) -> Path:
     """Write a dataset; trial ids in ``short`` get a 30-frame (15 at 15 Hz) turn."""
-    camera = CameraInfo(fps=30.0, width=SIZE, height=SIZE, fx=30.0, fy=30.0, cx=16.0, cy=16.0)
     people = tuple(Participant(p) for p in participants)
-    write_dataset_info(root, DatasetInfo("tiny", camera, (8, 0, 16, SIZE), people))
+    write_dataset_info(root, DatasetInfo("tiny", CAMERA, (8, 0, 16, SIZE), people))
     tag = 0
     for p in participants:
         for t in range(trials_per_participant):

@@ -8,13 +8,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from conftest import SIZE, make_trial
+from conftest import CAMERA, SIZE, make_trial
 from typer.testing import CliRunner
 from walkintent_cli.main import app
 
 from walkintent.data.check import MAX_FRAME_PROBLEMS, check_dataset
 from walkintent.data.frames import write_npz_array
-from walkintent.data.schema import CameraInfo, DatasetInfo, Participant
+from walkintent.data.schema import DatasetInfo, Participant
 from walkintent.data.writer import write_dataset_info, write_trial
 from walkintent.errors import RecordingFormatError
 
@@ -24,9 +24,8 @@ TRIALS = (("P01_T01", 1, "png", "npz"), ("P01_T02", 1, "mp4", "png"), ("P02_T01"
 
 
 def _dataset(root: Path) -> Path:
-    camera = CameraInfo(fps=30.0, width=SIZE, height=SIZE, fx=30.0, fy=30.0, cx=16.0, cy=16.0)
     people = (Participant(1), Participant(2))
-    write_dataset_info(root, DatasetInfo("tiny", camera, (8, 0, 16, SIZE), people))
+    write_dataset_info(root, DatasetInfo("tiny", CAMERA, (8, 0, 16, SIZE), people))
     for tag, (trial_id, participant, rgb, depth) in enumerate(TRIALS):
         trial = make_trial(trial_id, participant, "right", tag, seg=(6,) * 5)
         if tag == 0:

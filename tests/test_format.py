@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import CAMERA, SIZE
 
 from walkintent.data.format import open_dataset
 from walkintent.data.schema import (
-    CameraInfo,
     Circuit,
     DatasetInfo,
     FootContact,
@@ -22,7 +22,6 @@ from walkintent.data.schema import (
 from walkintent.data.writer import write_dataset_info, write_trial
 from walkintent.errors import RecordingFormatError, WalkIntentError
 
-SIZE = 32
 N_FRAMES = 24
 
 
@@ -50,9 +49,8 @@ def _trial(trial_id: str = "P01_T01", participant: int = 1, seed: int = 0) -> Tr
 
 
 def _info(participants: int = 1) -> DatasetInfo:
-    camera = CameraInfo(fps=30.0, width=SIZE, height=SIZE, fx=30.0, fy=30.0, cx=16.0, cy=16.0)
     people = tuple(Participant(i, "F", 25.0, 60.0, 165.0) for i in range(1, participants + 1))
-    return DatasetInfo(name="test", camera=camera, crop_roi=(8, 0, 16, SIZE), participants=people)
+    return DatasetInfo(name="test", camera=CAMERA, crop_roi=(8, 0, 16, SIZE), participants=people)
 
 
 def _one_trial_dataset(root: Path, rgb_format: str, depth_format: str) -> Path:

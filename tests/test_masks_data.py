@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import SIZE, make_dataset, make_trial
+from conftest import CAMERA, SIZE, make_dataset, make_trial
 
 from walkintent.data.augment import AugmentConfig, Augmenter
 from walkintent.data.cache import FrameCache
@@ -24,7 +24,7 @@ from walkintent.data.datamodule import WalkIntentDataModule
 from walkintent.data.datasets import WindowDataset
 from walkintent.data.format import TrialRecording, open_dataset
 from walkintent.data.inputs import make_input, make_mask, resize_mask, window_union
-from walkintent.data.schema import CameraInfo, DatasetInfo, Participant
+from walkintent.data.schema import DatasetInfo, Participant
 from walkintent.data.splits import Split
 from walkintent.data.writer import write_dataset_info, write_trial
 from walkintent.errors import ConfigError
@@ -58,9 +58,8 @@ def expected_union(camera_frames: np.ndarray) -> np.ndarray:
 
 
 def write_silhouette_dataset(root: Path, participants: tuple[int, ...] = (1, 2, 3)) -> Path:
-    camera = CameraInfo(fps=30.0, width=SIZE, height=SIZE, fx=30.0, fy=30.0, cx=16.0, cy=16.0)
     people = tuple(Participant(p) for p in participants)
-    write_dataset_info(root, DatasetInfo("tiny-sil", camera, ROI, people, synthetic=True))
+    write_dataset_info(root, DatasetInfo("tiny-sil", CAMERA, ROI, people, synthetic=True))
     for p in participants:
         for t in range(2):
             trial = make_trial(f"P{p:02d}_T{t + 1:02d}", p, "right" if t == 0 else "left", 0)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import circuit_labels
+from conftest import CAMERA, circuit_labels
 
 from walkintent.data.format import Recordings, TrialRecording
 from walkintent.data.schema import (
@@ -14,7 +14,6 @@ from walkintent.data.schema import (
     TURN_LEFT,
     TURN_RIGHT,
     WALK,
-    CameraInfo,
     Circuit,
     DatasetInfo,
     FootContact,
@@ -138,9 +137,8 @@ def test_snap_keeps_transition_order() -> None:
 def _fake_trial(trial_id: str, participant: int, turn: int) -> TrialRecording:
     joy, vel = circuit_labels(turn)
     meta = TrialMeta(trial_id, participant, Circuit("right", "wide"), 0.7, "", len(vel))
-    camera = CameraInfo(30.0, 32, 32, 30.0, 30.0, 16.0, 16.0)
     missing = Path("/nonexistent")
-    return TrialRecording(missing, meta, camera, joy, vel, None, missing, missing, None)
+    return TrialRecording(missing, meta, CAMERA, joy, vel, None, missing, missing, None)
 
 
 def test_paper_counts() -> None:
