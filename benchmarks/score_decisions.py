@@ -10,9 +10,9 @@ switches per trial and the whole-trial ACC; printed beside the summary's figures
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +22,12 @@ from walkintent.replay.delays import false_switches, ground_truth_transitions, t
 
 
 def main() -> None:
-    sim = Path(sys.argv[1])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("replay", type=Path, help="a simulate-trials output folder")
+    sim = parser.parse_args().replay
+    for name in ("summary.json", "decisions.csv"):
+        if not (sim / name).is_file():
+            parser.error(f"{sim / name}: not found (give a simulate-trials output folder)")
     summary = json.loads((sim / "summary.json").read_text())
     rows: dict[str, list[dict[str, str]]] = {}
     with (sim / "decisions.csv").open() as f:
