@@ -16,6 +16,8 @@ from typing import Any
 import lightning.pytorch  # noqa: F401
 import numpy as np
 import pytest
+import torch
+from torch import nn
 
 from walkintent.data.format import TrialRecording, open_dataset
 from walkintent.data.schema import (
@@ -160,6 +162,33 @@ def tiny_fit_options(max_epochs: int) -> list[str]:
         "--set", "callbacks.precise_bn_batches=1", "--set", "export.formats=[torchscript]",
         "--quiet",
     ]  # fmt: skip
+
+
+class TinyCNN(nn.Module):
+    """A small random CNN (seed 0), enough to make every window's output different: the network
+    of the tests that check the plumbing around one (export, streaming, replay), not its skill.
+
+    One convolution (``width`` channels; ``relu`` after it when asked), the spatial mean times
+    ``scale`` (so the logits are far apart), then a linear layer to the 4 classes."""
+
+    def __init__(
+        self,
+        width: int = 8,
+        *,
+        stride: int = 1,
+        padding: int = 0,
+        relu: bool = False,
+        scale: float = 20.0,
+    ) -> None:
+        super().__init__()
+        torch.manual_seed(0)
+        conv = nn.Conv2d(3, width, 3, stride=stride, padding=padding)
+        self.features = nn.Sequential(conv, nn.ReLU()) if relu else conv
+        self.head = nn.Linear(width, 4)
+        self.scale = scale
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.features(x).mean(dim=(2, 3)) * self.scale)
 
 
 def quiet_trainer(**kwargs: Any) -> lightning.pytorch.Trainer:

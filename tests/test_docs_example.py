@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from torch import nn
+from conftest import TinyCNN
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 GUIDE = DOCS / "lightning-modules.md"
@@ -62,17 +62,6 @@ def test_the_worked_example_runs(tmp_path: Path) -> None:
     assert (tmp_path / "runs" / "tiny_cnn" / "export" / "model.ts").is_file()
 
 
-class _Net(nn.Module):
-    def __init__(self) -> None:
-        super().__init__()
-        torch.manual_seed(0)
-        self.conv = nn.Conv2d(3, 8, 3, stride=2)
-        self.fc = nn.Linear(8, 4)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.fc(self.conv(x).mean(dim=(2, 3)) * 10.0)
-
-
 @pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:FutureWarning")
 def test_the_walker_side_preparation_matches_training(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
@@ -83,7 +72,8 @@ def test_the_walker_side_preparation_matches_training(
 
     roi = [4, 2, 20, 28]
     contract = {"input_form": "add", "crop": True, "crop_roi": roi, "image_size": 24}
-    export_model(_Net(), torch.rand(2, 3, 24, 24), tmp_path, contract, ("torchscript",))
+    net = TinyCNN(8, stride=2, scale=10.0)
+    export_model(net, torch.rand(2, 3, 24, 24), tmp_path, contract, ("torchscript",))
     monkeypatch.chdir(tmp_path)  # the guide loads "model.ts"
     guide: dict = {}
     exec(compile(guide_code(DEPLOYMENT), str(DEPLOYMENT), "exec"), guide)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import TinyCNN
 from sklearn.metrics import average_precision_score
 from torch import nn
 from typer.testing import CliRunner
@@ -35,15 +36,9 @@ def contract() -> PreprocessingContract:
         "frame_size": [SIZE, SIZE]})  # fmt: skip
 
 
-class TinyNet(nn.Module):
-    def __init__(self) -> None:
-        super().__init__()
-        torch.manual_seed(0)
-        self.conv = nn.Conv2d(3, 4, 3, stride=2)
-        self.head = nn.Linear(4, 4)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.head(self.conv(x).mean(dim=(2, 3)) * 20.0)
+def tiny_net() -> TinyCNN:
+    """The network of these tests: 4 channels, stride 2."""
+    return TinyCNN(4, stride=2)
 
 
 class Oracle(nn.Module):
@@ -82,13 +77,13 @@ class NoisyOracle(nn.Module):
 @pytest.fixture(scope="module")
 def model_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("export")
-    export_model(TinyNet(), torch.rand(2, 3, 16, 16), out, contract(), ("torchscript",))
+    export_model(tiny_net(), torch.rand(2, 3, 16, 16), out, contract(), ("torchscript",))
     return out / "model.ts"
 
 
 def _stream(data: Path, trial_index: int = 0) -> TrialWindowDataset:
     rec = open_dataset(data)
-    decoder = StreamingDecoder(TinyNet(), contract())
+    decoder = StreamingDecoder(tiny_net(), contract())
     return trial_streams(rec, [3], decoder, FrameCache())[trial_index]
 
 
@@ -109,7 +104,7 @@ def test_oracle_scores_perfectly_and_detects_on_time(tiny_synthetic: Path) -> No
 
 def test_decisions_match_a_batched_run(tiny_synthetic: Path) -> None:
     stream = _stream(tiny_synthetic, 1)
-    net = TinyNet().eval()
+    net = tiny_net().eval()
     result = stream_trial(StreamingDecoder(net, contract()), stream)
     with torch.no_grad():
         batch = torch.stack([stream[i][0] for i in range(len(stream))])
@@ -195,10 +190,10 @@ def test_rules_filter_and_none(tiny_synthetic: Path, model_file: Path, tmp_path:
     assert summary["rule_params"]["dwell_s"] == 1.0 and summary["trials"] == 12
     assert 0.0 <= summary["acc_post"] <= 1.0
     stream = _stream(tiny_synthetic)
-    raw = stream_trial(StreamingDecoder(TinyNet(), contract(), decision_rule("none")), stream)
+    raw = stream_trial(StreamingDecoder(tiny_net(), contract(), decision_rule("none")), stream)
     np.testing.assert_array_equal(raw.post, raw.raw)
     filtered = stream_trial(
-        StreamingDecoder(TinyNet(), contract(), rule=decision_rule("filter")), stream
+        StreamingDecoder(tiny_net(), contract(), rule=decision_rule("filter")), stream
     )
     np.testing.assert_array_equal(filtered.raw, raw.raw)
     pairs = set(zip(filtered.post[:-1].tolist(), filtered.post[1:].tolist(), strict=True))
@@ -322,14 +317,14 @@ def test_run_replay_writes_the_new_figures(
 
 def _run_with_online(tmp_path: Path, online: str, monkeypatch: pytest.MonkeyPatch) -> Path:
     """A run folder with only a config.yaml whose ``online`` section is given; its network is
-    TinyNet (a real run's would cost minutes on the tiny data: the rule is what is tested)."""
+    tiny_net() (a real run's would cost minutes on the tiny data: the rule is what is tested)."""
     run = tmp_path / "run"
     run.mkdir()
     (run / "config.yaml").write_text(f"name: fake\nonline:\n{online}")
 
     def from_path(source: Path, rule: object = None, device: str = "cpu") -> StreamingDecoder:
         assert Path(source) == run
-        return StreamingDecoder(TinyNet(), contract(), rule)
+        return StreamingDecoder(tiny_net(), contract(), rule)
 
     monkeypatch.setattr(replay_run, "streaming_decoder", from_path)
     return run

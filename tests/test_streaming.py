@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from conftest import make_fake_run
+from conftest import TinyCNN, make_fake_run
 from torch import Tensor, nn
 from typer.testing import CliRunner
 from walkintent_cli.main import app
@@ -43,17 +43,9 @@ CONTRACT = PreprocessingContract(
 NO_POSTPROCESSING = (0.0, ())
 
 
-class TinyNet(nn.Module):
-    """A small random CNN: enough to make every window's output different."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        torch.manual_seed(0)
-        self.features = nn.Sequential(nn.Conv2d(3, 8, 3, padding=1), nn.ReLU())
-        self.head = nn.Linear(8, 4)
-
-    def forward(self, x: Tensor) -> Tensor:
-        return self.head(self.features(x).mean(dim=(2, 3)) * 20.0)
+def tiny_net() -> TinyCNN:
+    """The network of these tests: 8 padded channels and a ReLU (outputs differ per window)."""
+    return TinyCNN(8, padding=1, relu=True)
 
 
 class MeanClassNet(nn.Module):
@@ -103,10 +95,10 @@ def grey_ramp(n: int, step: int = 12) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def export_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """TinyNet exported as model.ts and model.pt2 with CONTRACT."""
+    """tiny_net() exported as model.ts and model.pt2 with CONTRACT."""
     out = tmp_path_factory.mktemp("tiny-export")
     example = torch.rand(2, 3, SIZE, SIZE)
-    export_model(TinyNet(), example, out, CONTRACT, formats=("torchscript", "export"))
+    export_model(tiny_net(), example, out, CONTRACT, formats=("torchscript", "export"))
     return out
 
 
@@ -120,7 +112,7 @@ def ramp_video(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_decisions_equal_a_batched_run() -> None:
-    frames, model = random_frames(30), TinyNet()
+    frames, model = random_frames(30), tiny_net()
     decoder = StreamingDecoder(model, CONTRACT, PostProcessor(*NO_POSTPROCESSING))
     decisions = list(decoder.decode(zip(frames, times(30), strict=True)))
     want = batched_probabilities(model, frames, CONTRACT)
@@ -135,7 +127,7 @@ def test_decisions_equal_a_batched_run() -> None:
 
 
 def test_no_decision_before_a_full_window() -> None:
-    decoder = StreamingDecoder(TinyNet(), CONTRACT)
+    decoder = StreamingDecoder(tiny_net(), CONTRACT)
     frames = random_frames(5)
     results = [decoder.push(frame, t) for frame, t in zip(frames, times(5), strict=True)]
     assert results[:3] == [None, None, None]
@@ -165,7 +157,7 @@ def test_postprocessing_is_applied_to_a_flickering_model() -> None:
 
 
 def test_bad_frames_are_refused() -> None:
-    decoder = StreamingDecoder(TinyNet(), CONTRACT)
+    decoder = StreamingDecoder(tiny_net(), CONTRACT)
     with pytest.raises(FrameError, match="uint8"):
         decoder.push(random_frames(1)[0].astype(np.float32), 0.0)
     with pytest.raises(ValueError, match=r"\[H, W, 3\]"):
@@ -180,14 +172,14 @@ def test_a_kinematic_decoder_is_refused_rgb_frames() -> None:
     it windows as if they were rows, so it is a clear error naming what to use instead."""
     contract = PreprocessingContract(extra={"input_stream": "kinematics", "stateful": True})
     with pytest.raises(WalkIntentError, match="leg kinematics.*simulate-trials"):
-        StreamingDecoder(TinyNet(), contract)
+        StreamingDecoder(tiny_net(), contract)
 
 
 @pytest.mark.parametrize("name", ["model.ts", "model.pt2", "."])
 def test_exported_model_decodes_like_the_eager_one(export_dir: Path, name: str) -> None:
     frames = random_frames(12, seed=1)
     stream = list(zip(frames, times(12), strict=True))
-    eager = list(StreamingDecoder(TinyNet(), CONTRACT).decode(stream))
+    eager = list(StreamingDecoder(tiny_net(), CONTRACT).decode(stream))
     exported = list(StreamingDecoder.from_exported(export_dir / name).decode(stream))
 
     assert [d.raw_class for d in exported] == [d.raw_class for d in eager]
@@ -265,7 +257,7 @@ def test_ctrl_c_stops_the_stream_cleanly(ramp_video: Path) -> None:
         records.append(record)
 
     source = video_frames(ramp_video)
-    summary = run_stream(StreamingDecoder(TinyNet(), CONTRACT), source, emit)
+    summary = run_stream(StreamingDecoder(tiny_net(), CONTRACT), source, emit)
     assert summary.stopped == "interrupted" and summary.decisions == 2
     assert not source._capture.isOpened()
     assert "2 decisions" in summary.line()
@@ -398,7 +390,7 @@ def test_stream_runs_an_onnx_and_an_int8_file_alone(tmp_path: Path, ramp_video: 
     """`stream` on a lone ONNX file, fp32 (decodes as eager) and int8 (its contract inside)."""
     from walkintent.export.int8 import quantize_onnx
 
-    export_model(TinyNet(), torch.rand(2, 3, SIZE, SIZE), tmp_path, CONTRACT, ("onnx",))
+    export_model(tiny_net(), torch.rand(2, 3, SIZE, SIZE), tmp_path, CONTRACT, ("onnx",))
     frames = random_frames(12, seed=1)
     windows = np.stack([frames[i : i + 4] for i in range(8)])
     images = make_inputs(windows, "dif", SIZE, CONTRACT.crop_roi)
@@ -409,7 +401,7 @@ def test_stream_runs_an_onnx_and_an_int8_file_alone(tmp_path: Path, ramp_video: 
     (alone / "model.onnx").write_bytes((tmp_path / "model.onnx").read_bytes())
 
     stream = list(zip(frames, times(12), strict=True))
-    eager = [d.raw_class for d in StreamingDecoder(TinyNet(), CONTRACT).decode(stream)]
+    eager = [d.raw_class for d in StreamingDecoder(tiny_net(), CONTRACT).decode(stream)]
     fp32 = StreamingDecoder.from_exported(alone / "model.onnx")
     assert fp32.contract == CONTRACT  # from the file's metadata: no contract.json here
     assert [d.raw_class for d in fp32.decode(stream)] == eager
