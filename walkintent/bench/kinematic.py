@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from walkintent.bench.compute import MATMUL_REPEATS, MATMUL_SIZE, matmul_gflops_per_s
-from walkintent.bench.latency import LatencyReport, LatencyRow, torch_threads
+from walkintent.bench.compute import matmul_gflops_per_s
+from walkintent.bench.latency import LatencyReport, LatencyRow, compute_floor, torch_threads
 from walkintent.data.api import load_recordings
 from walkintent.data.cache import PrepParams
 from walkintent.errors import ConfigError, WalkIntentError
@@ -176,11 +176,7 @@ def bench_kinematic_latency(
         f"{width} features)",
         rows=tuple(rows),
         notes=notes,
-        gflops=None,
-        matmul_gflops_per_s=matmul,
-        matmul_size=MATMUL_SIZE,
-        matmul_repeats=MATMUL_REPEATS,
-        lower_bound_ms=None,
+        **compute_floor(None, matmul),
         preprocess_median_ms=geometry_ms,
         image_size=contract.image_size,
         input_form="kinematics",

@@ -115,6 +115,19 @@ class LatencyReport:
         return asdict(self)
 
 
+def compute_floor(gflops: float | None, matmul: float) -> dict[str, Any]:
+    """A :class:`LatencyReport`'s compute-floor fields, the same for every benchmark: the matmul
+    rate ``matmul`` and how it was measured, and ``gflops`` over it in ms (None without
+    ``gflops``), the floor that every row's median is divided by."""
+    return {
+        "gflops": gflops,
+        "matmul_gflops_per_s": matmul,
+        "matmul_size": MATMUL_SIZE,
+        "matmul_repeats": MATMUL_REPEATS,
+        "lower_bound_ms": None if gflops is None else gflops / matmul * 1e3,
+    }
+
+
 @contextmanager
 def torch_threads(threads: int | None) -> Iterator[int]:
     """Use ``threads`` intra-op threads inside the block (torch's default when ``None``)."""
@@ -323,11 +336,7 @@ def bench_latency(
         model=runtimes.model_name,
         rows=rows,
         notes=tuple(notes),
-        gflops=gflops,
-        matmul_gflops_per_s=matmul,
-        matmul_size=MATMUL_SIZE,
-        matmul_repeats=MATMUL_REPEATS,
-        lower_bound_ms=None if gflops is None else gflops / matmul * 1e3,
+        **compute_floor(gflops, matmul),
         preprocess_median_ms=preprocess_ms,
         image_size=contract.image_size,
         input_form=contract.input_form,
