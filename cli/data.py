@@ -18,6 +18,11 @@ app = typer.Typer(help="Inspect datasets.", no_args_is_help=True)
 
 T = TypeVar("T")
 
+#: ``--val`` of the commands that split a dataset as fit does (summary, inputs).
+Val = Annotated[
+    str | None, typer.Option(help="Validation participants, e.g. '5' (default: the paper's).")
+]
+
 
 def _bar(description: str, show: bool) -> Callable[[Iterable[T]], Iterable[T]] | None:
     """A transient progress bar over a command's items, or None when it must not draw one
@@ -34,9 +39,7 @@ def _bar(description: str, show: bool) -> Callable[[Iterable[T]], Iterable[T]] |
 def summary(
     data_dir: DataArgument = None,
     as_json: AsJson = False,
-    val: Annotated[
-        str | None, typer.Option(help="Validation participants, e.g. '5' (default: the paper's).")
-    ] = None,
+    val: Val = None,
     test: Annotated[
         str | None,
         typer.Option(help="Test participants, e.g. '8,11,15'; train is everyone else."),
@@ -114,9 +117,7 @@ def inputs(
         ),
     ] = False,
     seed: Annotated[int, typer.Option(help="Seed of the window sample and the probe.")] = 0,
-    val: Annotated[
-        str | None, typer.Option(help="Validation participants, e.g. '5' (default: the paper's).")
-    ] = None,
+    val: Val = None,
     test: Annotated[
         str | None,
         typer.Option(help="Test participants, e.g. '8,11,15' (never read); train is the rest."),
