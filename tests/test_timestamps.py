@@ -281,7 +281,7 @@ def test_data_check_reports_drops_and_gaps(dropped: tuple[Path, TrialData]) -> N
 def test_simulation_makes_no_window_across_a_gap(
     dropped: tuple[Path, TrialData], tmp_path: Path
 ) -> None:
-    from test_simulate_trials import TinyNet, contract
+    from test_simulate_trials import contract, tiny_net
 
     from walkintent.online import StreamingDecoder
     from walkintent.replay.streaming import stream_trial
@@ -289,7 +289,7 @@ def test_simulation_makes_no_window_across_a_gap(
     root, _ = dropped
     trial = open_dataset(root).trials[0]
     stream = TrialWindowDataset(trial, FrameCache(tmp_path).trial_frames(trial), "dif", 16)
-    result = stream_trial(StreamingDecoder(TinyNet(), contract()), stream)
+    result = stream_trial(StreamingDecoder(tiny_net(), contract()), stream)
     assert len(result.times_s) == len(stream)  # one decision per gap-free window
     np.testing.assert_allclose(result.times_s, stream.times_s)
 
@@ -629,7 +629,7 @@ def test_clips_windows_and_the_replay_bridge_the_same_gaps(tmp_path: Path) -> No
     """One bridged gap (5 frames dropped: one tick without a frame within a period) and one
     that splits (10 frames: four ticks): the trial windows, approach 4's clips and the replay
     all run across the first and restart after the second."""
-    from test_simulate_trials import TinyNet, contract
+    from test_simulate_trials import contract, tiny_net
 
     from walkintent.data.clips import ClipDataset, ClipOptions
     from walkintent.online import StreamingDecoder
@@ -665,5 +665,5 @@ def test_clips_windows_and_the_replay_bridge_the_same_gaps(tmp_path: Path) -> No
     for i in range(len(clips)):
         real = entry.ticks[clips.window_ends(i)[: int(clips.clips[i, 2])]]
         assert (np.diff(real) == 1).all()
-    result = stream_trial(StreamingDecoder(TinyNet(), contract()), windows)
+    result = stream_trial(StreamingDecoder(tiny_net(), contract()), windows)
     np.testing.assert_allclose(result.times_s, windows.times_s)  # one decision per window
