@@ -81,13 +81,14 @@ class KinematicDecoder(nn.Module):
         z = torch.where(valid, (features - self.mean) / self.std, torch.zeros_like(features))
         return torch.cat([z, valid.to(features.dtype)], dim=-1)
 
-    def gate(self, features: Tensor, logits: Tensor) -> Tensor:
-        """``logits [..., C]`` where at least ``min_valid`` of the tick's ``features [..., F]``
-        are valid, else zeros ("no measurement": the uniform distribution); ``min_valid`` 0
-        passes every tick."""
+    def gate(self, encoded: Tensor, logits: Tensor) -> Tensor:
+        """``logits [..., C]`` where at least ``min_valid`` of the tick's features are valid,
+        else zeros ("no measurement": the uniform distribution); ``min_valid`` 0 passes every
+        tick. ``encoded [..., 2F]`` is :meth:`encode`'s output, whose flags (its last ``F``
+        values, 1 valid and 0 missing) give the share, so validity is found once per tick."""
         if self.min_valid <= 0.0:
             return logits
-        measured = (features == features).to(logits.dtype).mean(dim=-1, keepdim=True)
+        measured = encoded[..., self.num_features :].mean(dim=-1, keepdim=True)
         return torch.where(measured >= self.min_valid, logits, torch.zeros_like(logits))
 
     def initial_state(self, batch: int = 1, device: torch.device | None = None) -> Tensor:
@@ -100,8 +101,9 @@ class KinematicDecoder(nn.Module):
         """``clips [B, L, F]`` → logits ``[B, L, C]`` and the state after the last tick."""
         if state is None:
             state = self.initial_state(clips.shape[0], clips.device).to(clips.dtype)
-        logits, state = self.head(self.encode(clips), state)
-        return self.gate(clips, logits), state
+        encoded = self.encode(clips)
+        logits, state = self.head(encoded, state)
+        return self.gate(encoded, logits), state
 
     def forward(self, clips: Tensor) -> Tensor:
         """``clips [B, L, F]`` → logits ``[B, L, C]``, from the start-of-stream state."""
@@ -109,8 +111,9 @@ class KinematicDecoder(nn.Module):
 
     def step(self, features: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
         """One tick ``[B, F]`` and the state → logits ``[B, C]`` and the new state."""
-        logits, state = self.head(self.encode(features)[:, None], state)
-        return self.gate(features, logits[:, 0]), state
+        encoded = self.encode(features)
+        logits, state = self.head(encoded[:, None], state)
+        return self.gate(encoded, logits[:, 0]), state
 
     def example_clip(self, steps: int, generator: torch.Generator) -> Tensor:
         """A random clip ``[1, steps, F]`` with some missing values and, from its middle on,
