@@ -18,7 +18,6 @@ from walkintent.models import (
     UNet,
     UNetClassifier,
     adapt_input_conv,
-    backbones,
     get_model,
     imagenet_cache_file,
     list_models,
@@ -27,8 +26,18 @@ from walkintent.models import (
 )
 from walkintent.models import registry as registry_module
 
-# Every classifier builder: the backbones module lists its own, once.
-CLASSIFIERS = sorted([*backbones.__all__, "unet_classifier"])
+# The public classifier names, written out: a builder that vanished from the registry and from
+# backbones.__all__ together must fail here.
+CLASSIFIERS = [
+    "mobilenet_v3_small",
+    "mobilenet_v3_small_ca",
+    "resnet18",
+    "resnet18_ca",
+    "resnet50",
+    "resnet50_ca",
+    "unet_classifier",
+    "vgg16_bn",
+]
 SMALL = {"unet": {"base_width": 8}, "unet_classifier": {"base_width": 8}}
 
 
