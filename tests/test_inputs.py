@@ -89,6 +89,14 @@ def test_make_input_pads_with_the_forms_no_content_value() -> None:
     np.testing.assert_array_equal(batch[1], dif)
 
 
+def test_make_input_takes_one_window_only() -> None:
+    """A single frame or a batch is refused: make_input is one window, make_inputs a batch."""
+    frames = _window([0, 0, 0, 255], h=8, w=4)
+    for wrong in (frames[0], np.stack([frames, frames])):
+        with pytest.raises(ValueError, match="one window"):
+            make_input(wrong, "dif", 16)
+
+
 def test_crop_happens_before_resize() -> None:
     frames = np.zeros((4, 8, 8, 3), dtype=np.uint8)
     frames[-1, :, 4:] = 255  # the right half changes

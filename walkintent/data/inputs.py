@@ -109,10 +109,12 @@ def make_input(
     size: int = DEFAULT_IMAGE_SIZE,
     roi: Roi | Sequence[int] | None = None,
 ) -> np.ndarray:
-    """One window ``uint8 [k, H, W, 3]`` → model input float32 ``[size, size, 3]`` in [0, 1]."""
-    if roi is not None:
-        frames = crop(frames, roi)
-    return resize_pad(combine(frames, form), size, pad_value(form))
+    """One window ``uint8 [k, H, W, 3]`` → model input float32 ``[size, size, 3]`` in [0, 1]
+    (:func:`make_inputs` of a batch of one, so a window is prepared the same way alone or
+    batched)."""
+    if frames.ndim != 4:
+        raise ValueError(f"expected one window [k, H, W, C], got shape {frames.shape}")
+    return make_inputs(frames[None], form, size, roi)[0]
 
 
 def make_inputs(
