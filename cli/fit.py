@@ -18,6 +18,7 @@ from walkintent_cli.options import (
     Preset,
     Quiet,
     RunDataOption,
+    TestParticipants,
 )
 
 from walkintent.errors import WalkIntentError
@@ -42,7 +43,7 @@ def fit(
         int | None, typer.Option(help="Seed for splits, augmentation, training.")
     ] = None,
     val: Annotated[str | None, typer.Option(help="Validation participants, e.g. '5'.")] = None,
-    test: Annotated[str | None, typer.Option(help="Test participants, e.g. '8,11,15'.")] = None,
+    test: TestParticipants = None,
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue an interrupted run from its last checkpoint.")
     ] = False,
