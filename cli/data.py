@@ -10,7 +10,7 @@ from typing import Annotated, TypeVar
 
 import typer
 from walkintent_cli.errors import user_errors
-from walkintent_cli.options import AsJson, DataArgument, Quiet, TestParticipants, Threads
+from walkintent_cli.options import AsJson, DataArgument, Quiet, Threads
 
 from walkintent.atomic import write_json
 
@@ -40,7 +40,10 @@ def summary(
     data_dir: DataArgument = None,
     as_json: AsJson = False,
     val: Val = None,
-    test: TestParticipants = None,
+    test: Annotated[
+        str | None,
+        typer.Option(help="Test participants, e.g. '8,11,15'; train is everyone else."),
+    ] = None,
     masks: Annotated[
         str,
         typer.Option(

@@ -18,7 +18,6 @@ from walkintent_cli.options import (
     Preset,
     Quiet,
     RunDataOption,
-    TestParticipants,
 )
 
 from walkintent.errors import WalkIntentError
@@ -43,7 +42,7 @@ def fit(
         int | None, typer.Option(help="Seed for splits, augmentation, training.")
     ] = None,
     val: Annotated[str | None, typer.Option(help="Validation participants, e.g. '5'.")] = None,
-    test: TestParticipants = None,
+    test: Annotated[str | None, typer.Option(help="Test participants, e.g. '8,11,15'.")] = None,
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue an interrupted run from its last checkpoint.")
     ] = False,

@@ -47,11 +47,6 @@ DataArgument = Annotated[
         "on first use."
     ),
 ]
-#: ``--test`` of the commands that split a dataset as fit does (fit, data summary).
-TestParticipants = Annotated[
-    str | None,
-    typer.Option(help="Test participants, e.g. '8,11,15'; train is everyone else."),
-]
 AsJson = Annotated[bool, typer.Option("--json", help="Print one JSON object instead.")]
 Quiet = Annotated[
     bool,
