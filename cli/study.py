@@ -17,6 +17,7 @@ from walkintent_cli.options import (
     Overrides,
     Preset,
     Quiet,
+    cell_options,
 )
 
 StudyOverrides = Annotated[
@@ -159,18 +160,10 @@ def cv(
 
     Rerunning skips finished folds and resumes interrupted ones.
     """
-    from walkintent.run.options import FitOptions
     from walkintent.study import run_cv
 
     result = run_cv(
-        FitOptions(
-            approach=approach,
-            preset=preset,
-            model=model,
-            input_form=input_form,
-            crop=crop,
-            overrides=list(overrides or []),
-        ),
+        cell_options(approach, preset, model, input_form, crop, overrides),
         data_dir=data,
         out=out,
         folds=folds,
