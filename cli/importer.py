@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
-from walkintent_cli.options import AsJson, Quiet
+from walkintent_cli.options import AsJson, ForceOutDir, Quiet
 
 app = typer.Typer(
     help="Import real recordings (ROS 1/2 and RealSense bags, videos) as a dataset.",
@@ -22,9 +22,6 @@ MapOption = Annotated[
         help="Mapping YAML (docs/import.md): topics, labels, metadata; or a shipped map's name "
         "(realsense_ros, realsense_sdk).",
     ),
-]
-Force = Annotated[
-    bool, typer.Option("--force", help="Replace the contents of a non-empty OUT_DIR.")
 ]
 Resume = Annotated[
     bool,
@@ -89,7 +86,7 @@ def bag(
         ),
     ] = False,
     rgb_format: RgbFormat = "mp4",
-    force: Force = False,
+    force: ForceOutDir = False,
     resume: Resume = False,
     as_json: AsJson = False,
     quiet: Quiet = False,
@@ -121,7 +118,7 @@ def video(
     ],
     map_file: MapOption = None,
     rgb_format: RgbFormat = "mp4",
-    force: Force = False,
+    force: ForceOutDir = False,
     resume: Resume = False,
     as_json: AsJson = False,
     quiet: Quiet = False,

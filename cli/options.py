@@ -57,6 +57,10 @@ Quiet = Annotated[
         "--quiet", help="No progress bars or library messages (errors and warnings still print)."
     ),
 ]
+#: ``--force`` of the commands that write a dataset into OUT_DIR (synth, import bag / video).
+ForceOutDir = Annotated[
+    bool, typer.Option("--force", help="Replace the contents of a non-empty OUT_DIR.")
+]
 Threads = Annotated[
     int | None,
     typer.Option(min=1, help="torch threads (default: torch's; 1 is steadiest on a busy CPU)."),

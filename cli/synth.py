@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 from walkintent_cli.errors import user_errors
-from walkintent_cli.options import Quiet
+from walkintent_cli.options import ForceOutDir, Quiet
 
 
 @user_errors
@@ -30,9 +30,7 @@ def synth(
     rgb_format: Annotated[
         str, typer.Option(help="How RGB frames are stored: 'mp4' or 'png' (a folder of PNGs).")
     ] = "mp4",
-    force: Annotated[
-        bool, typer.Option("--force", help="Replace the contents of a non-empty OUT_DIR.")
-    ] = False,
+    force: ForceOutDir = False,
     quiet: Quiet = False,
 ) -> None:
     """Generate synthetic smart-walker recordings (RGB, depth, labels, foot contacts)."""
