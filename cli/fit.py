@@ -18,7 +18,6 @@ from walkintent_cli.options import (
     Preset,
     Quiet,
     RunDataOption,
-    cell_options,
 )
 
 from walkintent.errors import WalkIntentError
@@ -71,17 +70,17 @@ def fit(
     quiet: Quiet = False,
 ) -> None:
     """Train an approach, pick its best checkpoint, test it and export it."""
-    from walkintent.run.options import fit_from_options
+    from walkintent.run.options import FitOptions, fit_from_options
 
     result = fit_from_options(
-        cell_options(
-            approach,
-            preset,
-            model,
-            input_form,
-            crop,
-            overrides,
+        FitOptions(
+            approach=approach,
             config=config,
+            preset=preset,
+            model=model,
+            input_form=input_form,
+            crop=crop,
+            overrides=list(overrides or []),
             seed=seed,
             name=name,
             val=val,

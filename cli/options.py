@@ -4,12 +4,9 @@ same in every command (``fit``, ``cv``, ``study``, ``test``, ``simulate-trials``
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import Annotated
 
 import typer
-
-if TYPE_CHECKING:
-    from walkintent.run.options import FitOptions
 
 Approach = Annotated[
     int, typer.Option(min=1, max=4, help="The approach: the paper's 1, 2 or 3, or 4 (temporal).")
@@ -73,28 +70,3 @@ Rule = Annotated[
         "argmax)."
     ),
 ]
-
-
-def cell_options(
-    approach: int,
-    preset: str | None,
-    model: str | None,
-    input_form: str | None,
-    crop: bool | None,
-    overrides: list[str] | None,
-    **rest: Any,
-) -> FitOptions:
-    """The FitOptions of ``fit`` and ``cv`` from the cell options both take (``--approach``,
-    ``--preset``, ``--model``, ``--input``, ``--crop``, ``--set``, in this module's order), and
-    ``rest``, a command's other FitOptions fields."""
-    from walkintent.run.options import FitOptions  # imported on a run, not for --help
-
-    return FitOptions(
-        approach=approach,
-        preset=preset,
-        model=model,
-        input_form=input_form,
-        crop=crop,
-        overrides=list(overrides or []),
-        **rest,
-    )

@@ -17,7 +17,6 @@ from walkintent_cli.options import (
     Overrides,
     Preset,
     Quiet,
-    cell_options,
 )
 
 StudyOverrides = Annotated[
@@ -160,10 +159,18 @@ def cv(
 
     Rerunning skips finished folds and resumes interrupted ones.
     """
+    from walkintent.run.options import FitOptions
     from walkintent.study import run_cv
 
     result = run_cv(
-        cell_options(approach, preset, model, input_form, crop, overrides),
+        FitOptions(
+            approach=approach,
+            preset=preset,
+            model=model,
+            input_form=input_form,
+            crop=crop,
+            overrides=list(overrides or []),
+        ),
         data_dir=data,
         out=out,
         folds=folds,
