@@ -26,12 +26,14 @@ temporal:
                           # (docs/training.md: 0.35 -> 0.17 false switches on three validation folds)
   head: tcn               # tcn (causal dilated convolution) or gru (carries its state)
   hidden: 64
-  layers: 4               # tcn: dilations 1, 2, 4, 8 (receptive field 31 windows = 2 s)
+  layers: 6               # tcn: dilations 1, 2, ..., 32 (receptive field 127 windows = 8.5 s:
+                          # back to the turn, so a slowdown after it reads as the stop;
+                          # docs/training.md: 95.8 -> 97.2 % on three validation folds)
   kernel: 3
   dropout: 0.1
-  clip_len: 64            # windows per training clip (4.3 s at 15 Hz)
+  clip_len: 192           # windows per training clip (12.8 s at 15 Hz; the first 126 warm up)
   clip_stride: 8
-  eval_clip_len: 96
+  eval_clip_len: 256
   warmup: null            # null: the head's receptive field - 1 (tcn), 8 (gru)
   tbptt_steps: 8          # gru only
   label_source: joy_snapped   # joy_snapped, vel, later, onsets (synthetic only)
@@ -62,6 +64,7 @@ presets:
     temporal.hidden: 128
     temporal.layers: 2    # receptive field 7 windows (0.47 s), warm-up 6 of 24 per clip
     temporal.clip_len: 24
+    temporal.eval_clip_len: 96
     temporal.loss: ce
     online.rule: filter
     trainer.limit_train_batches: 120   # 120 batches of 4 clips x 24 windows per epoch
@@ -75,5 +78,6 @@ presets:
     temporal.hidden: 128
     temporal.layers: 3
     temporal.clip_len: 40
+    temporal.eval_clip_len: 96
     temporal.loss: ce
     online.rule: filter
