@@ -331,6 +331,9 @@ class TemporalConfig:
     # inputs kinematics: a tick with less than this share of its features valid answers "no
     # measurement" (uniform), so a rule keeps its decision through a depth outage (0: never)
     min_valid: float = 0.0
+    # inputs kinematics: the share of training clips given as their left/right mirror (turn
+    # right <-> turn left; walkintent.kinematics.mirror), 0 = none
+    mirror: float = 0.0
 
     def __post_init__(self) -> None:
         _choice("temporal.inputs", self.inputs, TEMPORAL_INPUTS)
@@ -363,6 +366,12 @@ class TemporalConfig:
         _positive("temporal.anticipation_ramp_s", self.anticipation_ramp_s)
         _at_least("temporal.swap_weight", self.swap_weight, 0.0)
         _between("temporal.min_valid", self.min_valid, 0.0, 1.0)
+        _between("temporal.mirror", self.mirror, 0.0, 1.0)
+        if self.mirror > 0 and self.inputs != "kinematics":
+            raise ConfigError(
+                "temporal.mirror mirrors kinematic features; the window encoder's images have "
+                "no mirror (temporal.inputs: frames): set temporal.mirror=0"
+            )
         if self.warmup is not None:
             _at_least("temporal.warmup", self.warmup, 0)
             for key in ("clip_len", "eval_clip_len"):

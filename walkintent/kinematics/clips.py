@@ -33,10 +33,14 @@ from walkintent.data.sequences import FrameSelection
 from walkintent.data.splits import SPLIT_NAMES
 from walkintent.errors import ConfigError, WalkIntentError
 from walkintent.kinematics import streams
+from walkintent.kinematics.mirror import mirror_labels, mirror_layout
 from walkintent.kinematics.prepare import prepare_depth_streams
 from walkintent.vocab import KINEMATIC_SOURCES  # the config's temporal.kinematics
 
 log = logging.getLogger(__name__)
+
+#: Mixed into the mirror's seed, so that its draws are not the sampler's or an augmenter's.
+_MIRROR_STREAM = 0x4D495252
 
 __all__ = [
     "KINEMATIC_SOURCES",
@@ -127,7 +131,10 @@ class KinematicClipDataset(PlannedClips):
     """Clips of per-window kinematic features of whole trials (module docstring).
 
     ``features[k]`` is trial ``k``'s :func:`tick_features`; ``selections[k]`` its 15 Hz frame
-    selection (``PrepParams.frames``).
+    selection (``PrepParams.frames``).  With ``mirror`` > 0 (training), each item is the
+    left/right mirror (:mod:`walkintent.kinematics.mirror`, the features laid out as ``names``)
+    with that probability, drawn from ``(seed, epoch, index)`` alone, so it repeats with the seed
+    whatever the order of the draws.
     """
 
     def __init__(
@@ -136,10 +143,20 @@ class KinematicClipDataset(PlannedClips):
         features: Sequence[np.ndarray],
         selections: Sequence[FrameSelection],
         options: ClipOptions = ClipOptions(),
+        *,
+        names: Sequence[str] | None = None,
+        mirror: float = 0.0,
+        seed: int = 0,
     ) -> None:
         if not len(trials) == len(features) == len(selections):
             raise ValueError("one feature array and one selection per trial")
+        if not 0.0 <= mirror <= 1.0:
+            raise ValueError(f"mirror is a probability, got {mirror!r}")
+        if mirror > 0 and names is None:
+            raise ValueError("mirroring needs the feature names")
         self.features = [np.asarray(f, dtype=np.float32) for f in features]
+        self.mirror, self.seed = float(mirror), int(seed)
+        self._mirror = mirror_layout(names) if mirror > 0 and names is not None else None
         super().__init__(
             trials,
             [s.rgb for s in selections],
@@ -154,25 +171,39 @@ class KinematicClipDataset(PlannedClips):
     def __getitem__(
         self, key: ItemKey
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        index = int(key[1] if isinstance(key, tuple) else key)
+        epoch, index = key if isinstance(key, tuple) else (0, key)
+        index = int(index)
         if index < 0:
             index += len(self)
         trial = int(self.clips[index, 0])
         values = self.features[trial][self.window_ends(index)]
+        labels = self.plan.clip_labels(index).astype(np.int64)
+        if self.mirrored(int(epoch), index):
+            source, sign = self._mirror  # type: ignore[misc]
+            values, labels = values[:, source] * sign, mirror_labels(labels)
         return (
             torch.from_numpy(np.ascontiguousarray(values, dtype=np.float32)),
-            torch.from_numpy(self.plan.clip_labels(index).astype(np.int64)),
+            torch.from_numpy(labels),
             torch.from_numpy(self.loss_mask[index].copy()),
             torch.from_numpy(self.plan.clip_since(index).astype(np.float32)),
         )
+
+    def mirrored(self, epoch: int, index: int) -> bool:
+        """Whether item ``(epoch, index)`` is the mirrored clip (never when ``mirror`` is 0)."""
+        if self._mirror is None:
+            return False
+        seed = [self.seed % 2**32, max(epoch, 0), index, _MIRROR_STREAM]
+        draw = np.random.default_rng(seed).random()
+        return bool(draw < self.mirror)
 
 
 class KinematicClipDataModule(ClipDataModule):
     """:class:`ClipDataModule` with kinematic feature clips (module docstring); ``kinematics``
     is the stream's source (``depth`` or ``truth``), ``odometry`` adds the walker's odometry.
 
-    No augmentation (the features are measurements, not images); ``input_form``, ``image_size``
-    and ``crop`` are kept only for the run's contract.
+    No image augmentation (the features are measurements, not images); ``mirror`` is the share of
+    training clips given as their left/right mirror (:mod:`walkintent.kinematics.mirror`).
+    ``input_form``, ``image_size`` and ``crop`` are kept only for the run's contract.
     """
 
     def __init__(
@@ -182,6 +213,7 @@ class KinematicClipDataModule(ClipDataModule):
         kinematics: str = "depth",
         odometry: bool = False,
         pelvis: bool = False,
+        mirror: float = 0.0,
         **kwargs: Any,
     ) -> None:
         if kinematics not in KINEMATIC_SOURCES:
@@ -197,7 +229,10 @@ class KinematicClipDataModule(ClipDataModule):
         self.kinematics = kinematics
         self.odometry = bool(odometry)
         self.pelvis = bool(pelvis)
-        self.hparams.update(kinematics=kinematics, odometry=self.odometry, pelvis=self.pelvis)
+        self.mirror = float(mirror)
+        self.hparams.update(
+            kinematics=kinematics, odometry=self.odometry, pelvis=self.pelvis, mirror=self.mirror
+        )
         self._features: dict[str, np.ndarray] = {}
         self._depth_measured = False
         self.feature_names: list[str] = []
@@ -253,6 +288,9 @@ class KinematicClipDataModule(ClipDataModule):
             [self.trial_features(t) for t in trials],
             [self.params.frames(t) for t in trials],
             self._clip_options(part),
+            names=self.feature_names,
+            mirror=self.mirror if part == "train" else 0.0,
+            seed=self.seed,
         )
 
     def summary(self) -> dict[str, Any]:

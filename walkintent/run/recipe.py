@@ -112,7 +112,10 @@ def build_datamodule(
         if kinematic_inputs(config):
             module_class = KinematicClipDataModule
             extra.update(
-                kinematics=temporal.kinematics, odometry=temporal.odometry, pelvis=temporal.pelvis
+                kinematics=temporal.kinematics,
+                odometry=temporal.odometry,
+                pelvis=temporal.pelvis,
+                mirror=temporal.mirror,
             )
             data["augment"] = False  # features are measurements: no image augmentation
     return module_class(
