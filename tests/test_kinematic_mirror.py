@@ -120,7 +120,7 @@ def test_the_dataset_mirrors_a_share_of_its_clips_repeatably(turning: Path) -> N
     assert flags != [other.mirrored(*k) for k in keys]
     assert not any(plain.mirrored(*k) for k in keys)
     turned = 0
-    for key, flipped in zip(keys[:40], flags[:40]):
+    for key, flipped in zip(keys[:40], flags[:40], strict=True):
         x0, y0, m0, s0 = plain[key]
         x1, y1, m1, s1 = half[key]
         assert np.array_equal(m0.numpy(), m1.numpy()) and np.array_equal(s0.numpy(), s1.numpy())
