@@ -41,13 +41,17 @@ temporal:
   balanced: true          # class-balanced clip sampling
   loss: anticipation      # ce or anticipation
   anticipation_ramp_s: 0.64
-  forgive: all            # anticipation loss: the ramp forgives all wrong classes, or only the
-                          # previous action (docs/training.md)
+  forgive: previous       # anticipation loss: the ramp forgives only the previous action (a
+                          # wrong turn direction at an onset costs from the first window), or
+                          # all wrong classes (docs/training.md: 0.12 -> 0.10 false switches)
   swap_weight: 0.0        # > 0: a turn's windows given to the opposite turn cost this much more
   init_from: null         # frames: an approach 1/2 run folder (its best checkpoint) for the encoder
 online:
   rule: filter            # kinematics too: ahead of the paper rule on three validation folds
                           # (docs/training.md: 95.8 against 88.5 % within 0.64 s)
+  filter:                 # on six validation folds, 0.10 -> 0.03 false switches per trial with
+    dwell_s: 3.0          # the same coverage and none missed (docs/training.md)
+    switch_threshold: 0.5 # hysteresis: a change needs half of the posterior
 presets:
   quick:                  # a 2-core CPU: the kinematics-only decoder, trained from scratch
     data.batch_size: 32   # clips per batch
@@ -67,6 +71,8 @@ presets:
     temporal.eval_clip_len: 96
     temporal.loss: ce
     online.rule: filter
+    online.filter.dwell_s: 2.0          # the filter's defaults: the kinematic ones above were
+    online.filter.switch_threshold: 0.0 # chosen for the kinematic decoder
     trainer.limit_train_batches: 120   # 120 batches of 4 clips x 24 windows per epoch
     trainer.limit_val_batches: 40
     trainer.max_epochs: 2
@@ -81,3 +87,5 @@ presets:
     temporal.eval_clip_len: 96
     temporal.loss: ce
     online.rule: filter
+    online.filter.dwell_s: 2.0          # the filter's defaults: the kinematic ones above were
+    online.filter.switch_threshold: 0.0 # chosen for the kinematic decoder
