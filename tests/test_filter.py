@@ -153,6 +153,38 @@ def test_hysteresis_needs_the_threshold() -> None:
     assert W in plain and sticky == [S] * 60
 
 
+@pytest.mark.parametrize("between", [W, S])
+def test_hysteresis_corrects_a_wrong_turn_direction_through_the_class_between(between: int) -> None:
+    """A wrong direction accepted at the onset, then the right one: walk and stop never hold
+    half of the posterior, so the threshold alone would keep turn left for the whole turn; the
+    decision steps through the more likely of them and reaches turn right."""
+    rest = (1.0 - 0.9 - 0.06) / 2
+    mixed = [0.0, 0.0, 0.0, 0.0]
+    mixed[TR], mixed[between], mixed[TL] = 0.9, 0.06, rest
+    mixed[({W, S} - {between}).pop()] = rest
+    probs = np.array(
+        [[0.02, 0.94, 0.02, 0.02]] * 45 + [[0.02, 0.04, 0.04, 0.9]] * 8 + [mixed] * 45
+    )
+    labels = _labels(ProbabilisticFilter(dwell_s=3.0, switch_threshold=0.5), probs)
+    assert labels[:45] == [W] * 45 and TL in labels[45:53]
+    assert _no_direct_turn_swap(labels) and labels[-30:] == [TR] * 30
+    first_right = labels.index(TR)
+    assert labels[first_right - 1] == between  # one window of the class between
+    # before this step, the threshold held the wrong direction: argmax among allowed, gated
+    held, current = ProbabilisticFilter(dwell_s=3.0, switch_threshold=0.5), None
+    out = []
+    for row, t in zip(probs, times(len(probs)), strict=True):
+        alpha = held.update(row, t)
+        if current is None:
+            current = int(np.argmax(alpha))
+        else:
+            masked = np.where(held._allowed[current], alpha, -1.0)
+            best = int(np.argmax(masked))
+            current = best if best != current and alpha[best] >= 0.5 else current
+        out.append(current)
+    assert out[-30:] == [TL] * 30  # the missed turn this rule prevents
+
+
 @pytest.mark.parametrize(
     ("kwargs", "name"),
     [

@@ -31,7 +31,13 @@ Model (hidden state ``s_t`` ∈ {stop, walk, turn_right, turn_left}, one step pe
   (so a decision never jumps turn right ↔ turn left directly, even when the filter's mass
   moved through walk within one window).  With ``switch_threshold`` > 0 (hysteresis) the
   decision changes only when the new class's posterior is at least that value, else the
-  previous decision is kept.  The first decision is the argmax of ``α_1``.
+  previous decision is kept; and when the most likely class cannot follow the decision
+  directly (turn left decided, turn right most likely) and its posterior reaches the
+  threshold, the decision steps to the class between them (stop or walk, whichever is the more
+  likely), whatever that class's own posterior.  Why: the intermediate class rarely holds half
+  of the posterior, so without that step the threshold would hold a wrong turn direction for
+  the whole turn, a missed turn instead of a corrected one.  The first decision is the argmax
+  of ``α_1``.
 """
 
 from __future__ import annotations
@@ -168,11 +174,31 @@ class ProbabilisticFilter:
         if self._current is None:
             self._current = int(np.argmax(alpha))
             return self._current
-        masked = np.where(self._allowed[self._current], alpha, -1.0)
-        best = int(np.argmax(masked))
-        if best != self._current and alpha[best] >= self.params.switch_threshold:
+        threshold = self.params.switch_threshold
+        if threshold <= 0:
+            masked = np.where(self._allowed[self._current], alpha, -1.0)
+            self._current = int(np.argmax(masked))
+            return self._current
+        best = int(np.argmax(alpha))
+        if alpha[best] < threshold or best == self._current:
+            return self._current
+        if self._allowed[self._current, best]:
             self._current = best
+        else:
+            self._current = self._step_toward(best, alpha)
         return self._current
+
+    def _step_toward(self, target: int, alpha: np.ndarray) -> int:
+        """The most likely class that may follow the current decision and precede ``target``
+        (the current decision when there is none: a grammar without a path)."""
+        current = self._current
+        assert current is not None
+        between = [
+            k
+            for k in range(len(alpha))
+            if k not in (current, target) and self._allowed[current, k] and self._allowed[k, target]
+        ]
+        return max(between, key=lambda k: alpha[k]) if between else current
 
     def __repr__(self) -> str:
         return f"ProbabilisticFilter({self.params!r})"
