@@ -162,9 +162,7 @@ def test_hysteresis_corrects_a_wrong_turn_direction_through_the_class_between(be
     mixed = [0.0, 0.0, 0.0, 0.0]
     mixed[TR], mixed[between], mixed[TL] = 0.9, 0.06, rest
     mixed[({W, S} - {between}).pop()] = rest
-    probs = np.array(
-        [[0.02, 0.94, 0.02, 0.02]] * 45 + [[0.02, 0.04, 0.04, 0.9]] * 8 + [mixed] * 45
-    )
+    probs = np.array([[0.02, 0.94, 0.02, 0.02]] * 45 + [[0.02, 0.04, 0.04, 0.9]] * 8 + [mixed] * 45)
     labels = _labels(ProbabilisticFilter(dwell_s=3.0, switch_threshold=0.5), probs)
     assert labels[:45] == [W] * 45 and TL in labels[45:53]
     assert _no_direct_turn_swap(labels) and labels[-30:] == [TR] * 30
