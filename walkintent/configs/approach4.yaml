@@ -45,6 +45,8 @@ temporal:
                           # wrong turn direction at an onset costs from the first window), or
                           # all wrong classes (docs/training.md: 0.12 -> 0.10 false switches)
   swap_weight: 0.0        # > 0: a turn's windows given to the opposite turn cost this much more
+  mirror: 0.0             # kinematics: the share of training clips given as their left/right
+                          # mirror, turns swapped (docs/training.md: no gain on six folds)
   init_from: null         # frames: an approach 1/2 run folder (its best checkpoint) for the encoder
 online:
   rule: filter            # kinematics too: ahead of the paper rule on three validation folds
