@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from walkintent.data.augment import sample_seed
 from walkintent.data.cache import PrepParams
 from walkintent.data.clip_datamodule import ClipDataModule
 from walkintent.data.clips import ClipOptions, PlannedClips
@@ -38,9 +39,6 @@ from walkintent.kinematics.prepare import prepare_depth_streams
 from walkintent.vocab import KINEMATIC_SOURCES  # the config's temporal.kinematics
 
 log = logging.getLogger(__name__)
-
-#: Mixed into the mirror's seed, so that its draws are not the sampler's or an augmenter's.
-_MIRROR_STREAM = 0x4D495252
 
 __all__ = [
     "KINEMATIC_SOURCES",
@@ -192,8 +190,7 @@ class KinematicClipDataset(PlannedClips):
         """Whether item ``(epoch, index)`` is the mirrored clip (never when ``mirror`` is 0)."""
         if self._mirror is None:
             return False
-        seed = [self.seed % 2**32, max(epoch, 0), index, _MIRROR_STREAM]
-        draw = np.random.default_rng(seed).random()
+        draw = np.random.default_rng(sample_seed(self.seed, epoch, index)).random()
         return bool(draw < self.mirror)
 
 
