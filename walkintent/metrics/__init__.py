@@ -8,6 +8,8 @@ over the probabilities thresholded at 0.5, what the paper's tables report). Grad
 Segmentation: :class:`BinaryIoU`, :class:`BinaryDice`, :class:`SegmentationMetrics`.
 Online detection over a trial stream: :class:`OnlineIntentMetrics` gives ``ia, wia, ip, cip``.
 Per-frame ranking of the probabilities: :class:`FrameMeanAveragePrecision` gives ``map, ap``.
+A LightningModule of one's own that may run under ``ddp_spawn`` on CPU calls
+:func:`unshare_metric_states` in its ``setup`` (as walkintent's do).
 """
 
 from walkintent.metrics import classification, functional
@@ -18,6 +20,7 @@ from walkintent.metrics.detection import FrameMeanAveragePrecision
 from walkintent.metrics.focus import CamMaskDice, CamMaskFocus, CamMaskIoU
 from walkintent.metrics.online import OnlineIntentMetrics
 from walkintent.metrics.segmentation import BinaryDice, BinaryIoU, SegmentationMetrics
+from walkintent.metrics.states import unshare_metric_states
 
 __all__ = [
     "BinaryDice",
@@ -29,5 +32,6 @@ __all__ = [
     "OnlineIntentMetrics",
     "SegmentationMetrics",
     "functional",
+    "unshare_metric_states",
 ]
 __all__ += classification.__all__

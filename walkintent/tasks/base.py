@@ -25,6 +25,8 @@ from torch import Tensor
 from torch.optim.lr_scheduler import ReduceLROnPlateau
 from torchmetrics import MeanMetric
 
+from walkintent.metrics.states import unshare_metric_states
+
 
 class StagedTask(L.LightningModule):
     #: The validation metric shown in the progress bar.
@@ -71,6 +73,11 @@ class StagedTask(L.LightningModule):
 
     def test_step(self, batch: tuple[Tensor, ...], batch_idx: int) -> None:
         self._step(batch, "test")
+
+    def setup(self, stage: str) -> None:
+        # After a ddp_spawn/ddp_fork launch on CPU the metric states still lie in memory shared
+        # by all ranks (Lightning unshares parameters and buffers only): give this rank its own.
+        unshare_metric_states(self)
 
     def on_train_start(self) -> None:
         # The sanity check's validation batches must not count towards epoch 0's figures.
