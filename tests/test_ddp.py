@@ -1,8 +1,14 @@
-"""Lightning's DDP (two CPU processes, gloo) gives the same metrics as one process."""
+"""Lightning's DDP (two CPU processes, gloo) gives the same metrics as one process.
+
+Each rank also records what it counted before and after the metric's sync, so a failure
+says which rank saw what (a rank that counted other windows, or a sync that summed other
+states), not only that one figure differed."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
+from typing import Any
 
 import lightning as L
 import pytest
@@ -13,7 +19,31 @@ from walkintent.models import get_model
 from walkintent.tasks import IntentClassifier
 
 
-def _validate(data: Path, devices: int, strategy: str) -> dict[str, float]:
+class _RecordCounts(L.Callback):
+    """Writes ``rank<r>.json``: the rank's own confusion matrix (before the module's epoch-end
+    sync), the synced one, the val dataset's length and the sampler's share."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.local: list[list[int]] = []
+
+    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        # Callbacks' hooks run before the module's, which computes (syncs) and resets.
+        self.local = pl_module.val_metrics.confmat.tolist()  # type: ignore[union-attr]
+
+    def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        loader = trainer.val_dataloaders
+        record: dict[str, Any] = {
+            "local": self.local,
+            "synced": pl_module.last_results["val"]["confusion"],  # type: ignore[index]
+            "dataset": len(loader.dataset),
+            "share": len(loader.sampler),
+        }
+        path = self.folder / f"rank{trainer.global_rank}.json"
+        path.write_text(json.dumps(record))
+
+
+def _validate(data: Path, devices: int, strategy: Any, folder: Path) -> dict[str, float]:
     L.seed_everything(0, verbose=False)
     module = IntentClassifier(get_model("resnet18_ca"))
     dm = WalkIntentDataModule(
@@ -23,20 +53,43 @@ def _validate(data: Path, devices: int, strategy: str) -> dict[str, float]:
         num_workers=0,
         split={"train": [1], "val": [2], "test": [3]},
     )
-    trainer = quiet_trainer(devices=devices, strategy=strategy)
+    folder.mkdir(parents=True)
+    trainer = quiet_trainer(devices=devices, strategy=strategy, callbacks=[_RecordCounts(folder)])
     (result,) = trainer.validate(module, datamodule=dm, verbose=False)
     return {k: float(v) for k, v in result.items()}
 
 
+def _records(folder: Path) -> list[dict[str, Any]]:
+    return [json.loads(p.read_text()) for p in sorted(folder.glob("rank*.json"))]
+
+
+def _total(matrix: list[list[int]]) -> int:
+    return sum(map(sum, matrix))
+
+
 @pytest.mark.slow
-def test_ddp_metrics_equal_single_process(tiny_synthetic: Path) -> None:
+def test_ddp_metrics_equal_single_process(tiny_synthetic: Path, tmp_path: Path) -> None:
     from lightning.pytorch.strategies import DDPStrategy
 
-    single = _validate(tiny_synthetic, 1, "auto")
+    single = _validate(tiny_synthetic, 1, "auto", tmp_path / "single")
     # 888 validation windows split evenly over 2 ranks: no sample is padded or repeated.
     ddp = _validate(
-        tiny_synthetic, 2, DDPStrategy(process_group_backend="gloo", start_method="spawn")
+        tiny_synthetic,
+        2,
+        DDPStrategy(process_group_backend="gloo", start_method="spawn"),
+        tmp_path / "ddp",
     )
+    (one,) = _records(tmp_path / "single")
+    ranks = _records(tmp_path / "ddp")
+    counts = json.dumps(ranks)
+    assert len(ranks) == 2, counts
+    assert one["dataset"] == _total(one["synced"]) == 888
+    for rank in ranks:
+        # Every rank read the same 888 windows and counted its half of them ...
+        assert rank["dataset"] == 888 and rank["share"] == 444, counts
+        assert _total(rank["local"]) == 444, counts
+        # ... and the sync summed exactly the two halves: one process's confusion matrix.
+        assert rank["synced"] == one["synced"], counts
     assert set(single) == set(ddp) and "val/f1" in single
     for key in ("val/acc", "val/f1", "val/precision", "val/recall", "val/macro_f1"):
         assert ddp[key] == pytest.approx(single[key], abs=1e-6), key
