@@ -94,3 +94,46 @@ def test_ddp_metrics_equal_single_process(tiny_synthetic: Path, tmp_path: Path) 
     for key in ("val/acc", "val/f1", "val/precision", "val/recall", "val/macro_f1"):
         assert ddp[key] == pytest.approx(single[key], abs=1e-6), key
     assert ddp["val/loss"] == pytest.approx(single["val/loss"], rel=1e-4)
+
+
+class _RecordTrainCounts(L.Callback):
+    """Writes ``train<r>.json``: the epoch's synced training confusion matrix (the module
+    computes it at the epoch's last batch)."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        confusion = pl_module.last_results["train"]["confusion"]  # type: ignore[index]
+        path = self.folder / f"train{trainer.global_rank}.json"
+        path.write_text(json.dumps(confusion))
+
+
+@pytest.mark.slow
+def test_ddp_training_counts_each_batch_once(tiny_synthetic: Path, tmp_path: Path) -> None:
+    """Two training batches of 32 on each of 2 ranks: the epoch's figures count 128 windows."""
+    from lightning.pytorch.strategies import DDPStrategy
+
+    L.seed_everything(0, verbose=False)
+    module = IntentClassifier(get_model("resnet18_ca"))
+    dm = WalkIntentDataModule(
+        data_dir=str(tiny_synthetic),
+        image_size=32,
+        batch_size=32,
+        num_workers=0,
+        split={"train": [1], "val": [2], "test": [3]},
+    )
+    trainer = quiet_trainer(
+        devices=2,
+        strategy=DDPStrategy(process_group_backend="gloo", start_method="spawn"),
+        max_epochs=1,
+        limit_train_batches=2,
+        limit_val_batches=1,
+        num_sanity_val_steps=0,
+        enable_checkpointing=False,
+        default_root_dir=tmp_path,
+        callbacks=[_RecordTrainCounts(tmp_path)],
+    )
+    trainer.fit(module, datamodule=dm)
+    totals = [_total(json.loads(p.read_text())) for p in sorted(tmp_path.glob("train*.json"))]
+    assert totals == [128, 128]
