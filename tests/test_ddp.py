@@ -43,7 +43,8 @@ class _RecordCounts(L.Callback):
         path.write_text(json.dumps(record))
 
 
-def _validate(data: Path, devices: int, strategy: Any, folder: Path) -> dict[str, float]:
+def _module_and_data(data: Path) -> tuple[IntentClassifier, WalkIntentDataModule]:
+    """The same seeded, untrained module and the tiny dataset's splits, for every launch."""
     L.seed_everything(0, verbose=False)
     module = IntentClassifier(get_model("resnet18_ca"))
     dm = WalkIntentDataModule(
@@ -53,6 +54,11 @@ def _validate(data: Path, devices: int, strategy: Any, folder: Path) -> dict[str
         num_workers=0,
         split={"train": [1], "val": [2], "test": [3]},
     )
+    return module, dm
+
+
+def _validate(data: Path, devices: int, strategy: Any, folder: Path) -> dict[str, float]:
+    module, dm = _module_and_data(data)
     folder.mkdir(parents=True)
     trainer = quiet_trainer(devices=devices, strategy=strategy, callbacks=[_RecordCounts(folder)])
     (result,) = trainer.validate(module, datamodule=dm, verbose=False)
@@ -114,15 +120,7 @@ def test_ddp_training_counts_each_batch_once(tiny_synthetic: Path, tmp_path: Pat
     """Two training batches of 32 on each of 2 ranks: the epoch's figures count 128 windows."""
     from lightning.pytorch.strategies import DDPStrategy
 
-    L.seed_everything(0, verbose=False)
-    module = IntentClassifier(get_model("resnet18_ca"))
-    dm = WalkIntentDataModule(
-        data_dir=str(tiny_synthetic),
-        image_size=32,
-        batch_size=32,
-        num_workers=0,
-        split={"train": [1], "val": [2], "test": [3]},
-    )
+    module, dm = _module_and_data(tiny_synthetic)
     trainer = quiet_trainer(
         devices=2,
         strategy=DDPStrategy(process_group_backend="gloo", start_method="spawn"),
