@@ -1,8 +1,8 @@
-"""Give every process its own metric states after a spawn or fork launch.
+"""Give every process its own metric states after a spawn launch.
 
 ``torch.multiprocessing`` moves every CPU tensor it pickles into shared memory. Lightning's
-``ddp_spawn`` (and ``ddp_fork``/``ddp_notebook``) launchers pickle the LightningModule to each
-rank and then copy its parameters and buffers out of that shared memory
+``ddp_spawn`` launcher pickles the LightningModule to each rank and then, on CPU, copies its
+parameters and buffers out of that shared memory
 (``_disable_module_memory_sharing``), but a torchmetrics state is neither: it is a plain tensor
 attribute. Left shared, both CPU ranks add their batches into the *same* confusion matrix,
 racing on each ``+=`` (updates get lost), and the epoch-end sync then sums that shared total

@@ -75,7 +75,7 @@ class StagedTask(L.LightningModule):
         self._step(batch, "test")
 
     def setup(self, stage: str) -> None:
-        # After a ddp_spawn/ddp_fork launch on CPU the metric states still lie in memory shared
+        # After a ddp_spawn launch on CPU the metric states still lie in memory shared
         # by all ranks (Lightning unshares parameters and buffers only): give this rank its own.
         unshare_metric_states(self)
 
