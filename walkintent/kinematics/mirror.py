@@ -30,7 +30,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from walkintent.data.schema import CLASS_INDEX, FEET
+from walkintent.data.schema import FEET, TURN_LEFT, TURN_RIGHT
 from walkintent.errors import WalkIntentError
 
 __all__ = ["mirror_labels", "mirror_layout"]
@@ -85,8 +85,7 @@ def mirror_layout(names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
 
 def mirror_labels(labels: np.ndarray) -> np.ndarray:
     """The class labels of the mirrored clip: turn right and turn left swapped (a copy)."""
-    right, left = CLASS_INDEX["turn_right"], CLASS_INDEX["turn_left"]
     out = np.array(labels, copy=True)
-    out[labels == right] = left
-    out[labels == left] = right
+    out[labels == TURN_RIGHT] = TURN_LEFT
+    out[labels == TURN_LEFT] = TURN_RIGHT
     return out
